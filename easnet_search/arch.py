@@ -1,0 +1,176 @@
+"""The search space: one frozen ``Arch`` type shared by every part of the project.
+
+A sub-network of EASNet is chosen by a kernel size and an expand ratio per feature block
+(16 blocks, 4 per unit), a depth per feature unit (4 units) and a scale count.
+The JSON encoding is the once-for-all one: ``{"ks": [16], "e": [16], "d": [4], "s": int}``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+NUM_UNITS = 4
+BLOCKS_PER_UNIT = 4
+NUM_BLOCKS = NUM_UNITS * BLOCKS_PER_UNIT
+KERNEL_CHOICES: tuple[int, ...] = (3, 5, 7)
+EXPAND_CHOICES: tuple[int, ...] = (2, 4, 6, 8)
+DEPTH_CHOICES: tuple[int, ...] = (2, 3, 4)
+SCALE_CHOICES: tuple[int, ...] = (2, 3, 4)
+
+_PRESETS: dict[str, tuple[int, int, int, int]] = {
+    # name: (K, W, D, S), uniform over all blocks, as in the paper's Table 1
+    "L": (7, 8, 4, 4),
+    "M": (7, 8, 2, 4),
+    "S": (3, 2, 2, 2),
+}
+
+
+def make_divisible(v: float, divisor: int = 8) -> int:
+    """Round ``v`` to a multiple of ``divisor``, never more than 10 % below ``v``."""
+    new_v = max(divisor, int(v + divisor / 2) // divisor * divisor)
+    if new_v < 0.9 * v:
+        new_v += divisor
+    return new_v
+
+
+def _check_list(name: str, value: Any, length: int, allowed: tuple[int, ...]) -> tuple[int, ...]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ValueError(f"Arch field {name!r} must be a list of {length} ints from {list(allowed)}, got {value!r}")
+    items = list(value)
+    if len(items) != length:
+        raise ValueError(f"Arch field {name!r} must have {length} entries (one per {'block' if length == NUM_BLOCKS else 'unit'}), got {len(items)}")
+    out = []
+    for i, v in enumerate(items):
+        out.append(_check_int(f"{name}[{i}]", v, allowed))
+    return tuple(out)
+
+
+def _check_int(name: str, value: Any, allowed: tuple[int, ...]) -> int:
+    # bool is an int subclass; 7.0 is not an int choice either
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"Arch field {name!r} must be an int from {list(allowed)}, got {value!r} ({type(value).__name__})")
+    if int(value) not in allowed:
+        raise ValueError(f"Arch field {name!r} = {value} is not allowed; allowed values: {list(allowed)}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class Arch:
+    """One EASNet sub-network: kernel size and expand ratio per block, depth per unit, scale count."""
+
+    ks: tuple[int, ...]
+    e: tuple[int, ...]
+    d: tuple[int, ...]
+    s: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ks", _check_list("ks", self.ks, NUM_BLOCKS, KERNEL_CHOICES))
+        object.__setattr__(self, "e", _check_list("e", self.e, NUM_BLOCKS, EXPAND_CHOICES))
+        object.__setattr__(self, "d", _check_list("d", self.d, NUM_UNITS, DEPTH_CHOICES))
+        object.__setattr__(self, "s", _check_int("s", self.s, SCALE_CHOICES))
+
+    # construction -------------------------------------------------------------------------
+    @classmethod
+    def uniform(cls, k: int, w: int, d: int, s: int) -> Arch:
+        """The sub-network with the same kernel, expand ratio and depth everywhere."""
+        return cls(ks=(k,) * NUM_BLOCKS, e=(w,) * NUM_BLOCKS, d=(d,) * NUM_UNITS, s=s)
+
+    @classmethod
+    def preset(cls, name: str) -> Arch:
+        """The paper's EASNet-L, -M or -S."""
+        key = name.upper() if isinstance(name, str) else name
+        if key not in _PRESETS:
+            raise ValueError(f"unknown preset {name!r}; known presets: {sorted(_PRESETS)}")
+        return cls.uniform(*_PRESETS[key])
+
+    @classmethod
+    def largest(cls) -> Arch:
+        """The full supernet (K=7, W=8, D=4, S=4)."""
+        return cls.uniform(max(KERNEL_CHOICES), max(EXPAND_CHOICES), max(DEPTH_CHOICES), max(SCALE_CHOICES))
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any] | str) -> Arch:
+        """Parse the ``{"ks", "e", "d", "s"}`` encoding from a dict or a JSON string."""
+        if isinstance(data, (str, bytes)):
+            try:
+                data = json.loads(data)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"Arch JSON is not valid JSON: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ValueError(f"Arch JSON must be an object with keys ks, e, d, s; got {type(data).__name__}")
+        missing = [k for k in ("ks", "e", "d", "s") if k not in data]
+        extra = sorted(set(data) - {"ks", "e", "d", "s"})
+        if missing or extra:
+            raise ValueError(f"Arch JSON must have exactly the keys ks, e, d, s; missing {missing}, unexpected {extra}")
+        return cls(ks=data["ks"], e=data["e"], d=data["d"], s=data["s"])
+
+    @classmethod
+    def parse(cls, text: str) -> Arch:
+        """A preset name (L/M/S), a JSON string, or a path to a JSON file."""
+        if text.upper() in _PRESETS:
+            return cls.preset(text)
+        stripped = text.strip()
+        if stripped.startswith("{"):
+            return cls.from_json(stripped)
+        from pathlib import Path
+
+        path = Path(text)
+        if path.is_file():
+            return cls.from_json(path.read_text())
+        raise ValueError(f"arch {text!r} is neither a preset ({sorted(_PRESETS)}), a JSON object nor a JSON file")
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> Arch:
+        """A uniformly random sub-network drawn with ``rng``."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"Arch.sample needs a numpy.random.Generator, got {type(rng).__name__}")
+        return cls(
+            ks=tuple(int(x) for x in rng.choice(KERNEL_CHOICES, NUM_BLOCKS)),
+            e=tuple(int(x) for x in rng.choice(EXPAND_CHOICES, NUM_BLOCKS)),
+            d=tuple(int(x) for x in rng.choice(DEPTH_CHOICES, NUM_UNITS)),
+            s=int(rng.choice(SCALE_CHOICES)),
+        )
+
+    # views ---------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The ``{"ks", "e", "d", "s"}`` encoding as plain lists and ints."""
+        return {"ks": list(self.ks), "e": list(self.e), "d": list(self.d), "s": self.s}
+
+    def active_blocks(self) -> list[int]:
+        """Indices (0..15) of the feature blocks this sub-network runs."""
+        return [u * BLOCKS_PER_UNIT + b for u in range(self.s) for b in range(self.d[u])]
+
+    def canonical(self) -> Arch:
+        """The same sub-network with the choices of skipped blocks and units set to fixed values."""
+        active = set(self.active_blocks())
+        ks = tuple(k if i in active else min(KERNEL_CHOICES) for i, k in enumerate(self.ks))
+        e = tuple(w if i in active else min(EXPAND_CHOICES) for i, w in enumerate(self.e))
+        d = tuple(dd if u < self.s else min(DEPTH_CHOICES) for u, dd in enumerate(self.d))
+        return Arch(ks=ks, e=e, d=d, s=self.s)
+
+    @property
+    def id(self) -> str:
+        """A stable 16-hex-digit id of the canonical form (equal for equivalent archs)."""
+        payload = json.dumps(self.canonical().to_json(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+    def summary(self) -> str:
+        """A short human form such as ``K[7,5,...] W[...] D[4,2,3,4] S3`` over the active blocks."""
+        blocks = self.active_blocks()
+        ks = ",".join(str(self.ks[i]) for i in blocks)
+        e = ",".join(str(self.e[i]) for i in blocks)
+        d = ",".join(str(x) for x in self.d[: self.s])
+        return f"K[{ks}] W[{e}] D[{d}] S{self.s}"
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Arch):
+            return NotImplemented
+        return self.canonical().to_json() == other.canonical().to_json()
+
+    def __hash__(self) -> int:
+        return hash(self.id)

@@ -1,0 +1,115 @@
+"""What every EASNet network shares: input checks, padding, cost volumes, aggregation, regression, refinement."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from easnet_search.modules.aggregation import DISPARITIES, MAX_DISP, Aggregation
+from easnet_search.modules.refinement import Refinement
+from easnet_search.ops.cost_volume import correlation_volume
+from easnet_search.ops.disparity import resize, soft_argmax
+
+#: inputs are padded up to a multiple of this (1/24 features, one more /2 inside fusion)
+PAD_MULTIPLE = 48
+MIN_SIZE = 48
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "MAX_DISP", "StereoNet", "StereoTrace", "normalize_image"]
+
+
+def normalize_image(rgb: torch.Tensor) -> torch.Tensor:
+    """``[B, 3, H, W]`` RGB in [0, 1] -> the ImageNet-normalised input the network expects."""
+    mean = torch.tensor(IMAGENET_MEAN, dtype=rgb.dtype, device=rgb.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, dtype=rgb.dtype, device=rgb.device).view(1, 3, 1, 1)
+    return (rgb - mean) / std
+
+
+@dataclass
+class StereoTrace:
+    """Every intermediate of one forward pass (left-view features, costs, aggregated volumes, outputs)."""
+
+    features: list[torch.Tensor]
+    costs: list[torch.Tensor]
+    aggregated: list[torch.Tensor]
+    #: the S regressed maps from coarsest to finest, then the 1/2 and the full-resolution refined maps
+    outputs: list[torch.Tensor]
+
+    @property
+    def disparity(self) -> torch.Tensor:
+        """The final full-resolution disparity ``[B, H, W]``."""
+        return self.outputs[-1]
+
+
+def check_pair(left: object, right: object) -> None:
+    """Raise ``ValueError`` naming the problem if ``left``/``right`` are not a valid image pair."""
+    for name, t in (("left", left), ("right", right)):
+        if not isinstance(t, torch.Tensor):
+            raise ValueError(f"{name} must be a torch.Tensor [B, 3, H, W], got {type(t).__name__}")
+        if t.dim() != 4:
+            raise ValueError(f"{name} must be 4-D [B, 3, H, W], got shape {list(t.shape)}")
+        if t.size(1) != 3:
+            raise ValueError(f"{name} must have 3 (RGB) channels, got {t.size(1)} (shape {list(t.shape)})")
+        if not t.is_floating_point():
+            raise ValueError(f"{name} must be a floating-point tensor (normalised RGB), got dtype {t.dtype}")
+        if t.size(2) < MIN_SIZE or t.size(3) < MIN_SIZE:
+            raise ValueError(f"{name} is {t.size(2)}x{t.size(3)}; images must be at least {MIN_SIZE}x{MIN_SIZE} pixels")
+    assert isinstance(left, torch.Tensor) and isinstance(right, torch.Tensor)
+    if left.shape != right.shape:
+        raise ValueError(f"left and right must have the same shape, got {list(left.shape)} and {list(right.shape)}")
+
+
+def _pad_amounts(h: int, w: int) -> tuple[int, int]:
+    return (-h) % PAD_MULTIPLE, (-w) % PAD_MULTIPLE
+
+
+class StereoNet(nn.Module):
+    """Base of the supernet and of extracted sub-networks: everything after the feature pyramid."""
+
+    aggregation: Aggregation
+    refinement: nn.ModuleList
+
+    def _init_head(self, num_scales: int) -> None:
+        self.aggregation = Aggregation(num_scales)
+        self.refinement = nn.ModuleList([Refinement(), Refinement()])
+
+    def _trace(
+        self, left: torch.Tensor, right: torch.Tensor, features: Callable[[torch.Tensor], list[torch.Tensor]]
+    ) -> StereoTrace:
+        b = left.size(0)
+        both = features(torch.cat((left, right), 0))
+        fl = [f[:b] for f in both]
+        fr = [f[b:] for f in both]
+        costs = [correlation_volume(a, c, DISPARITIES[s]) for s, (a, c) in enumerate(zip(fl, fr))]
+        aggregated = self.aggregation(costs)
+        pyramid = [soft_argmax(a) for a in aggregated]
+        h, w = left.shape[-2:]
+        half = (h // 2, w // 2)
+        d_half = self.refinement[0](pyramid[0], resize(left, half), resize(right, half))
+        d_full = self.refinement[1](d_half, left, right)
+        return StereoTrace(fl, costs, aggregated, pyramid[::-1] + [d_half, d_full])
+
+    def _run(
+        self, left: torch.Tensor, right: torch.Tensor, features: Callable[[torch.Tensor], list[torch.Tensor]]
+    ) -> torch.Tensor | list[torch.Tensor]:
+        check_pair(left, right)
+        h, w = left.shape[-2:]
+        ph, pw = _pad_amounts(h, w)
+        if self.training:
+            if ph or pw:
+                raise ValueError(
+                    f"in train mode the input size must be a multiple of {PAD_MULTIPLE} (got {h}x{w}); "
+                    "crop training samples accordingly"
+                )
+            return self._trace(left, right, features).outputs
+        if ph or pw:
+            # pad at the top and on the right, as the authors' evaluation does; disparity is unaffected
+            left = F.pad(left, (0, pw, ph, 0))
+            right = F.pad(right, (0, pw, ph, 0))
+        disp = self._trace(left, right, features).disparity
+        return disp[:, ph:, : disp.size(-1) - pw]

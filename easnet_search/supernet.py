@@ -1,0 +1,98 @@
+"""The EASNet supernet: elastic kernel, width, depth and scale over one set of shared weights."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from easnet_search.arch import Arch
+from easnet_search.io import atomic_write_bytes, load_tensors, read_config, save_weights
+from easnet_search.modules.features import ElasticFeatures
+from easnet_search.stereo import StereoNet, StereoTrace, check_pair
+from easnet_search.subnet import EASNetSubnet
+
+SUPERNET_FORMAT = "easnet-supernet/1"
+
+
+class EASNet(StereoNet):
+    """The weight-sharing supernet. ``net(left, right, arch)`` runs sub-network ``arch`` (None: the largest)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.features = ElasticFeatures()
+        self._init_head(4)
+
+    def forward(
+        self, left: torch.Tensor, right: torch.Tensor, arch: Arch | None = None
+    ) -> torch.Tensor | list[torch.Tensor]:
+        """Eval: disparity ``[B, H, W]`` at the input size; train: all outputs the loss needs."""
+        arch = _resolve(arch)
+        return self._run(left, right, lambda x: self.features(x, arch))
+
+    def trace(self, left: torch.Tensor, right: torch.Tensor, arch: Arch | None = None) -> StereoTrace:
+        """Every intermediate of one pass of ``arch`` (input size must be a multiple of 48)."""
+        arch = _resolve(arch)
+        check_pair(left, right)
+        return self._trace(left, right, lambda x: self.features(x, arch))
+
+    @torch.no_grad()
+    def extract(self, arch: Arch | None = None) -> EASNetSubnet:
+        """A standalone static sub-network holding only the weights ``arch`` uses."""
+        arch = _resolve(arch)
+        sub = EASNetSubnet(arch, self.features.extract(arch))
+        sub.aggregation = self.aggregation.extract(arch.s)
+        sub.refinement.load_state_dict(self.refinement.state_dict())
+        return sub.train(self.training)
+
+    def sort_channels_(self) -> None:
+        """Sort middle channels of every feature block by importance (before width shrinking)."""
+        self.features.sort_channels_()
+
+    # persistence ------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str], dtype: torch.dtype | None = None) -> None:
+        """Write the weights (safetensors, optionally cast to ``dtype``) and a JSON config beside them."""
+        path = Path(path)
+        save_weights(self.state_dict(), path, {"format": SUPERNET_FORMAT}, dtype=dtype)
+        config = {"format": SUPERNET_FORMAT, "weights": path.name, "dtype": str(dtype or torch.float32)}
+        atomic_write_bytes(path.with_suffix(".json"), json.dumps(config, indent=2).encode())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> EASNet:
+        """Load a supernet written by ``save`` (weights become float32)."""
+        read_config(path, SUPERNET_FORMAT)
+        net = cls()
+        _load_strict(net, load_tensors(path), str(path))
+        return net.eval()
+
+    @classmethod
+    def from_reference_checkpoint(cls, path: str | os.PathLike[str]) -> EASNet:
+        """Load a state dict in the authors' key naming (safetensors, or their ``torch.save`` checkpoint)."""
+        from easnet_search.reference import load_reference_state
+
+        net = cls()
+        _load_strict(net, load_reference_state(path), str(path))
+        return net.eval()
+
+
+def _resolve(arch: Arch | None) -> Arch:
+    if arch is None:
+        return Arch.largest()
+    if not isinstance(arch, Arch):
+        raise ValueError(f"arch must be an easnet_search.Arch or None, got {type(arch).__name__}")
+    return arch
+
+
+def _load_strict(net: EASNet, state: dict[str, torch.Tensor], source: str) -> None:
+    own = net.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    bad_shape = [k for k in own if k in state and tuple(own[k].shape) != tuple(state[k].shape)]
+    if missing or unexpected or bad_shape:
+        raise ValueError(
+            f"{source}: not an EASNet supernet state dict: {len(missing)} missing (e.g. {missing[:3]}), "
+            f"{len(unexpected)} unexpected (e.g. {unexpected[:3]}), {len(bad_shape)} of wrong shape (e.g. {bad_shape[:3]})"
+        )
+    net.load_state_dict(state)
