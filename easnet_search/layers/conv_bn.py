@@ -14,9 +14,11 @@ def leaky() -> nn.Module:
 class ConvBN(nn.Module):
     """``act(bn(conv(x)))``; ``conv`` is an ``nn.Conv2d`` or a modulated deformable conv."""
 
-    def __init__(self, conv: nn.Module, out_channels: int, act: nn.Module | None = None) -> None:
+    def __init__(self, conv: nn.Module, out_channels: int, act: nn.Module | None = None, fp32: bool = False) -> None:
         super().__init__()
         self.conv = conv
+        #: run the conv in fp32 even under autocast (depthwise convs: bf16 backward is slow on CPU)
+        self.fp32 = fp32
         self.bn: nn.Module = nn.BatchNorm2d(out_channels)
         self.act = act if act is not None else nn.Identity()
 
@@ -30,13 +32,17 @@ class ConvBN(nn.Module):
         dilation: int = 1,
         groups: int = 1,
         act: nn.Module | None = None,
+        fp32: bool = False,
     ) -> ConvBN:
         """A bias-free ``k x k`` conv with "same" padding, then BN and ``act``."""
         pad = dilation * (k // 2)
         conv = nn.Conv2d(cin, cout, k, stride=stride, padding=pad, dilation=dilation, groups=groups, bias=False)
-        return cls(conv, cout, act)
+        return cls(conv, cout, act, fp32)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.fp32:
+            with torch.autocast(x.device.type, enabled=False):
+                return self.act(self.bn(self.conv(x.float())))
         return self.act(self.bn(self.conv(x)))
 
     @torch.no_grad()

@@ -1,0 +1,383 @@
+"""Command-line interface: ``easnet <command>`` (info, export, ...) and ``easnet-search``.
+
+Commands live in the ``COMMANDS`` registry; a new one is added with ``register`` and a pair of functions::
+
+    def _train_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--epochs", type=int, default=10)
+
+    @register("train", "train the supernet", _train_arguments)
+    def _train(args: argparse.Namespace) -> int:
+        ...
+        return 0
+
+Argument parsing stays in this module: ``run`` functions unpack the namespace and call library code with plain values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from easnet_search import Arch, EASNet, EASNetSubnet, __version__
+from easnet_search.export import export_onnx, parse_resolution
+from easnet_search.flops import count_flops
+from easnet_search.train.stages import STAGE_ORDER
+
+log = logging.getLogger(__name__)
+
+PROG = "easnet"
+SEARCH_PROG = "easnet-search"
+EXIT_OK = 0
+EXIT_USAGE = 2  # what argparse itself exits with on bad arguments
+FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors"}  # output suffix -> export format
+RANDOM_WEIGHTS_WARNING = "no trained supernet available; using random weights"
+SEARCH_NOT_IMPLEMENTED = (
+    "easnet-search: the sub-network search is not implemented yet "
+    "(see issue: accuracy predictor and evolutionary search); use `easnet info` / `easnet export`"
+)
+
+ArgumentsFn = Callable[[argparse.ArgumentParser], None]
+RunFn = Callable[[argparse.Namespace], int]
+
+
+@dataclass(frozen=True)
+class Command:
+    """One ``easnet`` subcommand: its help text, how to add its arguments, and how to run it."""
+
+    name: str
+    help: str
+    add_arguments: ArgumentsFn
+    run: RunFn
+
+
+COMMANDS: dict[str, Command] = {}
+
+
+def _no_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add nothing (for commands without options)."""
+
+
+def register(name: str, help: str, add_arguments: ArgumentsFn = _no_arguments) -> Callable[[RunFn], RunFn]:
+    """Decorator registering ``run`` as subcommand ``name``, with options added by ``add_arguments``."""
+
+    def decorator(run: RunFn) -> RunFn:
+        if name in COMMANDS:
+            raise ValueError(f"easnet command {name!r} is registered twice")
+        COMMANDS[name] = Command(name=name, help=help, add_arguments=add_arguments, run=run)
+        return run
+
+    return decorator
+
+
+# shared helpers ------------------------------------------------------------------------------------
+def configure_logging(verbosity: int) -> None:
+    """Send log records to stderr: warnings by default, INFO with ``-v``, DEBUG with ``-vv``."""
+    level = logging.WARNING if verbosity <= 0 else logging.INFO if verbosity == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.getLogger("easnet_search").setLevel(level)
+
+
+def load_supernet(weights: str | None) -> EASNet:
+    """The supernet from ``weights``, else the pretrained one if available, else random weights (with a warning)."""
+    if weights is not None:
+        return EASNet.load(weights)
+    if hasattr(EASNet, "from_pretrained"):
+        try:
+            return EASNet.from_pretrained()
+        except Exception as exc:  # a missing download or cache must not make `easnet export` unusable
+            log.warning("could not load the pretrained supernet: %s", exc)
+    log.warning(RANDOM_WEIGHTS_WARNING)
+    return EASNet().eval()
+
+
+def parse_arch(text: str) -> Arch:
+    """An ``Arch`` from ``--arch`` text; the ``ValueError`` names the option."""
+    try:
+        return Arch.parse(text)
+    except ValueError as exc:
+        raise ValueError(f"--arch: {exc}") from exc
+
+
+def parse_resolution_option(text: str) -> tuple[int, int]:
+    """``(H, W)`` from ``--resolution`` text; the ``ValueError`` names the option."""
+    try:
+        return parse_resolution(text)
+    except ValueError as exc:
+        raise ValueError(f"--resolution: {exc}") from exc
+
+
+def resolve_format(output: str, fmt: str | None) -> str:
+    """The export format: ``fmt`` if given (checked against a known suffix), else inferred from ``output``."""
+    suffix = Path(output).suffix.lower()
+    accepted = ", ".join(FORMATS)
+    inferred = FORMATS.get(suffix)
+    if fmt is None:
+        if inferred is None:
+            raise ValueError(
+                f"cannot infer the export format from {output!r}: the suffix must be one of {accepted} "
+                f"(or pass --format {{{','.join(FORMATS.values())}}})"
+            )
+        return inferred
+    if fmt not in FORMATS.values():
+        raise ValueError(f"unknown export format {fmt!r}; accepted formats: {sorted(FORMATS.values())}")
+    if inferred is not None and inferred != fmt:
+        raise ValueError(f"--format {fmt} disagrees with the output suffix {suffix!r} (which means {inferred})")
+    if fmt == "safetensors" and suffix == ".json":
+        raise ValueError(f"output {output!r} would be overwritten by its own .json sidecar; use a .safetensors name")
+    return fmt
+
+
+def describe(arch: Arch, resolution: tuple[int, int]) -> dict[str, Any]:
+    """``{"arch", "params", "flops", "resolution"}`` of ``arch``: unfused parameters, FLOPs at ``resolution``."""
+    sub = EASNet().extract(arch)  # structure only: counts do not depend on the weights
+    return {
+        "arch": arch.to_json(),
+        "params": int(sub.num_params()),
+        "flops": int(count_flops(sub, resolution)),
+        "resolution": [resolution[0], resolution[1]],
+    }
+
+
+def export_subnet(
+    sub: EASNetSubnet, output: str, fmt: str, resolution: tuple[int, int], show_warnings: bool = False
+) -> list[Path]:
+    """Write ``sub`` as ONNX at ``resolution`` or as safetensors (+ .json sidecar); the paths written."""
+    path = Path(output)
+    if fmt == "onnx":
+        with warnings.catch_warnings():
+            if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
+                warnings.simplefilter("ignore")
+            export_onnx(sub, path, resolution)
+        return [path]
+    sub.save(path)
+    return [path, path.with_suffix(".json")]
+
+
+def _add_arch_option(parser: argparse.ArgumentParser, default: str | None = None) -> None:
+    """``--arch``: a preset, a JSON object or a JSON file."""
+    parser.add_argument(
+        "--arch",
+        required=default is None,
+        default=default,
+        help='sub-network: a preset (L, M, S), a JSON object {"ks": [16], "e": [16], "d": [4], "s": int} '
+        "or the path of such a JSON file",
+    )
+
+
+def _add_resolution_option(parser: argparse.ArgumentParser) -> None:
+    """``--resolution HxW``."""
+    parser.add_argument("--resolution", default="540x960", help="input resolution HxW (default: 540x960)")
+
+
+def _add_weights_option(parser: argparse.ArgumentParser) -> None:
+    """``--weights``: a supernet file written by ``EASNet.save``."""
+    parser.add_argument(
+        "--weights",
+        default=None,
+        metavar="PATH",
+        help="supernet weights (EASNet.save safetensors file); default: the pretrained supernet if available, "
+        "else random weights",
+    )
+
+
+def _add_verbose_option(parser: argparse.ArgumentParser, default: Any = 0) -> None:
+    """``-v/--verbose`` (repeatable)."""
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=default, help="log more to stderr (-v: info, -vv: debug)"
+    )
+
+
+# commands ------------------------------------------------------------------------------------------
+def _info_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet info``."""
+    _add_arch_option(parser)
+    _add_resolution_option(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+
+
+@register("info", "parameter and FLOP counts of a sub-network", _info_arguments)
+def _info(args: argparse.Namespace) -> int:
+    """Run ``easnet info``."""
+    arch = parse_arch(args.arch)
+    resolution = parse_resolution_option(args.resolution)
+    info = describe(arch, resolution)
+    if args.json:
+        print(json.dumps(info))
+        return EXIT_OK
+    h, w = resolution
+    rows = [
+        ("arch", arch.summary()),
+        ("arch id", arch.id),
+        ("resolution", f"{h}x{w}"),
+        ("params", f"{info['params'] / 1e6:.3f} M"),
+        ("FLOPs", f"{info['flops'] / 1e9:.3f} GFLOPs"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+    return EXIT_OK
+
+
+def _export_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet export``."""
+    _add_arch_option(parser)
+    _add_resolution_option(parser)
+    parser.add_argument("-o", "--output", required=True, metavar="PATH", help="output file (.onnx or .safetensors)")
+    parser.add_argument(
+        "--format",
+        default=None,
+        choices=list(FORMATS.values()),
+        help=f"{' or '.join(FORMATS.values())}; default: from the output suffix ({', '.join(FORMATS)})",
+    )
+    _add_weights_option(parser)
+
+
+@register("export", "extract a sub-network and write it as ONNX or safetensors", _export_arguments)
+def _export(args: argparse.Namespace) -> int:
+    """Run ``easnet export``."""
+    arch = parse_arch(args.arch)
+    resolution = parse_resolution_option(args.resolution)
+    fmt = resolve_format(args.output, args.format)  # fail fast, before any weights are loaded
+    sub = load_supernet(args.weights).extract(arch).eval()
+    written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
+    h, w = resolution
+    detail = f"{arch.summary()} at {h}x{w}" if fmt == "onnx" else arch.summary()
+    print(f"wrote {' and '.join(str(p) for p in written)} ({fmt}, {detail})")
+    return EXIT_OK
+
+
+# entry points --------------------------------------------------------------------------------------
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet train``."""
+    parser.add_argument("--out", required=True, help="run folder (checkpoints, stage weights, metrics.jsonl)")
+    parser.add_argument("--data", default="synthetic", help="synthetic (default) or <name>:<root>, e.g. sceneflow:/d/sf")
+    parser.add_argument("--crop", default="144x288", help="training crop HxW, multiples of 48 (default 144x288)")
+    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument(
+        "--recipe", choices=("scaled", "paper"), default="scaled",
+        help="scaled: --large-steps / --stage-steps with the paper's ratios; paper: the paper's epochs "
+        "(64 at 1e-3, then 4 x 25 at 5e-4 halved every 10) with --steps-per-epoch",
+    )
+    parser.add_argument("--large-steps", type=int, default=1000, help="steps of the full-network stage (scaled)")
+    parser.add_argument("--stage-steps", type=int, default=250, help="steps of each shrinking stage (scaled)")
+    parser.add_argument("--steps-per-epoch", type=int, default=2216, help="paper recipe: steps per epoch")
+    parser.add_argument("--lr-large", type=float, default=1e-3)
+    parser.add_argument("--lr-stage", type=float, default=5e-4)
+    parser.add_argument("--stages", default=",".join(STAGE_ORDER), help="comma-separated subset of the stages, in order")
+    parser.add_argument("--synthetic-max-disp", type=float, default=192.0, help="largest generated disparity (px)")
+    parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    parser.add_argument("--fp32", action="store_true", help="train in fp32 (default: bf16 autocast)")
+    parser.add_argument("--no-channels-last", action="store_true")
+    parser.add_argument("--init", default=None, help="start from these supernet weights (EASNet.save file)")
+    parser.add_argument("--checkpoint-every", type=int, default=25)
+    parser.add_argument("--log-every", type=int, default=10)
+    parser.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+@register("train", "train the supernet with progressive shrinking", _train_arguments)
+def _train(args: argparse.Namespace) -> int:
+    from easnet_search.train import TrainConfig, paper_stages, scaled_stages, train
+
+    crop = parse_resolution_option(args.crop)
+    if crop[0] % 48 or crop[1] % 48:
+        raise ValueError(f"--crop: {args.crop} must be a multiple of 48 in both dimensions (e.g. 144x288)")
+    names = [s.strip() for s in args.stages.split(",") if s.strip()]
+    bad = [n for n in names if n not in STAGE_ORDER]
+    if bad or not names:
+        raise ValueError(f"--stages: unknown stage(s) {bad}; choose from {list(STAGE_ORDER)}")
+    if args.recipe == "paper":
+        stages = paper_stages(args.steps_per_epoch)
+    else:
+        stages = scaled_stages(args.large_steps, args.stage_steps, args.lr_large, args.lr_stage)
+    stages = [s for s in stages if s.name in names]
+    cfg = TrainConfig(
+        out_dir=Path(args.out), stages=stages, data=args.data, crop=crop, batch_size=args.batch_size,
+        synthetic_max_disp=args.synthetic_max_disp, num_workers=args.workers, seed=args.seed, device=args.device,
+        bf16=not args.fp32, channels_last=not args.no_channels_last, log_every=args.log_every,
+        checkpoint_every=args.checkpoint_every, init_weights=args.init,
+    )
+    final = train(cfg, resume=args.resume, progress=not args.no_progress)
+    print(f"wrote {final}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``easnet`` parser, with one subparser per registered command."""
+    parser = argparse.ArgumentParser(prog=PROG, description="EASNet stereo-matching supernet tools")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    _add_verbose_option(parser)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for command in COMMANDS.values():
+        sub = subparsers.add_parser(command.name, help=command.help, description=command.help)
+        _add_verbose_option(sub, default=argparse.SUPPRESS)  # `easnet info -v` as well as `easnet -v info`
+        command.add_arguments(sub)
+        sub.set_defaults(_run=command.run)
+    return parser
+
+
+def _exit_code(code: object) -> int:
+    """``SystemExit.code`` as an int (None is success, a message is failure)."""
+    if code is None:
+        return EXIT_OK
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace | int:
+    """Parsed arguments, or the exit code argparse wanted (after --help, --version or a usage error)."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit as exc:
+        return _exit_code(exc.code)
+
+
+def _run(prog: str, run: RunFn, args: argparse.Namespace) -> int:
+    """Call ``run``, turning a ``ValueError`` into a one-line message on stderr and exit code 2."""
+    try:
+        return int(run(args))
+    except ValueError as exc:
+        log.debug("%s failed", prog, exc_info=True)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``easnet``: parse ``argv`` (default ``sys.argv[1:]``), run the command, return its exit code."""
+    args = _parse(build_parser(), argv)
+    if isinstance(args, int):
+        return args
+    configure_logging(args.verbose)
+    return _run(f"{PROG} {args.command}", args._run, args)
+
+
+def build_search_parser() -> argparse.ArgumentParser:
+    """The ``easnet-search`` parser (the search options are settled with the search itself)."""
+    parser = argparse.ArgumentParser(prog=SEARCH_PROG, description="search EASNet for a sub-network within a budget")
+    parser.add_argument("--version", action="version", version=f"{SEARCH_PROG} {__version__}")
+    _add_verbose_option(parser)
+    parser.add_argument("--budget", default=None, help="the budget to search within (e.g. a latency in ms)")
+    _add_resolution_option(parser)
+    _add_weights_option(parser)
+    return parser
+
+
+def search_main(argv: Sequence[str] | None = None) -> int:
+    """``easnet-search``: not implemented yet; says so on stderr and returns 2."""
+    args = _parse(build_search_parser(), argv)
+    if isinstance(args, int):
+        return args
+    configure_logging(args.verbose)
+    print(SEARCH_NOT_IMPLEMENTED, file=sys.stderr)
+    return EXIT_USAGE

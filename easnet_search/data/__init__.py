@@ -1,0 +1,51 @@
+"""Stereo data: file readers, dataset classes, a synthetic generator with exact ground truth, augmentation."""
+
+from easnet_search.data.augment import EvalTransform, TrainAugment, denormalize, normalize
+from easnet_search.data.datasets import (
+    DATASETS,
+    KITTI2012,
+    KITTI2015,
+    SceneFlow,
+    SceneFlowSample,
+    Sintel,
+    StereoDataset,
+    StereoFolder,
+    default_sample_path,
+    make_dataset,
+)
+from easnet_search.data.readers import (
+    read_disparity,
+    read_image,
+    read_kitti_disparity,
+    read_pfm,
+    read_sintel_disparity,
+    write_pfm,
+)
+from easnet_search.data.synthetic import MIN_DISP, SyntheticSample, SyntheticStereo, load_photo_textures
+
+__all__ = [
+    "DATASETS",
+    "KITTI2012",
+    "KITTI2015",
+    "MIN_DISP",
+    "EvalTransform",
+    "SceneFlow",
+    "SceneFlowSample",
+    "Sintel",
+    "StereoDataset",
+    "StereoFolder",
+    "SyntheticSample",
+    "SyntheticStereo",
+    "TrainAugment",
+    "default_sample_path",
+    "denormalize",
+    "load_photo_textures",
+    "make_dataset",
+    "normalize",
+    "read_disparity",
+    "read_image",
+    "read_kitti_disparity",
+    "read_pfm",
+    "read_sintel_disparity",
+    "write_pfm",
+]

@@ -1,0 +1,251 @@
+"""The progressive-shrinking training loop: one process, or DDP under torchrun (gloo on CPU, nccl on CUDA)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from easnet_search.supernet import EASNet
+from easnet_search.train.checkpoint import load_checkpoint, save_checkpoint
+from easnet_search.train.loss import multiscale_loss, valid_mask
+from easnet_search.train.stages import StageConfig, sample_stage_arch
+
+log = logging.getLogger(__name__)
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.jsonl"
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs; the defaults are a CPU-sized run (see ``paper_stages`` for the GPU recipe)."""
+
+    out_dir: Path
+    stages: list[StageConfig]
+    data: str = "synthetic"
+    crop: tuple[int, int] = (144, 288)
+    batch_size: int = 4
+    synthetic_max_disp: float = 192.0
+    num_workers: int = 1
+    seed: int = 0
+    device: str = "cpu"
+    bf16: bool = True
+    channels_last: bool = True
+    log_every: int = 10
+    checkpoint_every: int = 25
+    init_weights: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-serialisable view (for the checkpoint and the metrics log)."""
+        d = asdict(self)
+        d["out_dir"] = str(self.out_dir)
+        d["stages"] = [asdict(s) for s in self.stages]
+        d["crop"] = list(self.crop)
+        return d
+
+
+class ResumableSampler(Sampler[int]):
+    """Dataset indices from position ``start`` on: seeded permutations epoch after epoch, split over ranks."""
+
+    def __init__(self, n: int, count: int, seed: int, start: int = 0, rank: int = 0, world: int = 1) -> None:
+        self.n, self.count, self.seed, self.start, self.rank, self.world = n, count, seed, start, rank, world
+        # a permutation of a huge (synthetic) index space is pointless: every index is a fresh scene
+        self.shuffle = n <= 1_000_000
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[int]:
+        cached_epoch, perm = -1, None
+        for k in range(self.count):
+            p = self.start + k * self.world + self.rank
+            epoch, pos = divmod(p, self.n)
+            if not self.shuffle:
+                yield pos
+                continue
+            if epoch != cached_epoch:
+                perm = np.random.default_rng([self.seed, epoch]).permutation(self.n)
+                cached_epoch = epoch
+            assert perm is not None
+            yield int(perm[pos])
+
+
+def build_train_set(cfg: TrainConfig) -> Dataset:
+    """Normalised training samples: the synthetic generator at crop size, or a user dataset with random crops."""
+    from easnet_search.data import EvalTransform, SyntheticStereo, TrainAugment, make_dataset
+
+    if cfg.data == "synthetic":
+        synthetic = SyntheticStereo(length=10**9, size=cfg.crop, max_disp=cfg.synthetic_max_disp, seed=cfg.seed)
+        return EvalTransform().wrap(synthetic)
+    return TrainAugment(make_dataset(cfg.data), crop=cfg.crop, seed=cfg.seed)
+
+
+def _dist_setup(device: str) -> tuple[int, int, torch.device]:
+    if "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    if dist.is_initialized():
+        rank, world = dist.get_rank(), dist.get_world_size()
+        if device.startswith("cuda"):
+            dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", rank)) % torch.cuda.device_count())
+            torch.cuda.set_device(dev)
+            return rank, world, dev
+        return rank, world, torch.device(device)
+    return 0, 1, torch.device(device)
+
+
+def _initial_net(cfg: TrainConfig) -> EASNet:
+    if cfg.init_weights:
+        return EASNet.load(cfg.init_weights)
+    with torch.random.fork_rng(devices=[]):  # seeded init without disturbing the caller's global RNG
+        torch.manual_seed(cfg.seed)
+        return EASNet()
+
+
+def _batch_to(batch: dict[str, torch.Tensor], dev: torch.device, channels_last: bool) -> tuple[torch.Tensor, ...]:
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    left = batch["left"].to(dev, non_blocking=True).contiguous(memory_format=fmt)
+    right = batch["right"].to(dev, non_blocking=True).contiguous(memory_format=fmt)
+    return left, right, batch["disp"].to(dev, non_blocking=True)
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
+    """Run (or resume) every stage of ``cfg``; returns the path of the final supernet weights."""
+    rank, world, dev = _dist_setup(cfg.device)
+    out = Path(cfg.out_dir)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    net = _initial_net(cfg)
+    ckpt: dict[str, Any] | None = None
+    if resume and (out / CHECKPOINT).is_file():
+        ckpt = load_checkpoint(out / CHECKPOINT)
+        net.load_state_dict(ckpt["model"])
+        log.info("resuming at stage %d step %d", ckpt["stage_index"], ckpt["step"])
+    net = net.to(dev)
+    if cfg.channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    model: torch.nn.Module = net
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
+    dataset = build_train_set(cfg)
+    first_stage = ckpt["stage_index"] if ckpt else 0
+    for si in range(first_stage, len(cfg.stages)):
+        stage = cfg.stages[si]
+        resuming_here = ckpt is not None and ckpt["stage_index"] == si
+        start = int(ckpt["step"]) if resuming_here and ckpt else 0
+        if stage.name == "width" and start == 0:
+            net.sort_channels_()  # before width shrinking (the narrow widths keep the important channels)
+        _run_stage(cfg, si, stage, net, model, dataset, start, ckpt if resuming_here else None, rank, world, dev, progress)
+        if rank == 0:
+            net.save(out / f"stage{si}_{stage.name}.safetensors")
+        ckpt = None
+    final = out / "supernet.safetensors"
+    if rank == 0:
+        net.save(final)
+    if world > 1:
+        dist.barrier()
+    return final
+
+
+def _run_stage(
+    cfg: TrainConfig,
+    si: int,
+    stage: StageConfig,
+    net: EASNet,
+    model: torch.nn.Module,
+    dataset: Dataset,
+    start: int,
+    ckpt: dict[str, Any] | None,
+    rank: int,
+    world: int,
+    dev: torch.device,
+    progress: bool,
+) -> None:
+    opt = torch.optim.Adam(net.parameters(), lr=stage.lr, betas=(0.9, 0.999))
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=stage.lr_decay_every, gamma=stage.lr_gamma)
+    # the same arch stream on every rank (DDP needs the same sub-network everywhere in a step)
+    arch_rng = np.random.default_rng([cfg.seed, si])
+    if ckpt is not None:
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["scheduler"])
+        arch_rng.bit_generator.state = json.loads(ckpt["arch_rng"])
+    remaining = stage.steps - start
+    if remaining <= 0:
+        return
+    sampler = ResumableSampler(
+        len(dataset), remaining * cfg.batch_size, seed=cfg.seed + si, start=start * cfg.batch_size * world,
+        rank=rank, world=world,
+    )
+    loader = DataLoader(
+        dataset, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.num_workers,
+        persistent_workers=False, pin_memory=dev.type == "cuda", drop_last=True,
+    )
+    bar = None
+    if progress and rank == 0:
+        from tqdm import tqdm
+
+        bar = tqdm(total=stage.steps, initial=start, desc=f"{si}:{stage.name}", dynamic_ncols=True)
+    model.train()
+    t_last, steps_since = time.perf_counter(), 0
+    amp = torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.bf16)
+    out = Path(cfg.out_dir)
+    for step, batch in enumerate(loader, start=start):
+        left, right, gt = _batch_to(batch, dev, cfg.channels_last)
+        opt.zero_grad(set_to_none=True)
+        total = 0.0
+        for k in range(stage.subnets_per_step):
+            arch = sample_stage_arch(stage.name, arch_rng)
+            last = k == stage.subnets_per_step - 1
+            sync = model.no_sync() if (world > 1 and not last) else contextlib.nullcontext()
+            with sync:
+                with amp:
+                    outputs = model(left, right, arch)
+                loss = multiscale_loss(outputs, gt)
+                loss.backward()  # gradients of the sampled sub-networks are summed
+            total += float(loss.detach())
+        opt.step()
+        sched.step()
+        steps_since += 1
+        with torch.no_grad():
+            mask = valid_mask(gt)
+            epe = float((outputs[-1].detach().float() - gt).abs()[mask].mean()) if bool(mask.any()) else math.nan
+        if rank == 0:
+            done = step + 1
+            if done % cfg.log_every == 0 or done == stage.steps:
+                now = time.perf_counter()
+                rate = steps_since / max(now - t_last, 1e-9)
+                t_last, steps_since = now, 0
+                record = {
+                    "stage": stage.name, "stage_index": si, "step": done, "loss": total / stage.subnets_per_step,
+                    "epe": epe, "lr": sched.get_last_lr()[0], "steps_per_s": rate, "time": time.time(),
+                }
+                with open(out / METRICS, "a") as f:
+                    f.write(json.dumps(record) + "\n")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{total / stage.subnets_per_step:.3f}", epe=f"{epe:.2f}")
+            if done % cfg.checkpoint_every == 0 or done == stage.steps:
+                save_checkpoint(
+                    out / CHECKPOINT,
+                    {
+                        "model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                        "arch_rng": json.dumps(arch_rng.bit_generator.state), "stage_index": si,
+                        "step": done,
+                        "config": json.dumps(cfg.to_json()),
+                    },
+                )
+    if bar is not None:
+        bar.close()
+

@@ -1,0 +1,246 @@
+"""The ``easnet`` / ``easnet-search`` command line, run in-process through ``main`` and once as subprocesses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from easnet_search import Arch, EASNet, __version__, cli, load_subnet
+from easnet_search.cli import COMMANDS, main, register, search_main
+
+RES = "96x96"
+
+
+def _run_json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
+    """``main(argv)`` must succeed and print exactly one JSON object on stdout."""
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1
+    return json.loads(out)
+
+
+def test_info_json(capsys: pytest.CaptureFixture[str]) -> None:
+    """``info --json`` gives arch, params, flops and resolution, with params of the extracted sub-network."""
+    info = _run_json(capsys, ["info", "--arch", "s", "--resolution", RES, "--json"])
+    assert set(info) == {"arch", "params", "flops", "resolution"}
+    arch = Arch.preset("S")
+    assert info["arch"] == arch.to_json()
+    assert info["params"] == EASNet().extract(arch).num_params()
+    assert isinstance(info["flops"], int) and info["flops"] > 0
+    assert info["resolution"] == [96, 96]
+
+
+def test_info_json_arch_from_file_and_string(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--arch`` also takes a JSON string and a JSON file, and FLOPs grow with the resolution."""
+    arch = Arch.sample(np.random.default_rng(0))
+    path = tmp_path / "arch.json"
+    path.write_text(json.dumps(arch.to_json()))
+    from_file = _run_json(capsys, ["info", "--arch", str(path), "--resolution", RES, "--json"])
+    from_text = _run_json(capsys, ["info", "--arch", json.dumps(arch.to_json()), "--resolution", RES, "--json"])
+    assert from_file == from_text
+    assert Arch.from_json(from_file["arch"]) == arch
+    bigger = _run_json(capsys, ["info", "--arch", str(path), "--resolution", "96x192", "--json"])
+    assert bigger["params"] == from_file["params"] and bigger["flops"] > from_file["flops"]
+    assert bigger["resolution"] == [96, 192]
+
+
+def test_info_human(capsys: pytest.CaptureFixture[str]) -> None:
+    """Without ``--json``: a short table with the summary, params in M and GFLOPs."""
+    assert main(["info", "--arch", "S", "--resolution", RES]) == 0
+    out = capsys.readouterr().out
+    assert Arch.preset("S").summary() in out
+    assert " M\n" in out and "GFLOPs" in out and "96x96" in out
+
+
+def test_resolve_format() -> None:
+    """The format comes from ``--format`` or the suffix; disagreeing or unknown ones are ValueErrors."""
+    assert cli.resolve_format("a/s.onnx", None) == "onnx"
+    assert cli.resolve_format("s.SAFETENSORS", None) == "safetensors"
+    assert cli.resolve_format("s.onnx", "onnx") == "onnx"
+    assert cli.resolve_format("model", "safetensors") == "safetensors"  # no suffix: the explicit format wins
+    with pytest.raises(ValueError, match="disagrees"):
+        cli.resolve_format("s.safetensors", "onnx")
+    with pytest.raises(ValueError, match=r"\.onnx, \.safetensors"):
+        cli.resolve_format("s.pt", None)
+    with pytest.raises(ValueError, match="sidecar"):
+        cli.resolve_format("s.json", "safetensors")
+
+
+def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """ONNX export writes a graph with inputs left/right that onnxruntime runs at the given resolution."""
+    ort = pytest.importorskip("onnxruntime")
+    out = tmp_path / "sub" / "s.onnx"
+    assert main(["export", "--arch", "S", "--resolution", RES, "-o", str(out)]) == 0
+    assert str(out) in capsys.readouterr().out
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["left", "right"]
+    x = np.zeros((1, 3, 96, 96), dtype=np.float32)
+    (disp,) = session.run(None, {"left": x, "right": x})
+    assert disp.shape == (1, 96, 96)
+
+
+def test_export_safetensors_with_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--weights`` picks the supernet; the safetensors export loads back with ``load_subnet`` and the same weights."""
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    weights = tmp_path / "supernet.safetensors"
+    net.save(weights)
+    out = tmp_path / "s.safetensors"
+    assert main(["export", "--arch", "S", "-o", str(out), "--weights", str(weights)]) == 0
+    printed = capsys.readouterr().out
+    assert str(out) in printed and str(out.with_suffix(".json")) in printed
+    sub = load_subnet(out)
+    assert sub.arch == Arch.preset("S")
+    expected = net.extract(Arch.preset("S")).state_dict()
+    got = sub.state_dict()
+    assert set(got) == set(expected)
+    assert all(torch.equal(got[k], expected[k]) for k in expected)
+
+
+def test_export_without_weights_warns(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """Without ``--weights`` (and no pretrained supernet) the export uses random weights and says so."""
+    if hasattr(EASNet, "from_pretrained"):
+        pytest.skip("a pretrained supernet exists now")
+    with caplog.at_level(logging.WARNING, logger="easnet_search"):
+        assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.safetensors")]) == 0
+    assert cli.RANDOM_WEIGHTS_WARNING in caplog.text
+    assert load_subnet(tmp_path / "s.safetensors").arch == Arch.preset("S")
+
+
+@pytest.mark.parametrize(
+    ("name", "flags", "needle"),
+    [
+        ("onnx_as_safetensors", ["--format", "safetensors"], "disagrees"),
+        ("unknown_suffix", [], ".safetensors"),
+    ],
+)
+def test_export_format_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, flags: list[str], needle: str
+) -> None:
+    """A format that disagrees with the suffix, or a suffix that names no format, is exit code 2 and nothing written."""
+    out = tmp_path / ("s.onnx" if name == "onnx_as_safetensors" else "s.bin")
+    assert main(["export", "--arch", "S", "--resolution", RES, "-o", str(out), *flags]) == 2
+    captured = capsys.readouterr()
+    assert needle in captured.err and "Traceback" not in captured.err
+    assert captured.out == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_unknown_format_and_missing_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """An unknown ``--format`` lists the accepted ones; a missing ``--weights`` file is named; both exit 2."""
+    assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.onnx"), "--format", "tflite"]) == 2
+    err = capsys.readouterr().err
+    assert "tflite" in err and "onnx" in err and "safetensors" in err
+    missing = tmp_path / "nope.safetensors"
+    assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.onnx"), "--weights", str(missing)]) == 2
+    assert str(missing) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("arch", "needles"),
+    [
+        ("XL", ["'XL'", "'L'", "'M'", "'S'"]),
+        (json.dumps({**Arch.preset("S").to_json(), "ks": [9] * 16}), ["ks[0]", "[3, 5, 7]"]),
+        (json.dumps({**Arch.preset("S").to_json(), "d": [2, 2]}), ["'d'", "4 entries"]),
+        ('{"ks": ', ["not valid JSON"]),
+    ],
+)
+def test_bad_arch(capsys: pytest.CaptureFixture[str], arch: str, needles: list[str]) -> None:
+    """A bad ``--arch`` is exit code 2 with the problem (field, accepted values) on stderr and no traceback."""
+    assert main(["info", "--arch", arch, "--resolution", RES, "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("easnet info: error: --arch:")
+    assert "Traceback" not in captured.err
+    for needle in needles:
+        assert needle in captured.err
+
+
+@pytest.mark.parametrize("resolution", ["96", "96x", "axb", "10x10", "96x96x3"])
+def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str) -> None:
+    """A bad ``--resolution`` is exit code 2 with the accepted form on stderr."""
+    assert main(["info", "--arch", "S", "--resolution", resolution]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "--resolution" in captured.err and "Traceback" not in captured.err
+    assert "540x960" in captured.err or "48x48" in captured.err
+
+
+def test_version_help_and_usage_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    """``--version`` and ``--help`` return 0; a missing command or option returns argparse's 2."""
+    assert main(["--version"]) == 0
+    assert __version__ in capsys.readouterr().out
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in COMMANDS)
+    assert main([]) == 2
+    assert main(["info"]) == 2  # --arch is required
+    assert "--arch" in capsys.readouterr().err
+    assert main(["frobnicate"]) == 2
+
+
+def test_verbose_flag_on_either_side(capsys: pytest.CaptureFixture[str]) -> None:
+    """``-v`` is accepted before and after the command."""
+    for argv in (
+        ["-v", "info", "--arch", "S", "--resolution", RES, "--json"],
+        ["info", "-vv", "--arch", "S", "--resolution", RES, "--json"],
+    ):
+        assert main(argv) == 0
+        json.loads(capsys.readouterr().out)
+
+
+def test_registry_adds_commands(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """A command is added by registering an (add_arguments, run) pair; duplicates are refused."""
+    monkeypatch.setattr(cli, "COMMANDS", dict(COMMANDS))
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--times", type=int, default=1)
+
+    @register("echo-test", "print ok", add_arguments)
+    def run(args: argparse.Namespace) -> int:
+        print("ok " * args.times)
+        return 3
+
+    assert "echo-test" in cli.COMMANDS and "echo-test" not in COMMANDS
+    assert main(["echo-test", "--times", "2"]) == 3
+    assert capsys.readouterr().out.strip() == "ok ok"
+    with pytest.raises(ValueError, match="twice"):
+        register("info", "again")(run)
+
+
+def test_search_not_implemented(capsys: pytest.CaptureFixture[str]) -> None:
+    """``easnet-search`` parses its options, then says the search is not implemented and returns 2."""
+    assert search_main(["--budget", "20"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "not implemented yet" in captured.err and "easnet info" in captured.err
+    assert search_main(["--version"]) == 0
+
+
+def _console_script(name: str) -> str | None:
+    """The installed console script ``name``, preferring the one beside this interpreter."""
+    return shutil.which(name, path=str(Path(sys.executable).parent)) or shutil.which(name)
+
+
+def test_python_m_matches_console_script() -> None:
+    """``python -m easnet_search`` and the ``easnet`` console script print identical output."""
+    script = _console_script("easnet")
+    if script is None:
+        pytest.skip("the easnet console script is not installed (pip install -e .)")
+    args = ["info", "--arch", "S", "--resolution", RES, "--json"]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    via_module = subprocess.run([sys.executable, "-m", "easnet_search", *args], capture_output=True, text=True, env=env)
+    via_script = subprocess.run([script, *args], capture_output=True, text=True, env=env)
+    assert via_module.returncode == 0, via_module.stderr
+    assert via_script.returncode == 0, via_script.stderr
+    assert via_module.stdout == via_script.stdout
+    assert json.loads(via_module.stdout)["resolution"] == [96, 96]
