@@ -43,7 +43,10 @@ def _check_list(name: str, value: Any, length: int, allowed: tuple[int, ...]) ->
         raise ValueError(f"Arch field {name!r} must be a list of {length} ints from {list(allowed)}, got {value!r}")
     items = list(value)
     if len(items) != length:
-        raise ValueError(f"Arch field {name!r} must have {length} entries (one per {'block' if length == NUM_BLOCKS else 'unit'}), got {len(items)}")
+        per = "block" if length == NUM_BLOCKS else "unit"
+        raise ValueError(
+            f"Arch field {name!r} must have {length} entries (one per {per}) from {list(allowed)}, got {len(items)}"
+        )
     out = []
     for i, v in enumerate(items):
         out.append(_check_int(f"{name}[{i}]", v, allowed))
@@ -53,7 +56,9 @@ def _check_list(name: str, value: Any, length: int, allowed: tuple[int, ...]) ->
 def _check_int(name: str, value: Any, allowed: tuple[int, ...]) -> int:
     # bool is an int subclass; 7.0 is not an int choice either
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"Arch field {name!r} must be an int from {list(allowed)}, got {value!r} ({type(value).__name__})")
+        raise ValueError(
+            f"Arch field {name!r} must be an int from {list(allowed)}, got {value!r} ({type(value).__name__})"
+        )
     if int(value) not in allowed:
         raise ValueError(f"Arch field {name!r} = {value} is not allowed; allowed values: {list(allowed)}")
     return int(value)

@@ -257,11 +257,15 @@ def _export(args: argparse.Namespace) -> int:
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``easnet train``."""
     parser.add_argument("--out", required=True, help="run folder (checkpoints, stage weights, metrics.jsonl)")
-    parser.add_argument("--data", default="synthetic", help="synthetic (default) or <name>:<root>, e.g. sceneflow:/d/sf")
+    parser.add_argument(
+        "--data", default="synthetic", help="synthetic (default) or <name>:<root>, e.g. sceneflow:/d/sf"
+    )
     parser.add_argument("--crop", default="144x288", help="training crop HxW, multiples of 48 (default 144x288)")
     parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument(
-        "--recipe", choices=("scaled", "paper"), default="scaled",
+        "--recipe",
+        choices=("scaled", "paper"),
+        default="scaled",
         help="scaled: --large-steps / --stage-steps with the paper's ratios; paper: the paper's epochs "
         "(64 at 1e-3, then 4 x 25 at 5e-4 halved every 10) with --steps-per-epoch",
     )
@@ -270,7 +274,9 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps-per-epoch", type=int, default=2216, help="paper recipe: steps per epoch")
     parser.add_argument("--lr-large", type=float, default=1e-3)
     parser.add_argument("--lr-stage", type=float, default=5e-4)
-    parser.add_argument("--stages", default=",".join(STAGE_ORDER), help="comma-separated subset of the stages, in order")
+    parser.add_argument(
+        "--stages", default=",".join(STAGE_ORDER), help="comma-separated subset of the stages, in order"
+    )
     parser.add_argument("--synthetic-max-disp", type=float, default=192.0, help="largest generated disparity (px)")
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
@@ -301,10 +307,20 @@ def _train(args: argparse.Namespace) -> int:
         stages = scaled_stages(args.large_steps, args.stage_steps, args.lr_large, args.lr_stage)
     stages = [s for s in stages if s.name in names]
     cfg = TrainConfig(
-        out_dir=Path(args.out), stages=stages, data=args.data, crop=crop, batch_size=args.batch_size,
-        synthetic_max_disp=args.synthetic_max_disp, num_workers=args.workers, seed=args.seed, device=args.device,
-        bf16=not args.fp32, channels_last=not args.no_channels_last, log_every=args.log_every,
-        checkpoint_every=args.checkpoint_every, init_weights=args.init,
+        out_dir=Path(args.out),
+        stages=stages,
+        data=args.data,
+        crop=crop,
+        batch_size=args.batch_size,
+        synthetic_max_disp=args.synthetic_max_disp,
+        num_workers=args.workers,
+        seed=args.seed,
+        device=args.device,
+        bf16=not args.fp32,
+        channels_last=not args.no_channels_last,
+        log_every=args.log_every,
+        checkpoint_every=args.checkpoint_every,
+        init_weights=args.init,
     )
     final = train(cfg, resume=args.resume, progress=not args.no_progress)
     print(f"wrote {final}")

@@ -18,7 +18,9 @@ OPSET = 17  # GridSample (deformable conv, warp) needs opset 16 or newer
 def export_onnx(module: EASNetSubnet, path: str | os.PathLike[str], resolution: tuple[int, int] = (540, 960)) -> None:
     """Write ``module`` as an ONNX graph taking ``left``, ``right`` ``[1, 3, H, W]`` and giving ``disparity`` ``[1, H, W]``."""
     if not isinstance(module, EASNetSubnet):
-        raise ValueError(f"export_onnx takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}")
+        raise ValueError(
+            f"export_onnx takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}"
+        )
     h, w = _check_resolution(resolution)
     fused = module.fuse().float().eval()
     x = torch.zeros(1, 3, h, w)

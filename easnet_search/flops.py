@@ -32,7 +32,9 @@ def count_flops(net: StereoNet, resolution: tuple[int, int], forward_kwargs: dic
         total += _conv_macs(module, out)
 
     meta = _to_meta(net)
-    handles = [m.register_forward_hook(hook) for m in meta.modules() if isinstance(m, (nn.Conv2d, ModulatedDeformConv2d))]
+    handles = [
+        m.register_forward_hook(hook) for m in meta.modules() if isinstance(m, (nn.Conv2d, ModulatedDeformConv2d))
+    ]
     try:
         with torch.no_grad():
             x = torch.zeros(1, 3, h, w, device="meta")

@@ -28,7 +28,10 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 
 
 def save_weights(
-    state: dict[str, torch.Tensor], path: str | os.PathLike[str], metadata: dict[str, str], dtype: torch.dtype | None = None
+    state: dict[str, torch.Tensor],
+    path: str | os.PathLike[str],
+    metadata: dict[str, str],
+    dtype: torch.dtype | None = None,
 ) -> None:
     """Write a state dict as safetensors (optionally casting float tensors to ``dtype``), atomically."""
     from safetensors.torch import save

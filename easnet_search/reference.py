@@ -23,25 +23,55 @@ _RULES: list[tuple[re.Pattern[str], str]] = [
         (r"^feature_extractor\.(\d+)\.conv\.depth_conv\.conv\.7to5_matrix$", r"features.B\1.transform_7to5"),
         (r"^feature_extractor\.(\d+)\.conv\.depth_conv\.conv\.5to3_matrix$", r"features.B\1.transform_5to3"),
         (rf"^feature_extractor\.(\d+)\.conv\.depth_conv\.bn\.{_BN}$", r"features.B\1.dw.bn.\2"),
-        (r"^feature_extractor\.(\d+)\.conv\.depth_conv\.se\.fc\.(reduce|expand)\.(weight|bias)$", r"features.B\1.se.\2.\3"),
+        (
+            r"^feature_extractor\.(\d+)\.conv\.depth_conv\.se\.fc\.(reduce|expand)\.(weight|bias)$",
+            r"features.B\1.se.\2.\3",
+        ),
         (r"^feature_extractor\.(\d+)\.conv\.point_linear\.conv\.weight$", r"features.B\1.project.conv.weight"),
         (rf"^feature_extractor\.(\d+)\.conv\.point_linear\.bn\.{_BN}$", r"features.B\1.project.bn.\2"),
         # aggregation
-        (r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv([13])\.weight$", r"aggregation.stages.\1.branches.\2.conv\3.conv.weight"),
-        (r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv2\.(?:deform_conv\.)?weight$", r"aggregation.stages.\1.branches.\2.conv2.conv.weight"),
-        (r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv2\.offset_conv\.(weight|bias)$", r"aggregation.stages.\1.branches.\2.conv2.conv.offset_conv.\3"),
-        (rf"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.bn([123])\.{_BN}$", r"aggregation.stages.\1.branches.\2.conv\3.bn.\4"),
-        (r"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.(\d+)\.0\.weight$", r"aggregation.stages.\1.fuse.\2.\3.\4.conv.weight"),
-        (rf"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.(\d+)\.1\.{_BN}$", r"aggregation.stages.\1.fuse.\2.\3.\4.bn.\5"),
-        (r"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.0\.weight$", r"aggregation.stages.\1.fuse.\2.\3.conv.weight"),
-        (rf"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.1\.{_BN}$", r"aggregation.stages.\1.fuse.\2.\3.bn.\4"),
+        (
+            r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv([13])\.weight$",
+            r"aggregation.stages.\1.branches.\2.conv\3.conv.weight",
+        ),
+        (
+            r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv2\.(?:deform_conv\.)?weight$",
+            r"aggregation.stages.\1.branches.\2.conv2.conv.weight",
+        ),
+        (
+            r"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.conv2\.offset_conv\.(weight|bias)$",
+            r"aggregation.stages.\1.branches.\2.conv2.conv.offset_conv.\3",
+        ),
+        (
+            rf"^aggregation\.fusions\.(\d+)\.branches\.(\d+)\.0\.bn([123])\.{_BN}$",
+            r"aggregation.stages.\1.branches.\2.conv\3.bn.\4",
+        ),
+        (
+            r"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.(\d+)\.0\.weight$",
+            r"aggregation.stages.\1.fuse.\2.\3.\4.conv.weight",
+        ),
+        (
+            rf"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.(\d+)\.1\.{_BN}$",
+            r"aggregation.stages.\1.fuse.\2.\3.\4.bn.\5",
+        ),
+        (
+            r"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.0\.weight$",
+            r"aggregation.stages.\1.fuse.\2.\3.conv.weight",
+        ),
+        (
+            rf"^aggregation\.fusions\.(\d+)\.fuse_layers\.(\d+)\.(\d+)\.1\.{_BN}$",
+            r"aggregation.stages.\1.fuse.\2.\3.bn.\4",
+        ),
         (r"^aggregation\.final_conv\.(\d+)\.(weight|bias)$", r"aggregation.heads.\1.\2"),
         # refinement
         (r"^refinement\.(\d+)\.conv1\.0\.weight$", r"refinement.\1.image_conv.conv.weight"),
         (rf"^refinement\.(\d+)\.conv1\.1\.{_BN}$", r"refinement.\1.image_conv.bn.\2"),
         (r"^refinement\.(\d+)\.conv2\.0\.weight$", r"refinement.\1.disp_conv.conv.weight"),
         (rf"^refinement\.(\d+)\.conv2\.1\.{_BN}$", r"refinement.\1.disp_conv.bn.\2"),
-        (r"^refinement\.(\d+)\.dilated_blocks\.(\d+)\.conv([12])\.weight$", r"refinement.\1.blocks.\2.conv\3.conv.weight"),
+        (
+            r"^refinement\.(\d+)\.dilated_blocks\.(\d+)\.conv([12])\.weight$",
+            r"refinement.\1.blocks.\2.conv\3.conv.weight",
+        ),
         (rf"^refinement\.(\d+)\.dilated_blocks\.(\d+)\.bn([12])\.{_BN}$", r"refinement.\1.blocks.\2.conv\3.bn.\4"),
         (r"^refinement\.(\d+)\.final_conv\.(weight|bias)$", r"refinement.\1.out.\2"),
     ]

@@ -64,6 +64,11 @@ def check_pair(left: object, right: object) -> None:
         raise ValueError(f"left and right must have the same shape, got {list(left.shape)} and {list(right.shape)}")
 
 
+def as_input(x: torch.Tensor) -> torch.Tensor:
+    """Images as float32 (float64 from ``numpy / 255`` and half inputs alike); autocast lowers them where it pays."""
+    return x if x.dtype == torch.float32 else x.float()
+
+
 def _pad_amounts(h: int, w: int) -> tuple[int, int]:
     return (-h) % PAD_MULTIPLE, (-w) % PAD_MULTIPLE
 
@@ -98,6 +103,7 @@ class StereoNet(nn.Module):
         self, left: torch.Tensor, right: torch.Tensor, features: Callable[[torch.Tensor], list[torch.Tensor]]
     ) -> torch.Tensor | list[torch.Tensor]:
         check_pair(left, right)
+        left, right = as_input(left), as_input(right)
         h, w = left.shape[-2:]
         ph, pw = _pad_amounts(h, w)
         if self.training:

@@ -14,7 +14,7 @@ from easnet_search.io import atomic_write_bytes, read_config, save_weights
 from easnet_search.layers.conv_bn import fuse_bn_
 from easnet_search.layers.mbconv import MBBlock
 from easnet_search.modules.features import Features, block_io
-from easnet_search.stereo import StereoNet, StereoTrace, check_pair
+from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
 
 SUBNET_FORMAT = "easnet-subnet/1"
 
@@ -35,6 +35,7 @@ class EASNetSubnet(StereoNet):
     def trace(self, left: torch.Tensor, right: torch.Tensor) -> StereoTrace:
         """Every intermediate of one pass (input size must be a multiple of 48)."""
         check_pair(left, right)
+        left, right = as_input(left), as_input(right)
         return self._trace(left, right, self.features)
 
     def fuse(self) -> EASNetSubnet:
@@ -77,5 +78,7 @@ def load_subnet(path: str | os.PathLike[str]) -> EASNetSubnet:
     state = load_file(str(path))
     missing, unexpected = sub.load_state_dict(state, strict=False)
     if missing or unexpected:
-        raise ValueError(f"{path}: not a sub-network of arch {arch.summary()}: missing {missing[:5]}, unexpected {unexpected[:5]}")
+        raise ValueError(
+            f"{path}: not a sub-network of arch {arch.summary()}: missing {missing[:5]}, unexpected {unexpected[:5]}"
+        )
     return sub.eval()

@@ -11,7 +11,7 @@ import torch
 from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes, load_tensors, read_config, save_weights
 from easnet_search.modules.features import ElasticFeatures
-from easnet_search.stereo import StereoNet, StereoTrace, check_pair
+from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
 from easnet_search.subnet import EASNetSubnet
 
 SUPERNET_FORMAT = "easnet-supernet/1"
@@ -36,6 +36,7 @@ class EASNet(StereoNet):
         """Every intermediate of one pass of ``arch`` (input size must be a multiple of 48)."""
         arch = _resolve(arch)
         check_pair(left, right)
+        left, right = as_input(left), as_input(right)
         return self._trace(left, right, lambda x: self.features(x, arch))
 
     @torch.no_grad()

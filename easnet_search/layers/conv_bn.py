@@ -2,8 +2,17 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
+
+
+def full_precision(x: torch.Tensor) -> contextlib.AbstractContextManager:
+    """A region where autocast is off (a no-op on devices autocast does not know, such as ``meta``)."""
+    if x.device.type in ("cpu", "cuda"):
+        return torch.autocast(x.device.type, enabled=False)
+    return contextlib.nullcontext()
 
 
 def leaky() -> nn.Module:
@@ -41,7 +50,7 @@ class ConvBN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.fp32:
-            with torch.autocast(x.device.type, enabled=False):
+            with full_precision(x):
                 return self.act(self.bn(self.conv(x.float())))
         return self.act(self.bn(self.conv(x)))
 

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from easnet_search.arch import EXPAND_CHOICES, KERNEL_CHOICES, make_divisible
-from easnet_search.layers.conv_bn import ConvBN
+from easnet_search.layers.conv_bn import ConvBN, full_precision
 from easnet_search.layers.mbconv import MBBlock, SqueezeExcite
 
 MAX_KERNEL = max(KERNEL_CHOICES)
@@ -67,7 +67,7 @@ class ElasticMBBlock(nn.Module):
     def forward(self, x: torch.Tensor, kernel: int, expand: int) -> torch.Tensor:
         mid = self.mid_channels(expand)
         y = F.relu(_bn(self.expand.bn, F.conv2d(x, self.expand.conv.weight[:mid])))
-        with torch.autocast(x.device.type, enabled=False):
+        with full_precision(x):
             # depthwise convs stay fp32: their bf16 backward is several times slower on CPU
             w = self.depthwise_kernel(kernel, mid).float()
             y = F.relu(_bn(self.dw.bn, F.conv2d(y.float(), w, stride=self.stride, padding=kernel // 2, groups=mid)))
@@ -89,7 +89,11 @@ class ElasticMBBlock(nn.Module):
         block.expand.conv.weight.copy_(self.expand.conv.weight[:mid])
         block.dw.conv.weight.copy_(self.depthwise_kernel(kernel, mid))
         block.project.conv.weight.copy_(self.project.conv.weight[:, :mid])
-        for src, dst in ((self.expand.bn, block.expand.bn), (self.dw.bn, block.dw.bn), (self.project.bn, block.project.bn)):
+        for src, dst in (
+            (self.expand.bn, block.expand.bn),
+            (self.dw.bn, block.dw.bn),
+            (self.project.bn, block.project.bn),
+        ):
             n = dst.num_features
             for name in ("weight", "bias", "running_mean", "running_var"):
                 getattr(dst, name).copy_(getattr(src, name)[:n])

@@ -60,13 +60,9 @@ def _check_shapes(
         raise ValueError(f"empty output ({h_out}x{w_out}) for input {h}x{w}")
     k = weight.shape[2] * weight.shape[3]
     if tuple(offset.shape) != (b, 2 * g * k, h_out, w_out):
-        raise ValueError(
-            f"offset must be {(b, 2 * g * k, h_out, w_out)}, got {tuple(offset.shape)}"
-        )
+        raise ValueError(f"offset must be {(b, 2 * g * k, h_out, w_out)}, got {tuple(offset.shape)}")
     if tuple(mask.shape) != (b, g * k, h_out, w_out):
-        raise ValueError(
-            f"mask must be {(b, g * k, h_out, w_out)}, got {tuple(mask.shape)}"
-        )
+        raise ValueError(f"mask must be {(b, g * k, h_out, w_out)}, got {tuple(mask.shape)}")
 
 
 def modulated_deform_conv2d(
@@ -97,9 +93,7 @@ def modulated_deform_conv2d(
         dilation*(kh-1)`` and likewise for ``Wout``.
     """
     if x.dim() != 4 or weight.dim() != 4:
-        raise ValueError(
-            f"x and weight must be 4-D, got {tuple(x.shape)} and {tuple(weight.shape)}"
-        )
+        raise ValueError(f"x and weight must be 4-D, got {tuple(x.shape)} and {tuple(weight.shape)}")
     b, c, h, w = x.shape
     out_ch, _, kh, kw = weight.shape
     g = deform_groups
@@ -174,9 +168,7 @@ class ModulatedDeformConv2d(nn.Module):
         """Create the layer; ``deform_groups`` must divide ``in_channels``."""
         super().__init__()
         if in_channels % deform_groups != 0:
-            raise ValueError(
-                f"deform_groups={deform_groups} must divide in_channels={in_channels}"
-            )
+            raise ValueError(f"deform_groups={deform_groups} must divide in_channels={in_channels}")
         self.in_channels = int(in_channels)
         self.out_channels = int(out_channels)
         self.kernel_size = int(kernel_size)

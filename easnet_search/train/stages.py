@@ -70,7 +70,9 @@ def paper_stages(steps_per_epoch: int) -> list[StageConfig]:
     return out
 
 
-def scaled_stages(large_steps: int, stage_steps: int, lr_large: float = 1e-3, lr_stage: float = 5e-4) -> list[StageConfig]:
+def scaled_stages(
+    large_steps: int, stage_steps: int, lr_large: float = 1e-3, lr_stage: float = 5e-4
+) -> list[StageConfig]:
     """The paper's recipe shortened to a step budget: the rate halves after every 40 % of a stage (10 of 25 epochs)."""
     out = [StageConfig("large", large_steps, lr_large, max(1, int(large_steps * 0.4)), 0.5, 1)]
     out += [

@@ -147,7 +147,9 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Path
         start = int(ckpt["step"]) if resuming_here and ckpt else 0
         if stage.name == "width" and start == 0:
             net.sort_channels_()  # before width shrinking (the narrow widths keep the important channels)
-        _run_stage(cfg, si, stage, net, model, dataset, start, ckpt if resuming_here else None, rank, world, dev, progress)
+        _run_stage(
+            cfg, si, stage, net, model, dataset, start, ckpt if resuming_here else None, rank, world, dev, progress
+        )
         if rank == 0:
             net.save(out / f"stage{si}_{stage.name}.safetensors")
         ckpt = None
@@ -185,12 +187,21 @@ def _run_stage(
     if remaining <= 0:
         return
     sampler = ResumableSampler(
-        len(dataset), remaining * cfg.batch_size, seed=cfg.seed + si, start=start * cfg.batch_size * world,
-        rank=rank, world=world,
+        len(dataset),
+        remaining * cfg.batch_size,
+        seed=cfg.seed + si,
+        start=start * cfg.batch_size * world,
+        rank=rank,
+        world=world,
     )
     loader = DataLoader(
-        dataset, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.num_workers,
-        persistent_workers=False, pin_memory=dev.type == "cuda", drop_last=True,
+        dataset,
+        batch_size=cfg.batch_size,
+        sampler=sampler,
+        num_workers=cfg.num_workers,
+        persistent_workers=False,
+        pin_memory=dev.type == "cuda",
+        drop_last=True,
     )
     bar = None
     if progress and rank == 0:
@@ -228,8 +239,14 @@ def _run_stage(
                 rate = steps_since / max(now - t_last, 1e-9)
                 t_last, steps_since = now, 0
                 record = {
-                    "stage": stage.name, "stage_index": si, "step": done, "loss": total / stage.subnets_per_step,
-                    "epe": epe, "lr": sched.get_last_lr()[0], "steps_per_s": rate, "time": time.time(),
+                    "stage": stage.name,
+                    "stage_index": si,
+                    "step": done,
+                    "loss": total / stage.subnets_per_step,
+                    "epe": epe,
+                    "lr": sched.get_last_lr()[0],
+                    "steps_per_s": rate,
+                    "time": time.time(),
                 }
                 with open(out / METRICS, "a") as f:
                     f.write(json.dumps(record) + "\n")
@@ -240,12 +257,14 @@ def _run_stage(
                 save_checkpoint(
                     out / CHECKPOINT,
                     {
-                        "model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                        "arch_rng": json.dumps(arch_rng.bit_generator.state), "stage_index": si,
+                        "model": net.state_dict(),
+                        "optimizer": opt.state_dict(),
+                        "scheduler": sched.state_dict(),
+                        "arch_rng": json.dumps(arch_rng.bit_generator.state),
+                        "stage_index": si,
                         "step": done,
                         "config": json.dumps(cfg.to_json()),
                     },
                 )
     if bar is not None:
         bar.close()
-

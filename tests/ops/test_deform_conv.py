@@ -101,11 +101,7 @@ def _fully_outside_fraction(offset: Tensor, dilation: int, groups: int) -> float
     """Share of samples with all four bilinear corners outside the image."""
     off = offset.reshape(B, groups, K * K, 2, H, W)
     taps = torch.arange(K, dtype=torch.float32) * dilation - dilation
-    ys = (
-        torch.arange(H).view(1, H, 1)
-        + taps.repeat_interleave(K).view(-1, 1, 1)
-        + off[:, :, :, 0]
-    )
+    ys = torch.arange(H).view(1, H, 1) + taps.repeat_interleave(K).view(-1, 1, 1) + off[:, :, :, 0]
     xs = torch.arange(W).view(1, 1, W) + taps.repeat(K).view(-1, 1, 1) + off[:, :, :, 1]
     outside = (ys <= -1) | (ys >= H) | (xs <= -1) | (xs >= W)
     return outside.float().mean().item()
@@ -126,12 +122,8 @@ def test_forward_matches_reference(dilation: int, groups: int, with_bias: bool) 
         dilation=dilation,
         deform_groups=groups,
     )
-    args64 = [
-        t.double() if t is not None else None for t in (x, offset, mask, weight, bias)
-    ]
-    ref = reference_mdcn(
-        *args64, padding=dilation, dilation=dilation, deform_groups=groups
-    )
+    args64 = [t.double() if t is not None else None for t in (x, offset, mask, weight, bias)]
+    ref = reference_mdcn(*args64, padding=dilation, dilation=dilation, deform_groups=groups)
     assert out.shape == (B, OC, H, W)
     # Guard against a vacuous pass: some taps must land wholly outside the image.
     assert _fully_outside_fraction(offset, dilation, groups) > 0.01
@@ -151,22 +143,16 @@ def test_backward_matches_reference(dilation: int, groups: int) -> None:
     modulated_deform_conv2d(*ours, **kwargs).backward(grad_out)
     reference_mdcn(*refs, **kwargs).backward(grad_out.double())
 
-    for name, a, r in zip(
-        ("x", "offset", "mask", "weight", "bias"), ours, refs, strict=True
-    ):
+    for name, a, r in zip(("x", "offset", "mask", "weight", "bias"), ours, refs, strict=True):
         assert a.grad is not None, name
-        torch.testing.assert_close(
-            a.grad, r.grad.float(), atol=1e-4, rtol=1e-4, msg=name
-        )
+        torch.testing.assert_close(a.grad, r.grad.float(), atol=1e-4, rtol=1e-4, msg=name)
 
 
 def test_gradcheck_float64() -> None:
     gen = torch.Generator().manual_seed(3)
     x = torch.randn(1, 2, 3, 4, generator=gen, dtype=torch.float64)
     whole = torch.randint(-2, 2, (1, 2 * 2 * 9, 3, 4), generator=gen).double()
-    offset = (
-        whole + 0.1 + 0.8 * torch.rand(whole.shape, generator=gen, dtype=torch.float64)
-    )
+    offset = whole + 0.1 + 0.8 * torch.rand(whole.shape, generator=gen, dtype=torch.float64)
     mask = 2.0 * torch.rand(1, 2 * 9, 3, 4, generator=gen, dtype=torch.float64)
     weight = torch.randn(2, 2, 3, 3, generator=gen, dtype=torch.float64)
     bias = torch.randn(2, generator=gen, dtype=torch.float64)
@@ -181,9 +167,7 @@ def test_gradcheck_float64() -> None:
 @pytest.mark.parametrize("with_bias", [False, True])
 @pytest.mark.parametrize("groups", [1, 2])
 @pytest.mark.parametrize("dilation", [1, 2])
-def test_zero_offset_unit_mask_is_conv2d(
-    dilation: int, groups: int, with_bias: bool
-) -> None:
+def test_zero_offset_unit_mask_is_conv2d(dilation: int, groups: int, with_bias: bool) -> None:
     x, offset, mask, weight, bias = _inputs(dilation, groups, with_bias)
     out = modulated_deform_conv2d(
         x,
@@ -207,9 +191,7 @@ def test_degenerate_sizes_match_reference(height: int, width: int) -> None:
     mask = 2.0 * torch.rand(1, 9, height, width, generator=gen)
     weight = torch.randn(3, 2, 3, 3, generator=gen)
     out = modulated_deform_conv2d(x, offset, mask, weight, padding=1, dilation=1)
-    ref = reference_mdcn(
-        x.double(), offset.double(), mask.double(), weight.double(), None, 1, 1, 1
-    )
+    ref = reference_mdcn(x.double(), offset.double(), mask.double(), weight.double(), None, 1, 1, 1)
     torch.testing.assert_close(out, ref.float(), atol=1e-5, rtol=1e-5)
 
 
@@ -220,9 +202,7 @@ def test_general_output_size() -> None:
     offset = torch.zeros(1, 18, 3, 4)
     mask = torch.ones(1, 9, 3, 4)
     out = modulated_deform_conv2d(x, offset, mask, weight, padding=0, dilation=2)
-    torch.testing.assert_close(
-        out, F.conv2d(x, weight, dilation=2), atol=1e-5, rtol=1e-5
-    )
+    torch.testing.assert_close(out, F.conv2d(x, weight, dilation=2), atol=1e-5, rtol=1e-5)
 
 
 def test_shape_validation() -> None:
@@ -248,13 +228,9 @@ def test_shape_validation() -> None:
 
 @pytest.mark.parametrize("with_bias", [False, True])
 @pytest.mark.parametrize(("dilation", "groups"), [(1, 1), (2, 2)])
-def test_module_initialises_to_plain_conv(
-    dilation: int, groups: int, with_bias: bool
-) -> None:
+def test_module_initialises_to_plain_conv(dilation: int, groups: int, with_bias: bool) -> None:
     torch.manual_seed(5)
-    layer = ModulatedDeformConv2d(
-        C, OC, kernel_size=3, dilation=dilation, deform_groups=groups, bias=with_bias
-    )
+    layer = ModulatedDeformConv2d(C, OC, kernel_size=3, dilation=dilation, deform_groups=groups, bias=with_bias)
     assert (layer.kernel_size, layer.dilation, layer.deform_groups) == (
         3,
         dilation,
@@ -262,17 +238,13 @@ def test_module_initialises_to_plain_conv(
     )
     assert layer.offset_conv.out_channels == groups * 27
     x = torch.randn(B, C, H, W)
-    expected = F.conv2d(
-        x, layer.weight, layer.bias, padding=dilation, dilation=dilation
-    )
+    expected = F.conv2d(x, layer.weight, layer.bias, padding=dilation, dilation=dilation)
     torch.testing.assert_close(layer(x), expected, atol=1e-5, rtol=1e-5)
 
 
 def _randomised_module(seed: int = 6) -> ModulatedDeformConv2d:
     torch.manual_seed(seed)
-    layer = ModulatedDeformConv2d(
-        8, 6, kernel_size=3, dilation=2, deform_groups=2, bias=True
-    )
+    layer = ModulatedDeformConv2d(8, 6, kernel_size=3, dilation=2, deform_groups=2, bias=True)
     with torch.no_grad():
         layer.offset_conv.weight.normal_(0.0, 0.3)
         layer.offset_conv.bias.copy_(0.3 * torch.randn_like(layer.offset_conv.bias))
@@ -353,7 +325,5 @@ def test_cuda_matches_cpu() -> None:
     x, offset, mask, weight, bias = _inputs(2, 2, with_bias=True)
     kwargs = {"padding": 2, "dilation": 2, "deform_groups": 2}
     cpu = modulated_deform_conv2d(x, offset, mask, weight, bias, **kwargs)
-    gpu = modulated_deform_conv2d(
-        *(t.cuda() for t in (x, offset, mask, weight, bias)), **kwargs
-    )
+    gpu = modulated_deform_conv2d(*(t.cuda() for t in (x, offset, mask, weight, bias)), **kwargs)
     torch.testing.assert_close(gpu.cpu(), cpu, atol=1e-5, rtol=1e-5)
