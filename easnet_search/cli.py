@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from easnet_search import Arch, EASNet, EASNetSubnet, __version__
+from easnet_search import Arch, EASNet, EASNetSubnet, __version__, normalize_image
 from easnet_search.export import export_onnx, parse_resolution
 from easnet_search.flops import count_flops
 from easnet_search.train.stages import STAGE_ORDER
@@ -322,8 +322,98 @@ def _train(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         init_weights=args.init,
     )
-    final = train(cfg, resume=args.resume, progress=not args.no_progress)
-    print(f"wrote {final}")
+    result = train(cfg, resume=args.resume, progress=not args.no_progress)
+    print(f"wrote {result.weights}")
+    return EXIT_OK
+
+
+def _eval_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet eval``."""
+    _add_arch_option(parser, default="L")
+    _add_weights_option(parser)
+    parser.add_argument(
+        "--data",
+        default="sceneflow-sample",
+        help="sceneflow-sample, synthetic (the fixed validation set) or <name>:<root> (sceneflow, kitti2012, "
+        "kitti2015, sintel, folder)",
+    )
+    parser.add_argument(
+        "--resolution",
+        default=None,
+        help="run the network at HxW (scores stay at the ground truth's resolution, disparities rescaled)",
+    )
+    parser.add_argument("--limit", type=int, default=None, help="evaluate at most N pairs")
+    parser.add_argument("--synthetic-pairs", type=int, default=16, help="size of the synthetic validation set")
+    parser.add_argument("--recalibrate", type=int, default=8, help="BN recalibration batches (0: off)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _eval_dataset(spec: str, synthetic_pairs: int) -> Any:
+    from easnet_search.data import make_dataset
+    from easnet_search.evaluate import synthetic_validation_set
+
+    return synthetic_validation_set(synthetic_pairs) if spec == "synthetic" else make_dataset(spec)
+
+
+@register("eval", "EPE, D1 and bad-1/2/3 of a sub-network on a dataset", _eval_arguments)
+def _eval(args: argparse.Namespace) -> int:
+    from easnet_search.evaluate import evaluate, prepare_subnet
+
+    arch = parse_arch(args.arch)
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    if args.recalibrate < 0:
+        raise ValueError(f"--recalibrate must be >= 0, got {args.recalibrate}")
+    dataset = _eval_dataset(args.data, args.synthetic_pairs)
+    sub = prepare_subnet(load_supernet(args.weights), arch, args.recalibrate)
+    result = evaluate(sub, (dataset[i] for i in range(len(dataset))), resolution, args.limit)
+    out = {**result.to_json(), "data": args.data}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        m = result.metrics
+        print(f"{arch.summary()} on {args.data} ({int(m['pairs'])} pairs, resolution {args.resolution or 'native'})")
+        print(
+            f"  EPE {m['epe']:.3f} px  D1 {m['d1']:.2f} %  bad-1 {m['bad1']:.2f} %  bad-2 {m['bad2']:.2f} %  "
+            f"bad-3 {m['bad3']:.2f} %  {result.seconds_per_pair:.3f} s/pair"
+        )
+    return EXIT_OK
+
+
+def _predict_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet predict``."""
+    parser.add_argument("--left", required=True, help="left image (PNG/JPEG)")
+    parser.add_argument("--right", required=True, help="right image, same size")
+    _add_arch_option(parser, default="L")
+    _add_weights_option(parser)
+    parser.add_argument("--resolution", default=None, help="run the network at HxW (output at the image's size)")
+    parser.add_argument("-o", "--output", required=True, help="colour-mapped disparity PNG to write")
+    parser.add_argument("--pfm", default=None, help="also write the raw disparity as PFM")
+    parser.add_argument("--recalibrate", type=int, default=8, help="BN recalibration batches (0: off)")
+
+
+@register("predict", "disparity of one stereo pair, as a colour-mapped PNG (and PFM)", _predict_arguments)
+def _predict(args: argparse.Namespace) -> int:
+    import torch
+
+    from easnet_search.data import read_image, write_pfm
+    from easnet_search.evaluate import predict_disparity, prepare_subnet
+    from easnet_search.visualize import save_disparity_png
+
+    arch = parse_arch(args.arch)
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    left = torch.from_numpy(read_image(args.left)).unsqueeze(0)
+    right = torch.from_numpy(read_image(args.right)).unsqueeze(0)
+    if left.shape != right.shape:
+        raise ValueError(
+            f"--left is {tuple(left.shape[-2:])} but --right is {tuple(right.shape[-2:])}; sizes must match"
+        )
+    sub = prepare_subnet(load_supernet(args.weights), arch, args.recalibrate)
+    disp = predict_disparity(sub, normalize_image(left), normalize_image(right), resolution)[0].numpy()
+    save_disparity_png(args.output, disp)
+    print(f"wrote {args.output}")
+    if args.pfm:
+        write_pfm(args.pfm, disp)
+        print(f"wrote {args.pfm}")
     return EXIT_OK
 
 

@@ -69,6 +69,14 @@ class EASNet(StereoNet):
         return net.eval()
 
     @classmethod
+    def from_pretrained(cls) -> EASNet:
+        """The supernet trained and shipped with the project (no network access)."""
+        path = pretrained_path()
+        if not path.is_file():
+            raise ValueError(f"no shipped supernet in this installation (expected {path})")
+        return cls.load(path)
+
+    @classmethod
     def from_reference_checkpoint(cls, path: str | os.PathLike[str]) -> EASNet:
         """Load a state dict in the authors' key naming (safetensors, or their ``torch.save`` checkpoint)."""
         from easnet_search.reference import load_reference_state
@@ -76,6 +84,11 @@ class EASNet(StereoNet):
         net = cls()
         _load_strict(net, load_reference_state(path), str(path))
         return net.eval()
+
+
+def pretrained_path() -> Path:
+    """Where the shipped supernet weights live inside the package."""
+    return Path(__file__).resolve().parent / "assets" / "supernet.safetensors"
 
 
 def _resolve(arch: Arch | None) -> Arch:

@@ -121,8 +121,16 @@ def _batch_to(batch: dict[str, torch.Tensor], dev: torch.device, channels_last: 
     return left, right, batch["disp"].to(dev, non_blocking=True)
 
 
-def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Path:
-    """Run (or resume) every stage of ``cfg``; returns the path of the final supernet weights."""
+@dataclass
+class TrainResult:
+    """What a training run leaves: the trained supernet (this process's replica) and where it was written."""
+
+    net: EASNet
+    weights: Path
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> TrainResult:
+    """Run (or resume) every stage of ``cfg``; rank 0 writes stage weights and the final supernet."""
     rank, world, dev = _dist_setup(cfg.device)
     out = Path(cfg.out_dir)
     if rank == 0:
@@ -158,7 +166,7 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Path
         net.save(final)
     if world > 1:
         dist.barrier()
-    return final
+    return TrainResult(net, final)
 
 
 def _run_stage(

@@ -1,0 +1,54 @@
+"""Stereo accuracy metrics over valid pixels: EPE, D1 (KITTI), bad-1/2/3."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+
+from easnet_search.train.loss import valid_mask
+
+
+@dataclass
+class StereoMetrics:
+    """Pixel-weighted accumulator of end-point error and outlier rates."""
+
+    abs_err_sum: float = 0.0
+    d1: int = 0
+    bad1: int = 0
+    bad2: int = 0
+    bad3: int = 0
+    pixels: int = 0
+    pairs: int = 0
+
+    def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
+        """Add one batch: ``pred`` and ``gt`` are ``[B, H, W]`` in pixels; gt 0 marks invalid."""
+        if pred.shape != gt.shape:
+            raise ValueError(f"prediction {list(pred.shape)} and ground truth {list(gt.shape)} differ in shape")
+        mask = valid_mask(gt)
+        err = (pred.float() - gt.float()).abs()[mask]
+        g = gt.float()[mask]
+        self.abs_err_sum += float(err.sum())
+        self.d1 += int(((err > 3) & (err > 0.05 * g)).sum())
+        self.bad1 += int((err > 1).sum())
+        self.bad2 += int((err > 2).sum())
+        self.bad3 += int((err > 3).sum())
+        self.pixels += int(mask.sum())
+        self.pairs += pred.size(0)
+
+    def summary(self) -> dict[str, float]:
+        """EPE in px; D1 and bad-k in percent of valid pixels."""
+        n = max(self.pixels, 1)
+        return {
+            "epe": self.abs_err_sum / n,
+            "d1": 100.0 * self.d1 / n,
+            "bad1": 100.0 * self.bad1 / n,
+            "bad2": 100.0 * self.bad2 / n,
+            "bad3": 100.0 * self.bad3 / n,
+            "pixels": self.pixels,
+            "pairs": self.pairs,
+        }
+
+    def to_json(self) -> dict[str, float]:
+        """The raw counters (for merging across processes)."""
+        return asdict(self)

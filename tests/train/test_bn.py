@@ -1,0 +1,42 @@
+"""BN recalibration re-estimates statistics exactly and only from the batches given."""
+
+import pytest
+import torch
+from torch import nn
+
+from easnet_search import Arch, EASNet
+from easnet_search.train import recalibrate_bn
+
+
+def _batch(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(2, 3, 48, 96, generator=g), torch.randn(2, 3, 48, 96, generator=g)
+
+
+def test_recalibration_is_the_average_over_batches():
+    sub = EASNet().extract(Arch.preset("S")).eval()
+    first_bn = sub.features.units[0][0].expand.bn
+    conv = sub.features.units[0][0].expand.conv
+    b1, b2 = _batch(1), _batch(2)
+    assert recalibrate_bn(sub, None, [b1, b2]) == 2
+    means = [conv(torch.cat(b, 0)).mean((0, 2, 3)) for b in (b1, b2)]
+    torch.testing.assert_close(first_bn.running_mean, (means[0] + means[1]) / 2, rtol=1e-4, atol=1e-5)
+    assert not sub.training and all(not m.training for m in sub.modules() if isinstance(m, nn.BatchNorm2d))
+    assert first_bn.momentum == 0.1
+
+
+def test_recalibration_changes_supernet_output_for_the_arch():
+    net = EASNet().eval()
+    arch = Arch.preset("M")
+    left, right = _batch(3)
+    with torch.no_grad():
+        before = net(left, right, arch)
+    recalibrate_bn(net, arch, [_batch(4)])
+    with torch.no_grad():
+        after = net(left, right, arch)
+    assert not torch.allclose(before, after)
+
+
+def test_recalibration_needs_batches():
+    with pytest.raises(ValueError, match="at least one"):
+        recalibrate_bn(EASNet().extract(Arch.preset("S")), None, [])

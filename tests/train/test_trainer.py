@@ -1,0 +1,80 @@
+"""The training loop at tiny sizes: stages run, a resumed run equals an uninterrupted one, DDP replicas agree."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from easnet_search import EASNet
+from easnet_search.train import StageConfig, TrainConfig, train
+from easnet_search.train.checkpoint import load_checkpoint
+
+
+def _config(out: Path, stages: list[StageConfig], **kw) -> TrainConfig:
+    base = dict(crop=(48, 96), batch_size=1, synthetic_max_disp=24.0, num_workers=0, checkpoint_every=2, log_every=1)
+    base.update(kw)
+    return TrainConfig(out_dir=out, stages=stages, **base)
+
+
+def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_stages_run_and_write_their_outputs(tmp_path):
+    stages = [StageConfig("large", 2, 1e-3, 10), StageConfig("width", 1, 5e-4, 10, subnets_per_step=2)]
+    result = train(_config(tmp_path, stages), progress=False)
+    assert result.weights == tmp_path / "supernet.safetensors" and result.weights.is_file()
+    assert (tmp_path / "stage0_large.safetensors").is_file() and (tmp_path / "stage1_width.safetensors").is_file()
+    records = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["stage"], r["step"]) for r in records] == [("large", 1), ("large", 2), ("width", 1)]
+    assert all(r["loss"] > 0 and r["epe"] >= 0 for r in records)
+    loaded = EASNet.load(result.weights)
+    assert _same(loaded.state_dict(), {k: v.contiguous() for k, v in result.net.state_dict().items()})
+    ckpt = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert ckpt["stage_index"] == 1 and ckpt["step"] == 1
+
+
+def test_resumed_run_equals_uninterrupted_run(tmp_path):
+    full = [StageConfig("kernel", 4, 1e-3, 2)]
+    straight = train(_config(tmp_path / "a", full, bf16=False), progress=False).net.state_dict()
+    # "killed" after two steps: a run whose stage is only 2 steps long leaves the step-2 checkpoint behind
+    train(_config(tmp_path / "b", [StageConfig("kernel", 2, 1e-3, 2)], bf16=False), progress=False)
+    resumed = train(_config(tmp_path / "b", full, bf16=False), resume=True, progress=False).net.state_dict()
+    assert _same(straight, resumed)
+    fresh = train(_config(tmp_path / "c", full[:1], bf16=False, seed=1), progress=False).net.state_dict()
+    assert not _same(straight, fresh)
+
+
+def test_resume_rejects_a_corrupt_checkpoint(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable training checkpoint"):
+        train(_config(tmp_path, [StageConfig("large", 1, 1e-3, 1)]), resume=True, progress=False)
+
+
+def _ddp_worker(rank: int, world: int, store: str, out: str) -> None:
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"file://{store}", rank=rank, world_size=world)
+    try:
+        stages = [StageConfig("depth", 2, 1e-3, 10, subnets_per_step=2)]
+        result = train(_config(Path(out) / "run", stages), progress=False)
+        torch.save(result.net.state_dict(), Path(out) / f"rank{rank}.pt")
+    finally:
+        dist.destroy_process_group()
+
+
+def test_ddp_replicas_stay_identical(tmp_path):
+    mp.spawn(_ddp_worker, args=(2, str(tmp_path / "store"), str(tmp_path)), nprocs=2, join=True)
+    a = torch.load(tmp_path / "rank0.pt", weights_only=True)
+    b = torch.load(tmp_path / "rank1.pt", weights_only=True)
+    # parameters stay identical; BN running statistics are per-replica (DDP re-broadcasts rank 0's each forward)
+    params = {name for name, _ in EASNet().named_parameters()}
+    differ = [k for k in params if not torch.equal(a[k], b[k])]
+    assert not differ, differ[:10]
+    assert any(not torch.equal(a[k], b[k]) for k in a if k.endswith("running_mean"))  # the data did differ per rank
+    init = EASNet().state_dict()
+    assert any(not torch.equal(a[k], init[k]) for k in a if k.endswith("weight"))  # it did train
