@@ -16,8 +16,8 @@ def full_precision(x: torch.Tensor) -> contextlib.AbstractContextManager:
 
 
 def leaky() -> nn.Module:
-    """The LeakyReLU(0.2) used by aggregation fusion and refinement."""
-    return nn.LeakyReLU(0.2)
+    """The LeakyReLU(0.2) used by aggregation fusion and refinement (in place: it follows a conv or a BN)."""
+    return nn.LeakyReLU(0.2, inplace=True)
 
 
 class ConvBN(nn.Module):

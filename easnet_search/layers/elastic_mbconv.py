@@ -66,11 +66,14 @@ class ElasticMBBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, kernel: int, expand: int) -> torch.Tensor:
         mid = self.mid_channels(expand)
-        y = F.relu(_bn(self.expand.bn, F.conv2d(x, self.expand.conv.weight[:mid])))
+        y = F.relu(_bn(self.expand.bn, F.conv2d(x, self.expand.conv.weight[:mid])), inplace=True)
         with full_precision(x):
             # depthwise convs stay fp32: their bf16 backward is several times slower on CPU
             w = self.depthwise_kernel(kernel, mid).float()
-            y = F.relu(_bn(self.dw.bn, F.conv2d(y.float(), w, stride=self.stride, padding=kernel // 2, groups=mid)))
+            y = F.relu(
+                _bn(self.dw.bn, F.conv2d(y.float(), w, stride=self.stride, padding=kernel // 2, groups=mid)),
+                inplace=True,
+            )
         if self.se is not None:
             se_mid = make_divisible(mid // 4, 8)
             s = y.mean((2, 3), keepdim=True)

@@ -28,8 +28,8 @@ class MBBlock(nn.Module):
 
     def __init__(self, cin: int, mid: int, cout: int, kernel: int, stride: int, se_mid: int | None) -> None:
         super().__init__()
-        self.expand = ConvBN.make(cin, mid, 1, act=nn.ReLU())
-        self.dw = ConvBN.make(mid, mid, kernel, stride=stride, groups=mid, act=nn.ReLU(), fp32=True)
+        self.expand = ConvBN.make(cin, mid, 1, act=nn.ReLU(inplace=True))
+        self.dw = ConvBN.make(mid, mid, kernel, stride=stride, groups=mid, act=nn.ReLU(inplace=True), fp32=True)
         self.se = SqueezeExcite(mid, se_mid) if se_mid is not None else None
         self.project = ConvBN.make(mid, cout, 1)
         self.residual = stride == 1 and cin == cout

@@ -22,16 +22,16 @@ class Bottleneck(nn.Module):
 
     def __init__(self, channels: int, deformable: bool) -> None:
         super().__init__()
-        self.conv1 = ConvBN.make(channels, channels, 1, act=nn.ReLU())
+        self.conv1 = ConvBN.make(channels, channels, 1, act=nn.ReLU(inplace=True))
         if deformable:
             conv = ModulatedDeformConv2d(channels, channels, 3, dilation=2, deform_groups=2)
-            self.conv2 = ConvBN(conv, channels, nn.ReLU())
+            self.conv2 = ConvBN(conv, channels, nn.ReLU(inplace=True))
         else:
-            self.conv2 = ConvBN.make(channels, channels, 3, act=nn.ReLU())
+            self.conv2 = ConvBN.make(channels, channels, 3, act=nn.ReLU(inplace=True))
         self.conv3 = ConvBN.make(channels, channels, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.relu(x + self.conv3(self.conv2(self.conv1(x))))
+        return (x + self.conv3(self.conv2(self.conv1(x)))).relu_()
 
 
 def _fuse_path(i: int, j: int) -> nn.Module:
@@ -69,7 +69,8 @@ class AAModule(nn.Module):
                 if y.shape[-2:] != size:
                     y = resize(y, size)
                 acc = acc + y
-            out.append(F.leaky_relu(acc, 0.2))
+            # acc is a fresh sum here (n >= 2 always), so the activation may overwrite it
+            out.append(F.leaky_relu(acc, 0.2, inplace=n > 1))
         return out
 
 

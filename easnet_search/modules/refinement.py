@@ -21,7 +21,7 @@ class BasicBlock(nn.Module):
         self.conv2 = ConvBN.make(channels, channels, 3, dilation=dilation)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.leaky_relu(x + self.conv2(self.conv1(x)), 0.2)
+        return F.leaky_relu(x + self.conv2(self.conv1(x)), 0.2, inplace=True)
 
 
 class Refinement(nn.Module):

@@ -135,10 +135,12 @@ def modulated_deform_conv2d(
         padding_mode="zeros",
         align_corners=False,
     )  # [B*G, C/G, K*Hout, Wout]
-    sampled = sampled.reshape(b, g, cg, k, h_out, w_out)
-    sampled = sampled * mask.to(work_dtype).reshape(b, g, 1, k, h_out, w_out)
+    # The modulation runs in the activations' dtype: under bf16 that halves the traffic of the largest tensor,
+    # and its product feeds a bf16 matmul anyway.
+    sampled = sampled.reshape(b, g, cg, k, h_out, w_out).to(x.dtype)
+    sampled = sampled * mask.to(x.dtype).reshape(b, g, 1, k, h_out, w_out)
     # Row index (g*C/G + c)*K + k equals weight.reshape(O, C*K)'s column index.
-    columns = sampled.reshape(b, c * k, h_out * w_out).to(x.dtype)
+    columns = sampled.reshape(b, c * k, h_out * w_out)
 
     out = torch.matmul(weight.reshape(out_ch, c * k), columns)
     if bias is not None:
