@@ -44,8 +44,14 @@ _DISP_SUFFIXES = (".pfm", ".png")
 
 
 def default_sample_path() -> Path:
-    """``shared/data/sceneflow-sample`` beside the repository root (found from this file, so an editable install)."""
-    return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "sceneflow-sample"
+    """The Scene Flow sample pair: ``$EASNET_SAMPLE_DIR``, else ``shared/data/sceneflow-sample`` beside the
+    repository (found from this file in an editable install, or from the working directory in a checkout)."""
+    env = os.environ.get("EASNET_SAMPLE_DIR")
+    if env:
+        return Path(env)
+    rel = Path("shared") / "data" / "sceneflow-sample"
+    candidates = [Path(__file__).resolve().parents[2].parent / rel, Path.cwd().resolve().parent / rel, Path.cwd() / rel]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
 
 
 def _clean_disparity(disp: np.ndarray) -> np.ndarray:
