@@ -29,6 +29,21 @@ _PRESETS: dict[str, tuple[int, int, int, int]] = {
     "S": (3, 2, 2, 2),
 }
 
+#: ten uniform (K, W, D, S) settings spanning the space (every value of each dimension appears), used to
+#: measure how progressive shrinking serves the whole space (the paper's Figure 3 compares ten such)
+UNIFORM_SETTINGS: tuple[tuple[int, int, int, int], ...] = (
+    (3, 2, 2, 3),
+    (3, 4, 3, 2),
+    (3, 6, 4, 4),
+    (5, 2, 4, 3),
+    (5, 4, 2, 4),
+    (5, 6, 3, 2),
+    (5, 8, 4, 3),
+    (7, 2, 3, 4),
+    (7, 4, 4, 2),
+    (7, 6, 2, 3),
+)
+
 
 def make_divisible(v: float, divisor: int = 8) -> int:
     """Round ``v`` to a multiple of ``divisor``, never more than 10 % below ``v``."""

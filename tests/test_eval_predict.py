@@ -1,0 +1,125 @@
+"""`easnet eval` and `easnet predict` end to end at tiny resolutions, and the shipped supernet."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from easnet_search import Arch, EASNet
+from easnet_search.cli import main
+from easnet_search.data import default_sample_path, read_pfm
+from easnet_search.evaluate import evaluate, predict_disparity, synthetic_validation_set
+from easnet_search.supernet import pretrained_path
+
+
+def _eval_json(capsys, *args: str) -> dict:
+    assert main(["eval", "--json", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_eval_on_synthetic_validation_set(capsys):
+    out = _eval_json(
+        capsys,
+        "--arch",
+        "S",
+        "--data",
+        "synthetic",
+        "--synthetic-pairs",
+        "1",
+        "--resolution",
+        "96x192",
+        "--recalibrate",
+        "1",
+    )
+    assert out["pairs"] == 1 and out["pixels"] == 288 * 576
+    assert {"epe", "d1", "bad1", "bad2", "bad3", "seconds_per_pair", "arch"} <= out.keys()
+    assert 0 <= out["bad3"] <= out["bad2"] <= out["bad1"] <= 100 and out["epe"] > 0
+    assert Arch.from_json(out["arch"]) == Arch.preset("S")
+
+
+@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+def test_eval_on_sceneflow_sample(capsys):
+    out = _eval_json(
+        capsys, "--arch", "S", "--data", "sceneflow-sample", "--resolution", "96x192", "--recalibrate", "0"
+    )
+    assert out["pairs"] == 1 and out["pixels"] > 0.9 * 540 * 960
+
+
+def test_eval_rejects_bad_options(capsys):
+    assert main(["eval", "--recalibrate", "-1", "--data", "synthetic"]) == 2
+    assert "--recalibrate" in capsys.readouterr().err
+    assert main(["eval", "--data", "nosuchset:/x"]) == 2
+
+
+def test_running_at_lower_resolution_rescales_disparity():
+    # a constant-disparity "prediction" at half width must come back doubled at full width
+    class Const(torch.nn.Module):
+        def forward(self, left, right):
+            return torch.full(left.shape[:1] + left.shape[2:], 5.0)
+
+    x = torch.zeros(1, 3, 96, 192)
+    disp = predict_disparity(Const(), x, x, (48, 96))
+    assert disp.shape == (1, 96, 192) and torch.allclose(disp, torch.full_like(disp, 10.0))
+
+
+def test_evaluate_counts_every_pair():
+    sub = EASNet().extract(Arch.preset("S")).eval()
+    result = evaluate(sub, synthetic_validation_set(2), resolution=(96, 192))
+    assert result.metrics["pairs"] == 2 and result.seconds_per_pair > 0
+
+
+def test_predict_writes_png_and_pfm(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    for name in ("l", "r"):
+        Image.fromarray(rng.integers(0, 255, (96, 128, 3), dtype=np.uint8)).save(tmp_path / f"{name}.png")
+    code = main(
+        [
+            "predict",
+            "--left",
+            str(tmp_path / "l.png"),
+            "--right",
+            str(tmp_path / "r.png"),
+            "--arch",
+            "S",
+            "-o",
+            str(tmp_path / "d.png"),
+            "--pfm",
+            str(tmp_path / "d.pfm"),
+            "--recalibrate",
+            "0",
+        ]
+    )
+    assert code == 0
+    png = np.asarray(Image.open(tmp_path / "d.png"))
+    assert png.shape == (96, 128, 3) and png.dtype == np.uint8
+    pfm = read_pfm(tmp_path / "d.pfm")
+    assert pfm.shape == (96, 128) and np.isfinite(pfm).all() and (pfm >= 0).all()
+
+
+def test_predict_rejects_mismatched_sizes(tmp_path, capsys):
+    Image.fromarray(np.zeros((96, 128, 3), np.uint8)).save(tmp_path / "l.png")
+    Image.fromarray(np.zeros((96, 120, 3), np.uint8)).save(tmp_path / "r.png")
+    code = main(
+        [
+            "predict",
+            "--left",
+            str(tmp_path / "l.png"),
+            "--right",
+            str(tmp_path / "r.png"),
+            "-o",
+            str(tmp_path / "d.png"),
+        ]
+    )
+    assert code == 2 and "sizes must match" in capsys.readouterr().err
+    assert not (tmp_path / "d.png").exists()
+
+
+def test_shipped_supernet_loads():
+    assert pretrained_path().is_file(), "the trained supernet must ship with the package"
+    net = EASNet.from_pretrained()
+    assert not net.training
+    assert pretrained_path().stat().st_size < 25 * 2**20
