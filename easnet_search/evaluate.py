@@ -68,12 +68,7 @@ class EvalResult:
 
 def prepare_subnet(net: EASNet, arch: Arch, recalibrate: int = 8) -> EASNetSubnet:
     """Extract ``arch`` and, with ``recalibrate`` > 0, re-estimate its BN statistics on that many synthetic batches."""
-    from easnet_search.train.bn import recalibrate_bn
-
-    sub = net.extract(arch).eval()
-    if recalibrate > 0:
-        recalibrate_bn(sub, None, calibration_batches(recalibrate))
-    return sub
+    return net.extract(arch, calibration_batches(recalibrate) if recalibrate > 0 else None).eval()
 
 
 @torch.no_grad()

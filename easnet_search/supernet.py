@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import torch
@@ -40,13 +41,23 @@ class EASNet(StereoNet):
         return self._trace(left, right, lambda x: self.features(x, arch))
 
     @torch.no_grad()
-    def extract(self, arch: Arch | None = None) -> EASNetSubnet:
-        """A standalone static sub-network holding only the weights ``arch`` uses."""
+    def extract(
+        self, arch: Arch | None = None, calibration: Iterable[tuple[torch.Tensor, torch.Tensor]] | None = None
+    ) -> EASNetSubnet:
+        """A standalone static sub-network holding only the weights ``arch`` uses.
+
+        With ``calibration`` (normalised ``(left, right)`` batches), its BN statistics are re-estimated on them.
+        """
         arch = _resolve(arch)
         sub = EASNetSubnet(arch, self.features.extract(arch))
         sub.aggregation = self.aggregation.extract(arch.s)
         sub.refinement.load_state_dict(self.refinement.state_dict())
-        return sub.train(self.training)
+        sub.train(self.training)
+        if calibration is not None:
+            from easnet_search.train.bn import recalibrate_bn
+
+            recalibrate_bn(sub, None, calibration)
+        return sub
 
     def sort_channels_(self) -> None:
         """Sort middle channels of every feature block by importance (before width shrinking)."""

@@ -40,3 +40,17 @@ def test_recalibration_changes_supernet_output_for_the_arch():
 def test_recalibration_needs_batches():
     with pytest.raises(ValueError, match="at least one"):
         recalibrate_bn(EASNet().extract(Arch.preset("S")), None, [])
+
+
+def test_extract_with_calibration_recalibrates_the_subnet():
+    net = EASNet().eval()
+    arch = Arch.preset("S")
+    batches = [_batch(5)]
+    sub = net.extract(arch, calibration=batches)
+    manual = net.extract(arch)
+    recalibrate_bn(manual, None, batches)
+    for a, b in zip(sub.state_dict().values(), manual.state_dict().values()):
+        assert torch.equal(a, b)
+    assert not torch.equal(
+        sub.features.units[0][0].expand.bn.running_mean, net.extract(arch).features.units[0][0].expand.bn.running_mean
+    )
