@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from net_helpers import randomise_
 from torch import nn
 
 from easnet_search import Arch, EASNet, EASNetSubnet, load_subnet, normalize_image
 from easnet_search.arch import make_divisible
 from easnet_search.flops import count_flops
-from easnet_search.ops.deform_conv import ModulatedDeformConv2d
 
 H, W = 48, 96
 ODD = (50, 101)
@@ -25,26 +25,6 @@ _rng = np.random.default_rng(20240601)
 SAMPLED = [Arch.sample(_rng) for _ in range(6)]
 ARCHS = list(PRESETS.values()) + SAMPLED
 ARCH_IDS = [f"{n}" for n in PRESETS] + [f"sampled{i}-S{a.s}" for i, a in enumerate(SAMPLED)]
-
-
-def randomise_(net: nn.Module, seed: int = 0) -> nn.Module:
-    """Non-trivial BN statistics, kernel transforms and deformable offsets, so that mistakes show."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for m in net.modules():
-            if isinstance(m, nn.BatchNorm2d):
-                n = m.num_features
-                m.weight.copy_(1 + 0.1 * torch.randn(n, generator=g))
-                m.bias.copy_(0.1 * torch.randn(n, generator=g))
-                m.running_mean.copy_(0.1 * torch.randn(n, generator=g))
-                m.running_var.copy_(0.5 + torch.rand(n, generator=g))
-            elif isinstance(m, ModulatedDeformConv2d):
-                m.offset_conv.weight.copy_(0.02 * torch.randn(m.offset_conv.weight.shape, generator=g))
-                m.offset_conv.bias.copy_(0.3 * torch.randn(m.offset_conv.bias.shape, generator=g))
-        for name, p in net.named_parameters():
-            if "transform_" in name:
-                p.copy_(torch.eye(p.size(0)) + 0.05 * torch.randn(p.shape, generator=g))
-    return net
 
 
 def images(h: int = H, w: int = W, b: int = 1, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
