@@ -9,10 +9,10 @@ from pathlib import Path
 
 import torch
 
-from easnet_search.arch import BLOCKS_PER_UNIT, Arch, make_divisible
+from easnet_search.arch import BLOCKS_PER_UNIT, Arch
 from easnet_search.io import atomic_write_bytes, read_config, save_weights
 from easnet_search.layers.conv_bn import fuse_bn_
-from easnet_search.layers.mbconv import MBBlock
+from easnet_search.layers.mbconv import MBBlock, middle_channels, se_channels
 from easnet_search.modules.features import Features, block_io
 from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
 
@@ -61,8 +61,8 @@ def _empty_features(arch: Arch) -> Features:
         for p in range(arch.d[u]):
             i = u * BLOCKS_PER_UNIT + p
             cin, cout, stride, se = block_io(u, p)
-            mid = make_divisible(round(cin * arch.e[i]), 8)
-            blocks.append(MBBlock(cin, mid, cout, arch.ks[i], stride, make_divisible(mid // 4, 8) if se else None))
+            mid = middle_channels(cin, arch.e[i])
+            blocks.append(MBBlock(cin, mid, cout, arch.ks[i], stride, se_channels(mid) if se else None))
         units.append(blocks)
     return Features(units)
 

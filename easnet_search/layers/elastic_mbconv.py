@@ -6,9 +6,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from easnet_search.arch import EXPAND_CHOICES, KERNEL_CHOICES, make_divisible
+from easnet_search.arch import EXPAND_CHOICES, KERNEL_CHOICES
 from easnet_search.layers.conv_bn import ConvBN, full_precision
-from easnet_search.layers.mbconv import MBBlock, SqueezeExcite
+from easnet_search.layers.mbconv import MBBlock, SqueezeExcite, middle_channels, se_channels
 
 MAX_KERNEL = max(KERNEL_CHOICES)
 
@@ -46,13 +46,13 @@ class ElasticMBBlock(nn.Module):
         # Learned kernel transforms shared by all channels: 7x7 centre -> 5x5, 5x5 centre -> 3x3.
         self.transform_7to5 = nn.Parameter(torch.eye(25))
         self.transform_5to3 = nn.Parameter(torch.eye(9))
-        self.se = SqueezeExcite(mid_max, make_divisible(mid_max // 4, 8)) if use_se else None
+        self.se = SqueezeExcite(mid_max, se_channels(mid_max)) if use_se else None
         self.project = ConvBN.make(mid_max, cout, 1)
         self.residual = stride == 1 and cin == cout
 
     def mid_channels(self, expand: int) -> int:
         """Middle width used for expand ratio ``expand``."""
-        return make_divisible(round(self.cin * expand), 8)
+        return middle_channels(self.cin, expand)
 
     def depthwise_kernel(self, kernel: int, mid: int) -> torch.Tensor:
         """The ``[mid, 1, kernel, kernel]`` depthwise weight, transformed from the 7x7 one."""
@@ -75,7 +75,7 @@ class ElasticMBBlock(nn.Module):
                 inplace=True,
             )
         if self.se is not None:
-            se_mid = make_divisible(mid // 4, 8)
+            se_mid = se_channels(mid)
             s = y.mean((2, 3), keepdim=True)
             s = F.relu(F.conv2d(s, self.se.reduce.weight[:se_mid, :mid], self.se.reduce.bias[:se_mid]))
             s = F.conv2d(s, self.se.expand.weight[:mid, :se_mid], self.se.expand.bias[:mid])
@@ -87,7 +87,7 @@ class ElasticMBBlock(nn.Module):
     def extract(self, kernel: int, expand: int) -> MBBlock:
         """A static block with only the weights of this (kernel, expand) choice, transforms baked in."""
         mid = self.mid_channels(expand)
-        se_mid = make_divisible(mid // 4, 8) if self.se is not None else None
+        se_mid = se_channels(mid) if self.se is not None else None
         block = MBBlock(self.cin, mid, self.cout, kernel, self.stride, se_mid)
         block.expand.conv.weight.copy_(self.expand.conv.weight[:mid])
         block.dw.conv.weight.copy_(self.depthwise_kernel(kernel, mid))

@@ -6,7 +6,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from easnet_search.arch import make_divisible
 from easnet_search.layers.conv_bn import ConvBN
+
+
+def middle_channels(cin: int, expand: int) -> int:
+    """Middle width of a block with ``cin`` inputs and expand ratio ``expand``."""
+    return make_divisible(round(cin * expand), 8)
+
+
+def se_channels(mid: int) -> int:
+    """Squeeze-excitation width for a block of middle width ``mid``."""
+    return make_divisible(mid // 4, 8)
 
 
 class SqueezeExcite(nn.Module):
