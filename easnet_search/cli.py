@@ -417,6 +417,155 @@ def _predict(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet accuracy-dataset``."""
+    _add_weights_option(parser)
+    parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400)")
+    parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
+    parser.add_argument("--val-pairs", type=int, default=6, help="validation scenes per sub-network (default: 6)")
+    parser.add_argument("--recalibrate", type=int, default=1, help="BN recalibration batches (default: 1)")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+@register(
+    "accuracy-dataset",
+    "measure the EPE of sampled sub-networks (the accuracy predictor's data)",
+    _accuracy_dataset_arguments,
+)
+def _accuracy_dataset(args: argparse.Namespace) -> int:
+    from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
+
+    config = AccuracyConfig(val_pairs=args.val_pairs, recalibrate=args.recalibrate, threads=args.threads)
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
+            return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
+
+    rows = build_accuracy_dataset(args.output, args.n, args.weights, args.seed, config, args.workers, progress)
+    print(f"{args.output}: {len(rows)} sub-networks")
+    return EXIT_OK
+
+
+def _profile_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet profile``."""
+    _add_weights_option(parser)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
+    parser.add_argument("--backend", default="torch", help="torch or onnxruntime (default: torch)")
+    parser.add_argument("--dtype", default="float32", help="float32 or bfloat16 (torch only; default: float32)")
+    _add_resolution_option(parser)
+    parser.add_argument("-o", "--output", required=True, help="table file to write, e.g. latency_tables/NAME.json")
+    parser.add_argument("--repetitions", type=int, default=10, help="timed runs per operation (default: 10)")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed runs per operation first (default: 2)")
+    parser.add_argument("--calibrate", type=int, default=8, help="sub-networks measured to fit the calibration")
+    parser.add_argument("--validate", type=int, default=0, help="held-out sub-networks measured to validate")
+    parser.add_argument("--e2e-repetitions", type=int, default=3, help="timed runs per whole sub-network")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def _tqdm_progress() -> Callable[[str, float, float], None]:
+    """A ``Progress`` callback drawing one tqdm bar per phase."""
+    from tqdm import tqdm
+
+    bars: dict[str, Any] = {}
+
+    def progress(phase: str, done: float, total: float) -> None:
+        bar = bars.get(phase)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            unit = "op" if phase == "operations" else "ms"
+            bar = bars[phase] = tqdm(total=total, desc=phase, unit=unit, unit_scale=phase != "operations")
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+    return progress
+
+
+@register("profile", "profile a latency table of this device", _profile_arguments)
+def _profile(args: argparse.Namespace) -> int:
+    import torch
+
+    from easnet_search.latency import profile_table
+
+    resolution = parse_resolution_option(args.resolution)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    if Path(args.output).suffix != ".json":
+        raise ValueError(f"--output {args.output!r} must be a .json file (the table's name is its stem)")
+    net = load_supernet(args.weights)
+    table = profile_table(
+        net,
+        resolution,
+        backend=args.backend,
+        device=args.device,
+        dtype=args.dtype,
+        repetitions=args.repetitions,
+        warmup=args.warmup,
+        calibrate=args.calibrate,
+        validate=args.validate,
+        e2e_repetitions=args.e2e_repetitions,
+        seed=args.seed,
+        progress=None if args.no_progress else _tqdm_progress(),
+    )
+    table.save(args.output)
+    line = f"wrote {args.output} ({table.meta['profile_seconds']:.0f} s)"
+    if table.validation:
+        v = table.validation
+        line += (
+            f"; validation on {v['n']} sub-networks: {100 * v['within_10pct']:.0f} % within +/-10 %, "
+            f"MAPE {v['mape']:.1f} %, Kendall tau {v['kendall_tau']:.3f}"
+        )
+    print(line)
+    return EXIT_OK
+
+
+def _latency_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet latency``."""
+    _add_arch_option(parser)
+    parser.add_argument("--table", default=None, help="a latency table name or path (default: this CPU's)")
+    parser.add_argument("--measure", action="store_true", help="also measure the sub-network end to end here")
+    parser.add_argument("--repetitions", type=int, default=3, help="timed runs with --measure (default: 3)")
+    _add_weights_option(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+@register("latency", "predicted (and optionally measured) latency of a sub-network", _latency_arguments)
+def _latency(args: argparse.Namespace) -> int:
+    from easnet_search.latency import default_table, make_backend, measure_arch, resolve_table
+
+    arch = parse_arch(args.arch)
+    table = resolve_table(args.table) if args.table else default_table()
+    out: dict[str, Any] = {
+        "arch": arch.to_json(),
+        "table": table.name,
+        "resolution": "x".join(map(str, table.resolution)),
+        "predicted_ms": table.predict(arch),
+    }
+    if args.measure:
+        meta = table.meta
+        backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
+        timing = measure_arch(load_supernet(args.weights), arch, backend, table.resolution, args.repetitions)
+        out["measured_ms"] = timing.median_ms
+        out["error_pct"] = 100 * (out["predicted_ms"] - timing.median_ms) / timing.median_ms
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{arch.summary()} on {table.name} ({out['resolution']}): predicted {out['predicted_ms']:.1f} ms")
+        if args.measure:
+            print(f"measured {out['measured_ms']:.1f} ms here (prediction off by {out['error_pct']:+.1f} %)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``easnet`` parser, with one subparser per registered command."""
     parser = argparse.ArgumentParser(prog=PROG, description="EASNet stereo-matching supernet tools")

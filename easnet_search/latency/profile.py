@@ -1,0 +1,229 @@
+"""Profile a latency table: time every operation, then calibrate and validate on whole sub-networks."""
+
+from __future__ import annotations
+
+import datetime as dt
+import gc
+import logging
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from easnet_search.arch import Arch
+from easnet_search.latency.backends import Backend, RunOnce, make_backend
+from easnet_search.latency.pieces import iter_pieces, num_pieces, padded
+from easnet_search.latency.table import Calibration, LatencyTable
+from easnet_search.supernet import EASNet
+
+log = logging.getLogger(__name__)
+
+#: ``progress(phase, done, total)``: called as work proceeds (``phase`` is "operations" or "sub-networks")
+Progress = Callable[[str, float, float], None]
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Repeated wall-clock timings of one callable, in ms."""
+
+    mean_ms: float
+    std_ms: float
+    median_ms: float
+    count: int
+
+    def to_json(self) -> dict[str, float]:
+        """The table entry."""
+        return {"mean_ms": self.mean_ms, "std_ms": self.std_ms, "median_ms": self.median_ms, "count": self.count}
+
+
+def time_callable(run: RunOnce, repetitions: int, warmup: int) -> Timing:
+    """Call ``run`` ``warmup`` times untimed, then ``repetitions`` times timed (``run`` synchronises itself)."""
+    if repetitions < 1 or warmup < 0:
+        raise ValueError(f"need repetitions >= 1 and warmup >= 0, got {repetitions} and {warmup}")
+    for _ in range(warmup):
+        run()
+    times = []
+    gc_was_enabled = gc.isenabled()
+    gc.disable()  # a collection inside one timed run would be charged to that operation
+    try:
+        for _ in range(repetitions):
+            t0 = time.perf_counter()
+            run()
+            times.append((time.perf_counter() - t0) * 1e3)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    std = statistics.stdev(times) if len(times) > 1 else 0.0
+    return Timing(statistics.fmean(times), std, statistics.median(times), len(times))
+
+
+def device_model(device: str) -> str:
+    """The CPU model string (from /proc/cpuinfo) or the CUDA device name."""
+    if device.startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def _ort_version() -> str:
+    try:
+        import onnxruntime
+
+        return str(onnxruntime.__version__)
+    except ImportError:
+        return "not installed"
+
+
+def measure_arch(
+    net: EASNet,
+    arch: Arch,
+    backend: Backend,
+    resolution: tuple[int, int],
+    repetitions: int = 3,
+    warmup: int = 1,
+    seed: int = 0,
+) -> Timing:
+    """End-to-end latency of ``arch`` extracted from ``net`` and run on ``backend`` at ``resolution`` (ms)."""
+    gen = torch.Generator().manual_seed(seed)
+    h, w = resolution
+    left, right = torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen)
+    sub = net.extract(arch).fuse().eval()
+    return time_callable(backend.prepare(sub, (left, right)), repetitions, warmup)
+
+
+def fit_calibration(
+    raw: Sequence[float], measured: Sequence[float], samples: Sequence[dict[str, Any]] = ()
+) -> Calibration:
+    """Least-squares ``measured ~= slope * raw + intercept``; falls back to a ratio if the fit is not increasing."""
+    from sklearn.linear_model import LinearRegression
+
+    x = np.asarray(raw, dtype=float).reshape(-1, 1)
+    y = np.asarray(measured, dtype=float)
+    if len(y) == 0:
+        return Calibration()
+    if len(y) >= 2 and np.ptp(x) > 0:
+        fit = LinearRegression().fit(x, y)
+        slope, intercept = float(fit.coef_[0]), float(fit.intercept_)
+        if slope > 0:
+            return Calibration(slope, intercept, len(y), tuple(samples))
+    return Calibration(float(np.median(y / x[:, 0])), 0.0, len(y), tuple(samples))
+
+
+def validation_figures(predicted: Sequence[float], measured: Sequence[float]) -> dict[str, float]:
+    """Share within +/-10 %, mean absolute percentage error, Kendall tau and worst error of predictions."""
+    from scipy.stats import kendalltau
+
+    p, m = np.asarray(predicted, dtype=float), np.asarray(measured, dtype=float)
+    rel = np.abs(p - m) / m
+    tau = float(kendalltau(p, m).statistic) if len(p) > 1 else float("nan")
+    return {
+        "n": len(p),
+        "within_10pct": float(np.mean(rel <= 0.10)),
+        "mape": float(100 * np.mean(rel)),
+        "kendall_tau": tau if np.isfinite(tau) else 0.0,
+        "max_abs_pct": float(100 * np.max(rel)),
+    }
+
+
+def _distinct_archs(rng: np.random.Generator, n: int, exclude: set[str]) -> list[Arch]:
+    archs: list[Arch] = []
+    for _ in range(100 * n + 100):  # bounded: the space is ~10^13, collisions are rare
+        if len(archs) >= n:
+            break
+        a = Arch.sample(rng).canonical()
+        if a.id not in exclude:
+            exclude.add(a.id)
+            archs.append(a)
+    return archs
+
+
+def profile_table(
+    net: EASNet,
+    resolution: tuple[int, int],
+    backend: str = "torch",
+    device: str = "cpu",
+    dtype: str = "float32",
+    repetitions: int = 10,
+    warmup: int = 2,
+    calibrate: int = 8,
+    validate: int = 0,
+    e2e_repetitions: int = 3,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> LatencyTable:
+    """Time every operation at ``resolution`` on ``backend``; fit the calibration on the presets plus random
+    sub-networks (``calibrate`` in all), then measure ``validate`` other random ones end to end."""
+    if calibrate < 0 or validate < 0:
+        raise ValueError(f"calibrate and validate must be >= 0, got {calibrate} and {validate}")
+    runner = make_backend(backend, device, dtype)
+    t_start = time.perf_counter()
+    net = net.eval()
+    entries: dict[str, dict[str, float]] = {}
+    total = num_pieces()
+    for i, piece in enumerate(iter_pieces(net, resolution, seed)):
+        timing = time_callable(runner.prepare(piece.module, piece.inputs), repetitions, warmup)
+        entries[piece.key] = timing.to_json()
+        log.debug("%s: %.3f ms", piece.key, timing.median_ms)
+        if progress:
+            progress("operations", i + 1, total)
+    meta = {
+        "device": device,
+        "device_model": device_model(device),
+        "backend": backend,
+        "dtype": dtype,
+        "resolution": list(resolution),
+        "padded_resolution": list(padded(resolution)),
+        "threads": runner.threads(),
+        "torch": torch.__version__,
+        "onnxruntime": _ort_version(),
+        "python": platform.python_version(),
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "warmup": warmup,
+        "repetitions": repetitions,
+        "e2e_repetitions": e2e_repetitions,
+        "seed": seed,
+    }
+    table = LatencyTable(meta, entries)
+
+    seen: set[str] = set()
+    presets = [Arch.preset(p) for p in ("L", "M", "S")][:calibrate]
+    seen.update(a.id for a in presets)
+    cal_archs = presets + _distinct_archs(np.random.default_rng([seed, 0]), calibrate - len(presets), seen)
+    val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
+    work = [("calibration", a) for a in cal_archs] + [("validation", a) for a in val_archs]
+    # progress in predicted milliseconds, so the estimate of the time left is right for big and small nets
+    cost = [(1 + e2e_repetitions) * table.predict_raw(a) for _, a in work]  # one warm-up run each
+    done = 0.0
+    measured: dict[str, list[tuple[Arch, float, float]]] = {"calibration": [], "validation": []}
+    for (role, arch), c in zip(work, cost):
+        timing = measure_arch(net, arch, runner, resolution, e2e_repetitions, warmup=1, seed=seed)
+        measured[role].append((arch, table.predict_raw(arch), timing.median_ms))
+        done += c
+        if progress:
+            progress("sub-networks", done, sum(cost))
+    cal = measured["calibration"]
+    samples = [{"arch": a.to_json(), "raw_ms": r, "measured_ms": m} for a, r, m in cal]
+    table = table.with_calibration(fit_calibration([r for _, r, _ in cal], [m for _, _, m in cal], samples))
+    validation = None
+    if measured["validation"]:
+        val = measured["validation"]
+        raw, meas = [r for _, r, _ in val], [m for _, _, m in val]
+        validation = validation_figures([table.calibration.apply(r) for r in raw], meas)
+        validation["uncalibrated"] = validation_figures(raw, meas)
+        validation["samples"] = [
+            {"arch": a.to_json(), "predicted_ms": table.calibration.apply(r), "measured_ms": m} for a, r, m in val
+        ]
+    table = table.with_validation(validation)
+    meta["profile_seconds"] = round(time.perf_counter() - t_start, 1)
+    return table

@@ -1,0 +1,280 @@
+"""Latency lookup tables: a versioned JSON file of timed operations that predicts any sub-network's latency.
+
+A table holds, for one (device, backend, dtype, resolution), the time of every operation the search space
+can produce (``keys.all_keys``). A sub-network's raw prediction is the sum of its operations' median times;
+a linear calibration fitted on end-to-end measurements (``slope * raw + intercept``) covers what a plain sum
+misses (framework overhead between operations, cache effects). Validation figures measured on held-out
+sub-networks ride along in the file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from easnet_search.arch import (
+    BLOCKS_PER_UNIT,
+    DEPTH_CHOICES,
+    EXPAND_CHOICES,
+    KERNEL_CHOICES,
+    NUM_BLOCKS,
+    NUM_UNITS,
+    SCALE_CHOICES,
+    Arch,
+)
+from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.keys import (
+    REFINE_KEYS,
+    aggregation_key,
+    all_keys,
+    arch_keys,
+    block_key,
+    cost_key,
+    regress_key,
+)
+
+SCHEMA = "easnet-latency-table"
+VERSION = 1
+#: the per-entry statistic a prediction sums (robust to the odd slow run on a shared machine)
+STATISTIC = "median_ms"
+ENTRY_FIELDS: tuple[str, ...] = ("mean_ms", "std_ms", "median_ms", "count")
+META_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "device": str,
+    "device_model": str,
+    "backend": str,
+    "dtype": str,
+    "resolution": list,
+    "threads": int,
+    "torch": str,
+    "onnxruntime": str,
+    "date": str,
+    "warmup": int,
+    "repetitions": int,
+}
+
+
+class TableError(ValueError):
+    """A latency table file that is not valid: the message names the file and the problem."""
+
+
+def _number(source: str, where: str, value: Any, minimum: float | None = 0.0) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise TableError(f"{source}: {where} must be a finite number, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise TableError(f"{source}: {where} must be >= {minimum}, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``measured ~= slope * raw + intercept``, fitted on ``n`` end-to-end measurements."""
+
+    slope: float = 1.0
+    intercept: float = 0.0
+    n: int = 0
+    samples: tuple[dict[str, Any], ...] = ()
+
+    def apply(self, raw_ms: float) -> float:
+        """The calibrated prediction for a raw sum."""
+        return self.slope * raw_ms + self.intercept
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "method": "linear",
+            "slope": self.slope,
+            "intercept": self.intercept,
+            "n": self.n,
+            "samples": list(self.samples),
+        }
+
+    @classmethod
+    def from_json(cls, data: Any, source: str) -> Calibration:
+        """Validated ``Calibration`` from its JSON form."""
+        if not isinstance(data, dict):
+            raise TableError(f"{source}: 'calibration' must be an object or null, got {type(data).__name__}")
+        if data.get("method") != "linear":
+            raise TableError(f"{source}: calibration method must be 'linear', got {data.get('method')!r}")
+        slope = _number(source, "calibration.slope", data.get("slope"), minimum=None)
+        if slope <= 0:
+            raise TableError(f"{source}: calibration.slope must be positive, got {slope}")
+        intercept = _number(source, "calibration.intercept", data.get("intercept"), minimum=None)
+        n = data.get("n", 0)
+        if not isinstance(n, int) or n < 0:
+            raise TableError(f"{source}: calibration.n must be a non-negative int, got {n!r}")
+        samples = data.get("samples", [])
+        if not isinstance(samples, list):
+            raise TableError(f"{source}: calibration.samples must be a list")
+        return cls(slope, intercept, n, tuple(samples))
+
+
+@dataclass(frozen=True)
+class LatencyTable:
+    """Per-operation latencies of one (device, backend, dtype, resolution); ``table(arch)`` -> predicted ms."""
+
+    meta: dict[str, Any]
+    entries: dict[str, dict[str, float]]
+    calibration: Calibration = field(default_factory=Calibration)
+    validation: dict[str, Any] | None = None
+    name: str = "table"
+    path: Path | None = None
+
+    # prediction ----------------------------------------------------------------------------------
+    def _ms(self, key: str) -> float:
+        return self.entries[key][STATISTIC]
+
+    def predict_raw(self, arch: Arch) -> float:
+        """The plain sum of ``arch``'s operations (ms)."""
+        return sum(self._ms(k) for k in arch_keys(arch))
+
+    def predict(self, arch: Arch) -> float:
+        """Predicted end-to-end latency of ``arch`` in ms (calibrated sum)."""
+        return self.calibration.apply(self.predict_raw(arch))
+
+    def __call__(self, arch: Arch) -> float:
+        return self.predict(arch)
+
+    def _extreme(self, pick: Any) -> tuple[Arch, float]:
+        # the sum separates per unit, and calibration is increasing, so the extreme arch is built greedily
+        best: tuple[Arch, float] | None = None
+        for s in SCALE_CHOICES:
+            ks, es, ds = [min(KERNEL_CHOICES)] * NUM_BLOCKS, [min(EXPAND_CHOICES)] * NUM_BLOCKS, []
+            raw = sum(self._ms(k) for k in (aggregation_key(s), *REFINE_KEYS))
+            raw += sum(self._ms(cost_key(i)) + self._ms(regress_key(i)) for i in range(s))
+            for u in range(s):
+                first = pick((self._ms(block_key(u, 0, k, e)), k, e) for k in KERNEL_CHOICES for e in EXPAND_CHOICES)
+                rest = pick((self._ms(block_key(u, 1, k, e)), k, e) for k in KERNEL_CHOICES for e in EXPAND_CHOICES)
+                d = pick((first[0] + (d - 1) * rest[0], d) for d in DEPTH_CHOICES)[1]
+                ds.append(d)
+                raw += first[0] + (d - 1) * rest[0]
+                for p in range(d):
+                    i = u * BLOCKS_PER_UNIT + p
+                    ks[i], es[i] = (first if p == 0 else rest)[1:]
+            ds += [min(DEPTH_CHOICES)] * (NUM_UNITS - s)
+            candidate = (Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s), raw)
+            best = candidate if best is None else pick((best, candidate), key=lambda c: c[1])
+        assert best is not None
+        return best[0], self.calibration.apply(best[1])
+
+    def fastest(self) -> tuple[Arch, float]:
+        """The sub-network with the lowest predicted latency over the whole space, and that latency."""
+        return self._extreme(min)
+
+    def slowest(self) -> tuple[Arch, float]:
+        """The sub-network with the highest predicted latency over the whole space, and that latency."""
+        return self._extreme(max)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """The input resolution ``(H, W)`` the table was profiled at."""
+        h, w = self.meta["resolution"]
+        return int(h), int(w)
+
+    # persistence ---------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The file's JSON object."""
+        return {
+            "schema": SCHEMA,
+            "version": VERSION,
+            "meta": self.meta,
+            "statistic": STATISTIC,
+            "entries": self.entries,
+            "calibration": self.calibration.to_json(),
+            "validation": self.validation,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the table as JSON, atomically."""
+        atomic_write_bytes(path, (json.dumps(self.to_json(), indent=1) + "\n").encode())
+
+    @classmethod
+    def from_json(cls, data: Any, source: str = "<table>", name: str | None = None) -> LatencyTable:
+        """A validated table from its JSON object; ``TableError`` names ``source`` and the problem."""
+        if not isinstance(data, dict):
+            raise TableError(f"{source}: a latency table is a JSON object, got {type(data).__name__}")
+        if data.get("schema") != SCHEMA:
+            raise TableError(f"{source}: not a latency table (schema {data.get('schema')!r}, expected {SCHEMA!r})")
+        if data.get("version") != VERSION:
+            raise TableError(f"{source}: table version {data.get('version')!r} is not supported (expected {VERSION})")
+        meta = data.get("meta")
+        if not isinstance(meta, dict):
+            raise TableError(f"{source}: 'meta' must be an object")
+        for key, kind in META_FIELDS.items():
+            if key not in meta:
+                raise TableError(f"{source}: meta.{key} is missing")
+            if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
+                raise TableError(f"{source}: meta.{key} must be {kind.__name__}, got {meta[key]!r}")
+        res = meta["resolution"]
+        if len(res) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 48 for v in res):
+            raise TableError(f"{source}: meta.resolution must be [H, W] with ints >= 48, got {res!r}")
+        entries = data.get("entries")
+        if not isinstance(entries, dict):
+            raise TableError(f"{source}: 'entries' must be an object")
+        missing = [k for k in all_keys() if k not in entries]
+        if missing:
+            raise TableError(f"{source}: {len(missing)} entries are missing, e.g. {missing[:3]}")
+        unknown = [k for k in entries if k not in set(all_keys())]
+        if unknown:
+            raise TableError(f"{source}: unknown entries {unknown[:3]}")
+        clean: dict[str, dict[str, float]] = {}
+        for key, entry in entries.items():
+            if not isinstance(entry, dict):
+                raise TableError(f"{source}: entry {key!r} must be an object with {list(ENTRY_FIELDS)}")
+            for f in ENTRY_FIELDS:
+                if f not in entry:
+                    raise TableError(f"{source}: entry {key!r} lacks {f!r}")
+            clean[key] = {f: _number(source, f"entries[{key!r}].{f}", entry[f]) for f in ENTRY_FIELDS}
+            if clean[key]["count"] < 1:
+                raise TableError(f"{source}: entry {key!r} has count {entry['count']!r}; it was never measured")
+        cal = data.get("calibration")
+        calibration = Calibration() if cal is None else Calibration.from_json(cal, source)
+        validation = data.get("validation")
+        if validation is not None:
+            if not isinstance(validation, dict):
+                raise TableError(f"{source}: 'validation' must be an object or null")
+            for f in ("n", "within_10pct", "mape", "kendall_tau"):
+                _number(source, f"validation.{f}", validation.get(f), minimum=None)
+        return cls(meta=meta, entries=clean, calibration=calibration, validation=validation, name=name or "table")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> LatencyTable:
+        """Read and validate a table file; errors name the file."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise TableError(f"{path}: no such latency table file") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise TableError(f"{path}: not readable as JSON ({exc})") from None
+        table = cls.from_json(data, str(path), name=path.stem)
+        return cls(table.meta, table.entries, table.calibration, table.validation, path.stem, path)
+
+    def with_calibration(self, calibration: Calibration) -> LatencyTable:
+        """A copy using ``calibration``."""
+        return LatencyTable(self.meta, self.entries, calibration, self.validation, self.name, self.path)
+
+    def with_validation(self, validation: dict[str, Any] | None) -> LatencyTable:
+        """A copy carrying ``validation``."""
+        return LatencyTable(self.meta, self.entries, self.calibration, validation, self.name, self.path)
+
+    def describe(self) -> dict[str, Any]:
+        """Name, device, backend, resolution, latency range and validation figures (for listings)."""
+        fastest, slowest = self.fastest()[1], self.slowest()[1]
+        return {
+            "name": self.name,
+            "device": self.meta["device"],
+            "device_model": self.meta["device_model"],
+            "backend": self.meta["backend"],
+            "dtype": self.meta["dtype"],
+            "resolution": "x".join(str(v) for v in self.resolution),
+            "threads": self.meta["threads"],
+            "date": self.meta["date"],
+            "latency_range_ms": [fastest, slowest],
+            "validation": None
+            if self.validation is None
+            else {k: self.validation[k] for k in ("n", "within_10pct", "mape", "kendall_tau")},
+        }
