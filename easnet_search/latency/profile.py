@@ -24,7 +24,7 @@ from easnet_search.supernet import EASNet
 
 log = logging.getLogger(__name__)
 
-#: ``progress(phase, done, total)``: called as work proceeds (``phase`` is "operations" or "sub-networks")
+#: ``progress(phase, done, total)``: called as work proceeds (``phase`` is "preparing" or "timing")
 Progress = Callable[[str, float, float], None]
 
 
@@ -42,25 +42,37 @@ class Timing:
         return {"mean_ms": self.mean_ms, "std_ms": self.std_ms, "median_ms": self.median_ms, "count": self.count}
 
 
-def time_callable(run: RunOnce, repetitions: int, warmup: int) -> Timing:
-    """Call ``run`` ``warmup`` times untimed, then ``repetitions`` times timed (``run`` synchronises itself)."""
-    if repetitions < 1 or warmup < 0:
-        raise ValueError(f"need repetitions >= 1 and warmup >= 0, got {repetitions} and {warmup}")
-    for _ in range(warmup):
-        run()
+def time_runs(run: RunOnce, n: int) -> list[float]:
+    """Wall times (ms) of ``n`` calls of ``run`` (which synchronises itself), with the garbage collector paused."""
     times = []
     gc_was_enabled = gc.isenabled()
     gc.disable()  # a collection inside one timed run would be charged to that operation
     try:
-        for _ in range(repetitions):
+        for _ in range(n):
             t0 = time.perf_counter()
             run()
             times.append((time.perf_counter() - t0) * 1e3)
     finally:
         if gc_was_enabled:
             gc.enable()
+    return times
+
+
+def summarize(times: Sequence[float]) -> Timing:
+    """Mean, standard deviation, median and count of ``times`` (ms)."""
+    if not times:
+        raise ValueError("no timings to summarize")
     std = statistics.stdev(times) if len(times) > 1 else 0.0
     return Timing(statistics.fmean(times), std, statistics.median(times), len(times))
+
+
+def time_callable(run: RunOnce, repetitions: int, warmup: int) -> Timing:
+    """Call ``run`` ``warmup`` times untimed, then ``repetitions`` times timed."""
+    if repetitions < 1 or warmup < 0:
+        raise ValueError(f"need repetitions >= 1 and warmup >= 0, got {repetitions} and {warmup}")
+    for _ in range(warmup):
+        run()
+    return summarize(time_runs(run, repetitions))
 
 
 def device_model(device: str) -> str:
@@ -148,6 +160,17 @@ def _distinct_archs(rng: np.random.Generator, n: int, exclude: set[str]) -> list
     return archs
 
 
+@dataclass
+class _Job:
+    """One thing to time: a table entry or a whole sub-network."""
+
+    role: str  # "entry", "calibration" or "validation"
+    key: str
+    arch: Arch | None
+    run: RunOnce
+    times: list[float]
+
+
 def profile_table(
     net: EASNet,
     resolution: tuple[int, int],
@@ -163,20 +186,58 @@ def profile_table(
     progress: Progress | None = None,
 ) -> LatencyTable:
     """Time every operation at ``resolution`` on ``backend``; fit the calibration on the presets plus random
-    sub-networks (``calibrate`` in all), then measure ``validate`` other random ones end to end."""
+    sub-networks (``calibrate`` in all), and measure ``validate`` other random ones end to end.
+
+    Timing runs in ``e2e_repetitions`` rounds; each round times every operation ``repetitions / rounds`` times
+    and every sub-network once. Interleaving spreads both kinds of measurement over the same stretch of time,
+    so a machine whose speed drifts (a shared VM, a GPU changing clocks) biases neither against the other.
+    """
     if calibrate < 0 or validate < 0:
         raise ValueError(f"calibrate and validate must be >= 0, got {calibrate} and {validate}")
+    if repetitions < 1 or warmup < 0 or e2e_repetitions < 1:
+        raise ValueError(
+            f"need repetitions >= 1, warmup >= 0 and e2e_repetitions >= 1, got {repetitions}, {warmup}, {e2e_repetitions}"
+        )
     runner = make_backend(backend, device, dtype)
     t_start = time.perf_counter()
     net = net.eval()
-    entries: dict[str, dict[str, float]] = {}
-    total = num_pieces()
-    for i, piece in enumerate(iter_pieces(net, resolution, seed)):
-        timing = time_callable(runner.prepare(piece.module, piece.inputs), repetitions, warmup)
-        entries[piece.key] = timing.to_json()
-        log.debug("%s: %.3f ms", piece.key, timing.median_ms)
+
+    seen: set[str] = set()
+    presets = [Arch.preset(p) for p in ("L", "M", "S")][:calibrate]
+    seen.update(a.id for a in presets)
+    cal_archs = presets + _distinct_archs(np.random.default_rng([seed, 0]), calibrate - len(presets), seen)
+    val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
+    gen = torch.Generator().manual_seed(seed)
+    h, w = resolution
+    images = (torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen))
+
+    jobs: list[_Job] = []
+    total = num_pieces() + len(cal_archs) + len(val_archs)
+    for piece in iter_pieces(net, resolution, seed):
+        run = runner.prepare(piece.module, piece.inputs)
+        for _ in range(warmup):
+            run()
+        jobs.append(_Job("entry", piece.key, None, run, []))
         if progress:
-            progress("operations", i + 1, total)
+            progress("preparing", len(jobs), total)
+    for role, archs in (("calibration", cal_archs), ("validation", val_archs)):
+        for arch in archs:
+            run = runner.prepare(net.extract(arch).fuse().eval(), images)
+            run()  # the first call of a new network pays one-off setup
+            jobs.append(_Job(role, arch.id, arch, run, []))
+            if progress:
+                progress("preparing", len(jobs), total)
+
+    per_round = -(-repetitions // e2e_repetitions)
+    done = 0
+    for _ in range(e2e_repetitions):
+        for job in jobs:
+            job.times += time_runs(job.run, per_round if job.role == "entry" else 1)
+            done += 1
+            if progress:
+                progress("timing", done, e2e_repetitions * len(jobs))
+
+    entries = {j.key: summarize(j.times).to_json() for j in jobs if j.role == "entry"}
     meta = {
         "device": device,
         "device_model": device_model(device),
@@ -190,28 +251,15 @@ def profile_table(
         "python": platform.python_version(),
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "warmup": warmup,
-        "repetitions": repetitions,
-        "e2e_repetitions": e2e_repetitions,
+        "repetitions": per_round * e2e_repetitions,
+        "rounds": e2e_repetitions,
         "seed": seed,
     }
     table = LatencyTable(meta, entries)
-
-    seen: set[str] = set()
-    presets = [Arch.preset(p) for p in ("L", "M", "S")][:calibrate]
-    seen.update(a.id for a in presets)
-    cal_archs = presets + _distinct_archs(np.random.default_rng([seed, 0]), calibrate - len(presets), seen)
-    val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
-    work = [("calibration", a) for a in cal_archs] + [("validation", a) for a in val_archs]
-    # progress in predicted milliseconds, so the estimate of the time left is right for big and small nets
-    cost = [(1 + e2e_repetitions) * table.predict_raw(a) for _, a in work]  # one warm-up run each
-    done = 0.0
-    measured: dict[str, list[tuple[Arch, float, float]]] = {"calibration": [], "validation": []}
-    for (role, arch), c in zip(work, cost):
-        timing = measure_arch(net, arch, runner, resolution, e2e_repetitions, warmup=1, seed=seed)
-        measured[role].append((arch, table.predict_raw(arch), timing.median_ms))
-        done += c
-        if progress:
-            progress("sub-networks", done, sum(cost))
+    measured = {
+        role: [(j.arch, table.predict_raw(j.arch), statistics.median(j.times)) for j in jobs if j.role == role]
+        for role in ("calibration", "validation")
+    }
     cal = measured["calibration"]
     samples = [{"arch": a.to_json(), "raw_ms": r, "measured_ms": m} for a, r, m in cal]
     table = table.with_calibration(fit_calibration([r for _, r, _ in cal], [m for _, _, m in cal], samples))

@@ -110,7 +110,20 @@ def test_onnxruntime_backend_matches_torch(net):
 
 
 def test_tiny_profile_gives_a_valid_calibrated_validated_table(net, tmp_path):
-    table = profile_table(net, TINY, repetitions=1, warmup=0, calibrate=4, validate=2, e2e_repetitions=1)
+    phases = []
+    table = profile_table(
+        net,
+        TINY,
+        repetitions=3,
+        warmup=0,
+        calibrate=4,
+        validate=2,
+        e2e_repetitions=2,
+        progress=lambda phase, done, total: phases.append((phase, done, total)),
+    )
+    assert phases[-1] == ("timing", 2 * (len(all_keys()) + 6), 2 * (len(all_keys()) + 6))
+    # 3 repetitions over 2 rounds: each entry is timed twice per round
+    assert {e["count"] for e in table.entries.values()} == {4} and table.meta["rounds"] == 2
     assert set(table.entries) == set(all_keys())
     assert table.meta["resolution"] == list(TINY) and table.meta["backend"] == "torch"
     assert table.meta["profile_seconds"] > 0 and table.meta["threads"] >= 1
