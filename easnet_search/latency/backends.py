@@ -126,6 +126,9 @@ class OnnxRuntimeBackend:
     device: str = "cpu"
     dtype: str = "float32"
     intra_op_threads: int = 0  # 0: onnxruntime's default (one per physical core)
+    #: onnxruntime's CPU memory arena keeps ~1.2 GB per 540x960 session alive between runs; a profile holds dozens
+    #: of sessions at once, so it runs with the arena off (measured: ~8 % slower per run for EASNet-L)
+    mem_arena: bool = False
     name: str = "onnxruntime"
 
     def __post_init__(self) -> None:
@@ -150,6 +153,7 @@ class OnnxRuntimeBackend:
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = self.intra_op_threads
+        options.enable_cpu_mem_arena = self.mem_arena
         options.log_severity_level = 3
         return ort.InferenceSession(model, options, providers=self._providers())
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import gc
 import logging
@@ -246,6 +247,7 @@ def profile_table(
         "resolution": list(resolution),
         "padded_resolution": list(padded(resolution)),
         "threads": runner.threads(),
+        "backend_options": dataclasses.asdict(runner) if dataclasses.is_dataclass(runner) else {},
         "torch": torch.__version__,
         "onnxruntime": _ort_version(),
         "python": platform.python_version(),

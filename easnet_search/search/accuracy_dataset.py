@@ -25,6 +25,7 @@ import torch
 
 from easnet_search.arch import UNIFORM_SETTINGS, Arch
 from easnet_search.io import atomic_write_bytes
+from easnet_search.supernet import EASNet
 
 log = logging.getLogger(__name__)
 
@@ -96,32 +97,42 @@ def _write_rows(path: Path, rows: list[dict[str, str]]) -> None:
 _WORKER: dict[str, object] = {}
 
 
-def _init_worker(weights: str | None, config: AccuracyConfig) -> None:
+def validation_samples(config: AccuracyConfig) -> list[dict[str, torch.Tensor]]:
+    """The first ``config.val_pairs`` scenes of the fixed synthetic validation set."""
     from easnet_search.evaluate import synthetic_validation_set
-    from easnet_search.supernet import EASNet
 
+    val = synthetic_validation_set(config.val_pairs)
+    return [val[i] for i in range(config.val_pairs)]
+
+
+def measure_epe(
+    net: EASNet, arch: Arch, samples: list[dict[str, torch.Tensor]], config: AccuracyConfig
+) -> dict[str, float]:
+    """EPE, D1 and bad-k of ``arch``: extracted, BN-recalibrated and scored as every dataset row is."""
+    from easnet_search.evaluate import evaluate, prepare_subnet
+
+    sub = prepare_subnet(net, arch, recalibrate=config.recalibrate)
+    return evaluate(sub.fuse(), samples, resolution=config.resolution).metrics
+
+
+def _init_worker(weights: str | None, config: AccuracyConfig) -> None:
     torch.set_num_threads(config.threads)
     net = EASNet.load(weights) if weights else EASNet.from_pretrained()
-    val = synthetic_validation_set(config.val_pairs)
-    _WORKER.update(net=net.eval(), val=[val[i] for i in range(config.val_pairs)], config=config)
+    _WORKER.update(net=net.eval(), val=validation_samples(config), config=config)
 
 
 def _measure(item: tuple[str, dict]) -> dict[str, str]:
-    from easnet_search.evaluate import evaluate, prepare_subnet
-
     source, arch_json = item
     arch = Arch.from_json(arch_json)
-    config: AccuracyConfig = _WORKER["config"]  # type: ignore[assignment]
     t0 = time.perf_counter()
-    sub = prepare_subnet(_WORKER["net"], arch, recalibrate=config.recalibrate)  # type: ignore[arg-type]
-    result = evaluate(sub.fuse(), _WORKER["val"], resolution=config.resolution)  # type: ignore[arg-type]
+    metrics = measure_epe(_WORKER["net"], arch, _WORKER["val"], _WORKER["config"])  # type: ignore[arg-type]
     return {
         "arch": json.dumps(arch.canonical().to_json()),
         "arch_id": arch.id,
         "source": source,
-        "epe": f"{result.metrics['epe']:.5f}",
-        "d1": f"{result.metrics['d1']:.5f}",
-        "bad3": f"{result.metrics['bad3']:.5f}",
+        "epe": f"{metrics['epe']:.5f}",
+        "d1": f"{metrics['d1']:.5f}",
+        "bad3": f"{metrics['bad3']:.5f}",
         "seconds": f"{time.perf_counter() - t0:.3f}",
     }
 
