@@ -1,0 +1,298 @@
+"""Load benchmark of the HTTP service (not a test): POST /subnet against a real ``easnet serve`` on loopback.
+
+    python bench/bench_service.py --requests 500 --concurrency 20 --json bench/results/service.json
+
+Starts ``easnet serve`` with its state in a temporary folder (or uses ``--url``), warms the cache with a few
+budgets per table, then sends ``--requests`` POST /subnet at ``--concurrency`` in flight, shuffled: a
+``--new-fraction`` of them with budgets not asked before (spread over each table's latency range, so the search
+mostly lands on sub-networks not built yet: search, extraction and ONNX export), the rest repeating the warm-up
+budgets (answered from the search memo and the disk cache). Reports throughput, p50 and p99 latency and errors,
+overall and per kind, and how many sub-networks the run built.
+
+New sub-networks are expensive (BN recalibration with ``--recalibrate`` batches, then the ONNX export), so on a
+small machine the run's length is dominated by them; ``--requests 100`` gives a quick figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import random
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from easnet_search.io import atomic_write_bytes
+
+log = logging.getLogger("bench_service")
+RESULTS = Path(__file__).resolve().parent / "results" / "service.json"
+
+
+@dataclass
+class Shot:
+    """One request's outcome."""
+
+    kind: str  # "cached" or "new"
+    device: str
+    budget: float
+    status: int  # 0: transport error
+    seconds: float
+    subnet_id: str | None
+
+
+def cpu_model() -> str:
+    """The CPU model string from /proc/cpuinfo (or platform's guess)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def free_port() -> int:
+    """A TCP port free on loopback right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The ``q``-quantile (0..1) by linear interpolation."""
+    if not values:
+        return float("nan")
+    ordered = sorted(values)
+    pos = q * (len(ordered) - 1)
+    lo, hi = int(pos), min(int(pos) + 1, len(ordered) - 1)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
+
+
+def summarise(shots: list[Shot], seconds: float | None = None) -> dict[str, Any]:
+    """Count, errors, throughput and latency percentiles of ``shots``."""
+    ok = [s.seconds for s in shots if s.status == 200]
+    out: dict[str, Any] = {
+        "requests": len(shots),
+        "ok": len(ok),
+        "errors": len(shots) - len(ok),
+        "p50_ms": 1000 * percentile(ok, 0.5),
+        "p99_ms": 1000 * percentile(ok, 0.99),
+        "mean_ms": 1000 * statistics.fmean(ok) if ok else float("nan"),
+        "max_ms": 1000 * max(ok) if ok else float("nan"),
+    }
+    if seconds is not None:
+        out["seconds"] = seconds
+        out["throughput_rps"] = len(shots) / seconds if seconds > 0 else float("nan")
+    return out
+
+
+def start_server(args: argparse.Namespace, state: Path) -> tuple[subprocess.Popen[bytes], str, Path]:
+    """``easnet serve`` on a free loopback port with its state under ``state``; the process, URL and log file."""
+    port = free_port()
+    env = {
+        **os.environ,
+        "EASNET_DATA_DIR": str(state),
+        "EASNET_RECALIBRATE": str(args.recalibrate),
+        "EASNET_WORKER_THREADS": str(args.threads),
+    }
+    log_path = state / "server.log"
+    state.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "wb") as sink:
+        cmd = [sys.executable, "-m", "easnet_search", "serve", "--host", "127.0.0.1", "--port", str(port)]
+        proc = subprocess.Popen([*cmd, "--workers", str(args.workers)], env=env, stdout=sink, stderr=subprocess.STDOUT)
+    return proc, f"http://127.0.0.1:{port}", log_path
+
+
+def wait_ready(url: str, proc: subprocess.Popen[bytes] | None, log_path: Path | None, timeout: float) -> None:
+    """Poll ``/readyz`` until 200; fail with the server's log if it exits or times out."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"the server exited ({proc.returncode}):\n{log_path.read_text() if log_path else ''}")
+        try:
+            r = httpx.get(f"{url}/readyz", timeout=5)
+            if r.status_code == 200:
+                return
+            detail = r.text
+        except httpx.TransportError as exc:
+            detail = str(exc)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the server is not ready after {timeout:.0f} s: {detail}")
+        time.sleep(0.5)
+
+
+def plan(
+    devices: list[dict[str, Any]], args: argparse.Namespace
+) -> tuple[list[tuple[str, float]], list[tuple[str, str, float]]]:
+    """Warm-up budgets per table, and the shuffled (kind, device, budget) requests of the timed run."""
+    rng = random.Random(args.seed)
+    n_new = round(args.requests * args.new_fraction)
+    n_cached = args.requests - n_new
+    warm: list[tuple[str, float]] = []
+    fresh: list[tuple[str, float]] = []
+    per_device_new = -(-n_new // len(devices))
+    for d in devices:
+        lo, hi = float(d["latency_ms"]["min"]), float(d["latency_ms"]["max"])
+        span = hi - lo
+        # warm-up budgets in the cheaper lower part of the range; new ones anywhere, distinct from them
+        warm += [(d["name"], round(lo + span * (0.02 + 0.1 * i / max(1, args.warm - 1)), 3)) for i in range(args.warm)]
+        fresh += [(d["name"], round(lo + span * rng.uniform(0.01, 1.0), 3)) for _ in range(per_device_new)]
+    rng.shuffle(fresh)
+    seen = set(warm)
+    fresh = [f for f in fresh if f not in seen][:n_new]
+    requests = [("new", dev, b) for dev, b in fresh]
+    requests += [("cached", *warm[i % len(warm)]) for i in range(n_cached)]
+    rng.shuffle(requests)
+    return warm, requests
+
+
+async def fire(
+    client: httpx.AsyncClient, requests: list[tuple[str, str, float]], concurrency: int
+) -> tuple[list[Shot], float]:
+    """Send ``requests`` with at most ``concurrency`` in flight; the outcomes and the wall time."""
+    gate = asyncio.Semaphore(concurrency)
+    done = 0
+
+    async def one(kind: str, device: str, budget: float) -> Shot:
+        nonlocal done
+        async with gate:
+            t0 = time.perf_counter()
+            try:
+                r = await client.post("/subnet", json={"device": device, "latency_ms": budget})
+                status, sid = r.status_code, r.json().get("subnet_id") if r.status_code == 200 else None
+                if status != 200:
+                    log.warning("%s %s ms on %s: %d %s", kind, budget, device, status, r.text[:200])
+            except (httpx.HTTPError, ValueError) as exc:
+                status, sid = 0, None
+                log.warning("%s %s ms on %s failed: %s", kind, budget, device, exc)
+            shot = Shot(kind, device, budget, status, time.perf_counter() - t0, sid)
+            done += 1
+            if done % 50 == 0:
+                log.info("%d / %d requests", done, len(requests))
+            return shot
+
+    t0 = time.perf_counter()
+    shots = await asyncio.gather(*(one(*r) for r in requests))
+    return list(shots), time.perf_counter() - t0
+
+
+async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Warm up, run the timed load, and report."""
+    limits = httpx.Limits(max_connections=args.concurrency, max_keepalive_connections=args.concurrency)
+    async with httpx.AsyncClient(base_url=url, timeout=args.timeout, limits=limits) as client:
+        devices = (await client.get("/devices")).json()["devices"]
+        if args.device:
+            unknown = set(args.device) - {d["name"] for d in devices}
+            if unknown:
+                raise SystemExit(f"unknown --device {sorted(unknown)}; the server has {[d['name'] for d in devices]}")
+            devices = [d for d in devices if d["name"] in args.device]
+        if not devices:
+            raise SystemExit("the server has no latency tables to benchmark")
+        warm, requests = plan(devices, args)
+        log.info("warming %d budgets on %s", len(warm), ", ".join(d["name"] for d in devices))
+        warm_shots, warm_s = await fire(client, [("warm", d, b) for d, b in warm], args.concurrency)
+        warm_ids = {s.subnet_id for s in warm_shots if s.subnet_id}
+        log.info("timed run: %d requests, concurrency %d", len(requests), args.concurrency)
+        shots, seconds = await fire(client, requests, args.concurrency)
+        health = []
+        for _ in range(20):  # what a cached-path request costs on the loaded server afterwards
+            t0 = time.perf_counter()
+            await client.get("/healthz")
+            health.append(time.perf_counter() - t0)
+    new_ids = {s.subnet_id for s in shots if s.kind == "new" and s.subnet_id} - warm_ids
+    codes: dict[str, int] = {}
+    for s in shots:
+        codes[str(s.status)] = codes.get(str(s.status), 0) + 1
+    return {
+        "overall": summarise(shots, seconds),
+        "cached": summarise([s for s in shots if s.kind == "cached"]),
+        "new": summarise([s for s in shots if s.kind == "new"]),
+        "warmup": {**summarise(warm_shots, warm_s), "distinct_subnets": len(warm_ids)},
+        "new_subnets_built": len(new_ids),
+        "status_codes": codes,
+        "healthz_after_p50_ms": 1000 * percentile(health, 0.5),
+        "devices": [d["name"] for d in devices],
+    }
+
+
+def main() -> int:
+    """Parse options, start the server (unless --url), run, write the JSON report."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--requests", type=int, default=500)
+    parser.add_argument("--concurrency", type=int, default=20)
+    parser.add_argument("--new-fraction", type=float, default=0.5, help="share of requests with unseen budgets")
+    parser.add_argument("--warm", type=int, default=4, help="warm-up budgets per table (the cached requests' pool)")
+    parser.add_argument("--device", action="append", help="table name to use (repeatable; default: all)")
+    parser.add_argument("--url", default=None, help="benchmark this running server instead of starting one")
+    parser.add_argument("--workers", type=int, default=1, help="server processes (easnet serve --workers)")
+    parser.add_argument("--threads", type=int, default=2, help="EASNET_WORKER_THREADS of the started server")
+    parser.add_argument("--recalibrate", type=int, default=8, help="EASNET_RECALIBRATE of the started server")
+    parser.add_argument("--data-dir", default=None, help="state folder of the started server (default: temporary)")
+    parser.add_argument("--timeout", type=float, default=3600.0, help="per-request timeout (s)")
+    parser.add_argument("--startup-timeout", type=float, default=300.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=str(RESULTS), help=f"report file (default: {RESULTS})")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # not a line per request
+    if not 0 <= args.new_fraction <= 1 or args.requests < 1 or args.concurrency < 1 or args.warm < 1:
+        parser.error("--requests, --concurrency and --warm must be >= 1 and --new-fraction in [0, 1]")
+
+    proc = None
+    with tempfile.TemporaryDirectory(prefix="easnet-bench-") as tmp:
+        state = Path(args.data_dir) if args.data_dir else Path(tmp)
+        if args.url:
+            url, log_path = args.url.rstrip("/"), None
+        else:
+            proc, url, log_path = start_server(args, state)
+        try:
+            t0 = time.perf_counter()
+            wait_ready(url, proc, log_path, args.startup_timeout)
+            startup = time.perf_counter() - t0
+            results = asyncio.run(run(url, args))
+        finally:
+            if proc is not None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    report = {
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "config": {
+            k: getattr(args, k)
+            for k in ("requests", "concurrency", "new_fraction", "warm", "workers", "threads", "recalibrate", "seed")
+        },
+        "server_started_by_bench": proc is not None,
+        "startup_to_ready_s": startup if proc is not None else None,
+        **results,
+    }
+    text = json.dumps(report, indent=2)
+    atomic_write_bytes(args.json, (text + "\n").encode())
+    o, c, n = report["overall"], report["cached"], report["new"]
+    log.info(
+        "%d requests in %.1f s: %.2f req/s, p50 %.0f ms, p99 %.0f ms, %d errors; cached p50 %.1f ms, new p50 %.0f ms; "
+        "%d new sub-networks built; report in %s",
+        o["requests"], o["seconds"], o["throughput_rps"], o["p50_ms"], o["p99_ms"], o["errors"],
+        c["p50_ms"], n["p50_ms"], report["new_subnets_built"], args.json,
+    )  # fmt: skip
+    return 0 if o["errors"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

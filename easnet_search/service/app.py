@@ -1,0 +1,160 @@
+"""The FastAPI app: ``create_app(settings)``; heavy objects load in the lifespan into ``app.state``."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from easnet_search import __version__
+from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.routers import devices, health, subnet
+from easnet_search.service.services import ServicesLoader, load_services
+from easnet_search.service.settings import Settings
+
+log = logging.getLogger(__name__)
+
+DESCRIPTION = (
+    "Hardware-aware sub-network search over the EASNet stereo-matching supernet: POST a device (latency table) "
+    "and a latency budget, get the most accurate sub-network within it, with its safetensors weights and ONNX export."
+)
+
+
+class BodyLimitMiddleware:
+    """Answer 413 to request bodies over ``max_bytes`` (by Content-Length, or counted when streamed)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Check the declared size, then buffer at most ``max_bytes`` of the body before passing it on."""
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers") or []).get(b"content-length")
+        if declared is not None:
+            try:
+                size = int(declared)
+            except ValueError:
+                await self._reject(send, 400, f"Content-Length {declared.decode(errors='replace')!r} is not a number")
+                return
+            if size > self.max_bytes:
+                await self._reject(send, 413, self._message(size))
+                return
+        messages: list[Message] = []
+        received = 0
+        while True:
+            message = await receive()
+            messages.append(message)
+            if message["type"] != "http.request":
+                break
+            received += len(message.get("body", b""))
+            if received > self.max_bytes:
+                await self._reject(send, 413, self._message(received, at_least=True))
+                return
+            if not message.get("more_body", False):
+                break
+
+        async def replay() -> Message:
+            return messages.pop(0) if messages else await receive()
+
+        await self.app(scope, replay, send)
+
+    def _message(self, size: int, at_least: bool = False) -> str:
+        return (
+            f"request body is {'over ' if at_least else ''}{size} bytes; the limit is {self.max_bytes} bytes "
+            "(EASNET_MAX_BODY_BYTES)"
+        )
+
+    @staticmethod
+    async def _reject(send: Send, code: int, detail: str) -> None:
+        body = json.dumps({"detail": detail}).encode()
+        headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+        await send({"type": "http.response.start", "status": code, "headers": headers + [(b"connection", b"close")]})
+        await send({"type": "http.response.body", "body": body})
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with non-finite floats (NaN, infinities: not JSON) replaced by their names."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+async def validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """422 with FastAPI's error list, made JSON-safe (a NaN input must not turn the 422 into a 500)."""
+    errors = exc.errors() if isinstance(exc, RequestValidationError) else [{"msg": str(exc)}]
+    return JSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
+
+
+async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
+    """Build the services in the thread pool and publish them on ``app.state`` (or the error)."""
+    try:
+        services = await asyncio.get_running_loop().run_in_executor(app.state.executor, loader, settings)
+    except Exception as exc:
+        log.exception("loading the service failed")
+        app.state.load_error = f"{type(exc).__name__}: {exc}"
+        return
+    app.state.services = services
+    log.info("service ready")
+
+
+def create_app(settings: Settings | None = None, loader: ServicesLoader | None = None) -> FastAPI:
+    """The service app with ``settings`` (default: from ``EASNET_*`` variables); ``loader`` builds its services."""
+    settings = settings if settings is not None else Settings()
+    loader = loader if loader is not None else load_services
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        """Start the thread pool and the cache, load the services in the background, clean up at shutdown."""
+        app.state.settings = settings
+        app.state.services = None
+        app.state.load_error = None
+        app.state.upload_lock = asyncio.Lock()
+        app.state.search_memo = MemoLRU(settings.search_cache_size)
+        cache = ArtifactCache(settings.resolved_cache_dir, settings.cache_max_bytes)
+        executor = ThreadPoolExecutor(settings.worker_threads, thread_name_prefix="easnet-service")
+        app.state.executor = executor
+        await asyncio.get_running_loop().run_in_executor(executor, cache.prepare)
+        app.state.cache = cache
+        loading = asyncio.create_task(_load(app, loader, settings))
+        app.state.loading = loading
+        if not settings.background_load:
+            await loading
+        try:
+            yield
+        finally:
+            loading.cancel()
+            executor.shutdown(wait=True, cancel_futures=True)
+
+    app = FastAPI(
+        title="easnet-search",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        openapi_url="/openapi.json",
+        docs_url="/docs",
+    )
+    app.state.settings = settings
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.include_router(subnet.router)
+    app.include_router(devices.router)
+    app.include_router(health.router)
+    return app

@@ -1,0 +1,344 @@
+"""Content-addressed, size-bounded disk cache of built sub-networks, and single-flight helpers.
+
+An entry is a folder ``<root>/<key>/`` holding the built files, ``entry.json`` (their sizes and SHA-256) and
+``records/`` (the JSON answers that point at it). It is built in a staging folder and renamed into place, so a
+crash mid-build leaves at most a ``.staging-*`` folder, removed at the next start. The mtime of ``entry.json``
+is the entry's last use; when the cache grows past its bound the least recently used entries are removed.
+Builds of one key are de-duplicated within a process (one future per key) and across worker processes
+(an ``flock`` per key bucket).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import re
+import shutil
+import tempfile
+import threading
+from collections import OrderedDict
+from collections.abc import Awaitable, Callable, Hashable, Iterator
+from concurrent.futures import Executor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+from easnet_search.io import atomic_write_bytes
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+K = TypeVar("K", bound=Hashable)
+
+ENTRY_FILE = "entry.json"
+RECORDS_DIR = "records"
+STAGING_PREFIX = ".staging-"
+TRASH_PREFIX = ".trash-"
+LOCKS_DIR = ".locks"
+KEY_RE = re.compile(r"^[0-9a-f]{24}$")
+RECORD_ID_RE = re.compile(r"^([0-9a-f]{24})-([0-9a-f]{12})$")
+CHUNK = 1024 * 1024
+
+BuildFn = Callable[[Path], None]
+
+
+class SingleFlight(Generic[K, T]):
+    """Run at most one computation per key at a time; concurrent callers of the same key await the same result.
+
+    The computation runs as its own task, so a caller that goes away (a cancelled request) does not cancel it
+    for the others.
+    """
+
+    def __init__(self) -> None:
+        self._inflight: dict[K, asyncio.Task[T]] = {}
+
+    async def run(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
+        """The result of ``compute()`` for ``key``, started only if no call for ``key`` is in flight."""
+        task = self._inflight.get(key)
+        if task is None:
+            task = asyncio.ensure_future(compute())
+            self._inflight[key] = task
+            task.add_done_callback(lambda t: self._done(key, t))
+        return await asyncio.shield(task)
+
+    def _done(self, key: K, task: asyncio.Task[T]) -> None:
+        if self._inflight.get(key) is task:
+            del self._inflight[key]
+        if not task.cancelled():
+            task.exception()  # retrieved: the awaiting callers re-raise it
+
+    def __len__(self) -> int:
+        """How many keys are in flight."""
+        return len(self._inflight)
+
+
+class MemoLRU(Generic[K, T]):
+    """An in-memory LRU memo of async computations, with single-flight per key."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[K, T] = OrderedDict()
+        self._flight: SingleFlight[K, T] = SingleFlight()
+
+    async def get(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
+        """The memoised value of ``key``, computing it (once) when absent."""
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+
+        async def compute_and_store() -> T:
+            value = await compute()
+            if self.size > 0:
+                self._items[key] = value
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+            return value
+
+        return await self._flight.run(key, compute_and_store)
+
+    def __len__(self) -> int:
+        """How many values are memoised."""
+        return len(self._items)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A complete cache entry: its folder and the SHA-256 and size of each built file."""
+
+    key: str
+    path: Path
+    files: dict[str, dict[str, Any]]  # name -> {"bytes": int, "sha256": str}
+    meta: dict[str, Any]
+
+    def file(self, name: str) -> Path:
+        """The path of built file ``name``."""
+        return self.path / name
+
+    def sha256(self, name: str) -> str:
+        """The SHA-256 of built file ``name``."""
+        return str(self.files[name]["sha256"])
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _tree_bytes(path: Path) -> int:
+    total = 0
+    for dirpath, _, names in os.walk(path):
+        for n in names:
+            with contextlib.suppress(FileNotFoundError):
+                total += os.stat(os.path.join(dirpath, n)).st_size
+    return total
+
+
+class ArtifactCache:
+    """The on-disk cache of built sub-networks under ``root``, bounded to ``max_bytes``."""
+
+    def __init__(self, root: Path, max_bytes: int) -> None:
+        self.root = Path(root)
+        self.max_bytes = max_bytes
+        self._flight: SingleFlight[str, Entry] = SingleFlight()
+        self._evict_lock = threading.Lock()
+        self.builds = 0  # entries this process built (not found ready)
+
+    # setup ----------------------------------------------------------------------------------
+    def prepare(self) -> None:
+        """Create the folders and remove what an interrupted build or eviction left behind."""
+        (self.root / LOCKS_DIR).mkdir(parents=True, exist_ok=True)
+        with self._lock(".evict"):
+            for p in self.root.iterdir():
+                if p.name.startswith((STAGING_PREFIX, TRASH_PREFIX)):
+                    log.info("removing leftover %s", p)
+                    shutil.rmtree(p, ignore_errors=True)
+                elif KEY_RE.match(p.name) and p.is_dir() and not (p / ENTRY_FILE).is_file():
+                    log.warning("removing incomplete cache entry %s", p)
+                    shutil.rmtree(p, ignore_errors=True)
+            for p in self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"):
+                p.unlink(missing_ok=True)
+
+    # lookups --------------------------------------------------------------------------------
+    def lookup(self, key: str, touch: bool = True) -> Entry | None:
+        """The complete entry of ``key`` (marking it used), or None."""
+        if not KEY_RE.match(key):
+            return None
+        path = self.root / key
+        try:
+            data = json.loads((path / ENTRY_FILE).read_text())
+            if touch:
+                os.utime(path / ENTRY_FILE)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        except (OSError, ValueError) as exc:
+            log.warning("unreadable cache entry %s: %s", path, exc)
+            return None
+        return Entry(key=key, path=path, files=data["files"], meta=data.get("meta", {}))
+
+    def open_file(self, key: str, name: str) -> tuple[Entry, Any] | None:
+        """The entry of ``key`` and an open binary handle of its file ``name`` (safe against eviction), or None."""
+        entry = self.lookup(key)
+        if entry is None or name not in entry.files:
+            return None
+        try:
+            return entry, open(entry.file(name), "rb")
+        except FileNotFoundError:  # evicted between the lookup and the open
+            return None
+
+    # building -------------------------------------------------------------------------------
+    async def ensure(self, key: str, build: BuildFn, meta: dict[str, Any], executor: Executor | None) -> Entry:
+        """The entry of ``key``, built with ``build(folder)`` in ``executor`` if absent (once per key)."""
+        if not KEY_RE.match(key):
+            raise ValueError(f"cache key must be 24 hex digits, got {key!r}")
+        entry = self.lookup(key)
+        if entry is not None:
+            return entry
+        loop = asyncio.get_running_loop()
+
+        async def compute() -> Entry:
+            return await loop.run_in_executor(executor, self._build_sync, key, build, meta)
+
+        return await self._flight.run(key, compute)
+
+    def _build_sync(self, key: str, build: BuildFn, meta: dict[str, Any]) -> Entry:
+        with self._lock(key[:2]):
+            entry = self.lookup(key)
+            if entry is not None:  # another worker process built it meanwhile
+                return entry
+            staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{key}-", dir=self.root))
+            try:
+                build(staging)
+                files = {
+                    p.name: {"bytes": p.stat().st_size, "sha256": sha256_file(p)}
+                    for p in sorted(staging.iterdir())
+                    if p.is_file() and not p.name.startswith(".")
+                }
+                if not files:
+                    raise RuntimeError(f"building cache entry {key} wrote no files")
+                doc = {"key": key, "files": files, "meta": meta}
+                atomic_write_bytes(staging / ENTRY_FILE, json.dumps(doc, indent=2).encode())
+                (staging / RECORDS_DIR).mkdir()
+                os.chmod(staging, 0o777 & ~_umask())
+                os.rename(staging, self.root / key)  # the entry appears complete or not at all
+            except BaseException:
+                shutil.rmtree(staging, ignore_errors=True)
+                raise
+            self.builds += 1
+            log.info("cached %s (%s)", key, ", ".join(f"{n}: {f['bytes']} B" for n, f in files.items()))
+        self.evict(protect=key)
+        entry = self.lookup(key)
+        if entry is None:
+            raise RuntimeError(f"cache entry {key} vanished right after it was built")
+        return entry
+
+    # records --------------------------------------------------------------------------------
+    @staticmethod
+    def record_id(key: str, variant: dict[str, Any]) -> str:
+        """The id of a record of entry ``key``: the key and a hash of what distinguishes the record."""
+        digest = hashlib.sha256(json.dumps(variant, sort_keys=True).encode()).hexdigest()[:12]
+        return f"{key}-{digest}"
+
+    def put_record(self, record_id: str, record: dict[str, Any]) -> None:
+        """Store ``record`` (JSON) under ``record_id`` inside its entry, atomically."""
+        key = self._record_key(record_id)
+        if key is None:
+            raise ValueError(f"malformed record id {record_id!r}")
+        records = self.root / key / RECORDS_DIR
+        if not records.is_dir():
+            raise FileNotFoundError(f"cache entry {key} is gone")
+        path = records / f"{record_id}.json"
+        data = json.dumps(record, indent=2).encode()
+        try:
+            if path.read_bytes() == data:  # a repeated request: nothing to write (and no fsync)
+                return
+        except FileNotFoundError:
+            pass
+        atomic_write_bytes(path, data)
+
+    def get_record(self, record_id: str) -> dict[str, Any] | None:
+        """The record stored under ``record_id`` (its entry marked used), or None."""
+        key = self._record_key(record_id)
+        if key is None or self.lookup(key) is None:
+            return None
+        try:
+            return json.loads((self.root / key / RECORDS_DIR / f"{record_id}.json").read_text())
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+
+    @staticmethod
+    def _record_key(record_id: str) -> str | None:
+        m = RECORD_ID_RE.match(record_id)
+        return m.group(1) if m else None
+
+    # eviction -------------------------------------------------------------------------------
+    def entries(self) -> list[tuple[float, int, str]]:
+        """``(last use, bytes, key)`` of every complete entry, oldest first."""
+        out = []
+        for p in self.root.iterdir():
+            if not KEY_RE.match(p.name):
+                continue
+            try:
+                used = (p / ENTRY_FILE).stat().st_mtime
+            except (FileNotFoundError, NotADirectoryError):
+                continue
+            out.append((used, _tree_bytes(p), p.name))
+        return sorted(out)
+
+    def total_bytes(self) -> int:
+        """Bytes held by complete entries."""
+        return sum(b for _, b, _ in self.entries())
+
+    def evict(self, protect: str | None = None) -> list[str]:
+        """Remove least recently used entries until the cache fits its bound (never ``protect``); the keys removed."""
+        removed: list[str] = []
+        with self._evict_lock, self._lock(".evict"):
+            entries = self.entries()
+            total = sum(b for _, b, _ in entries)
+            for _, size, key in entries:
+                if total <= self.max_bytes:
+                    break
+                if key == protect:
+                    continue
+                trash = self.root / f"{TRASH_PREFIX}{key}-{os.getpid()}"
+                try:
+                    os.rename(self.root / key, trash)  # readers see the entry whole or not at all
+                except FileNotFoundError:
+                    continue
+                shutil.rmtree(trash, ignore_errors=True)
+                total -= size
+                removed.append(key)
+        if removed:
+            log.info("evicted %d cache entries (%s); %d bytes left", len(removed), ", ".join(removed), total)
+        if total > self.max_bytes:
+            log.warning(
+                "cache holds %d bytes, over its bound of %d (the newest entry alone exceeds it)", total, self.max_bytes
+            )
+        return removed
+
+    # cross-process locks --------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _lock(self, name: str) -> Iterator[None]:
+        """An exclusive ``flock`` on ``<root>/.locks/<name>.lock`` (shared by all worker processes)."""
+        path = self.root / LOCKS_DIR / f"{name}.lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a+b") as f:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

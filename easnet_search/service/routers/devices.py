@@ -1,0 +1,134 @@
+"""``/devices``: the latency tables the service knows, and uploads of tables profiled elsewhere."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi.responses import JSONResponse
+
+from easnet_search.service.deps import OffloadDep, ServicesDep, require_upload_token
+from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
+from easnet_search.service.services import TABLE_NAME_RE, TABLE_NAME_RULE, TableEntry, format_resolution
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(prefix="/devices", tags=["devices"])
+
+UNPROCESSABLE = 422
+UPLOAD_BODY = {
+    "required": True,
+    "content": {
+        "application/json": {
+            "schema": {"type": "object", "description": "a latency table as written by `easnet profile -o <name>.json`"}
+        }
+    },
+}
+
+
+def device_info(entry: TableEntry) -> DeviceInfo:
+    """The public description of a loaded table."""
+    meta = dict(entry.table.meta or {})
+
+    def text(key: str) -> str | None:
+        value = meta.get(key)
+        return None if value is None else str(value)
+
+    return DeviceInfo(
+        name=entry.name,
+        device=text("device"),
+        device_model=text("device_model"),
+        backend=text("backend"),
+        dtype=text("dtype"),
+        resolution=format_resolution(entry.resolution),
+        latency_ms={"min": entry.fastest_ms, "max": entry.slowest_ms},
+        validation=entry.table.validation,
+        source=entry.source,
+        meta=json.loads(json.dumps(meta, default=str)),
+    )
+
+
+@router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
+async def list_devices(services: ServicesDep, offload: OffloadDep) -> DeviceList:
+    """Every latency table: device, backend, resolution, latency range and validation figures."""
+    if services.tables.changed():
+        await offload.io(services.tables.refresh_if_changed)
+    return DeviceList(devices=[device_info(e) for e in services.tables.entries()])
+
+
+def _error(code: int, detail: str) -> JSONResponse:
+    return JSONResponse({"detail": detail}, code)
+
+
+@router.post(
+    "/{name}/latency-table",
+    response_model=TableUploaded,
+    status_code=status.HTTP_201_CREATED,
+    dependencies=[Depends(require_upload_token)],
+    openapi_extra={"requestBody": UPLOAD_BODY},
+    responses={
+        200: {"model": TableUploaded, "description": "an existing table was replaced (replace=true)"},
+        401: {"model": ErrorBody, "description": "missing or wrong bearer token"},
+        403: {"model": ErrorBody, "description": "uploads are disabled (no EASNET_API_TOKEN)"},
+        409: {"model": ErrorBody, "description": "a table of that name exists (pass replace=true)"},
+        413: {"model": ErrorBody, "description": "body over the size limit"},
+        422: {"model": ErrorBody, "description": "not a valid latency table"},
+        503: {"model": ErrorBody, "description": "loading"},
+    },
+)
+async def upload_table(
+    name: str,
+    request: Request,
+    response: Response,
+    services: ServicesDep,
+    offload: OffloadDep,
+    replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
+) -> TableUploaded | JSONResponse:
+    """Add a latency table profiled elsewhere with ``easnet profile`` (needs the bearer token)."""
+    if not TABLE_NAME_RE.match(name):
+        return _error(UNPROCESSABLE, f"table name {name!r} is not accepted: use {TABLE_NAME_RULE}")
+    raw = await request.body()
+    try:
+        doc: Any = json.loads(raw)
+    except (UnicodeDecodeError, ValueError) as exc:
+        return _error(UNPROCESSABLE, f"the body is not JSON ({exc}); send the table file written by easnet profile")
+    if not isinstance(doc, dict):
+        return _error(UNPROCESSABLE, f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
+    try:
+        table = await offload.io(services.parse_table, doc, f"upload {name!r}", name)
+    except ValueError as exc:
+        return _error(UNPROCESSABLE, f"not a valid latency table: {exc}")
+    except (TypeError, KeyError, IndexError, AttributeError) as exc:  # the parser should have said TableError
+        log.warning("LatencyTable.from_json raised %s instead of TableError", type(exc).__name__, exc_info=True)
+        return _error(UNPROCESSABLE, f"not a valid latency table: {type(exc).__name__}: {exc}")
+
+    registry = services.tables
+    lock: asyncio.Lock = request.app.state.upload_lock
+    async with lock:
+        if registry.changed():
+            await offload.io(registry.refresh_if_changed)
+        path = registry.writable_dir / f"{name}.json"
+        current = registry.get(name)
+        exists = current is not None or path.exists()
+        if exists and not replace:
+            kind = current.source if current is not None else "local"
+            return _error(
+                status.HTTP_409_CONFLICT,
+                f"a {kind} latency table {name!r} exists; pass ?replace=true to replace it "
+                "(an uploaded table shadows a shipped one of the same name)",
+            )
+        await offload.io(path.parent.mkdir, 0o777, True, True)
+        await offload.io(table.save, path)
+        await offload.io(registry.load)
+    log.info("%s latency table %s (%s)", "replaced" if exists else "added", name, path)
+    entry = registry.get(name)
+    if entry is None:  # the folder scan did not pick it up under this name: describe the upload itself
+        _, fastest = table.fastest()
+        _, slowest = table.slowest()
+        entry = TableEntry(table, "", "local", float(fastest), float(slowest))
+    if exists:
+        response.status_code = status.HTTP_200_OK
+    return TableUploaded(name=name, replaced=exists, device=device_info(entry))

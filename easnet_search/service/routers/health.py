@@ -1,0 +1,43 @@
+"""``/healthz`` (the process answers) and ``/readyz`` (the supernet and the latency tables are loaded)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, status
+from fastapi.responses import JSONResponse
+
+from easnet_search.service.schemas import Health, Readiness
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", response_model=Health)
+async def healthz() -> Health:
+    """Liveness: the server answers (it does not wait for loading)."""
+    return Health(status="ok")
+
+
+@router.get(
+    "/readyz",
+    response_model=Readiness,
+    responses={503: {"model": Readiness, "description": "loading, failed to load, or no latency tables"}},
+)
+async def readyz(request: Request) -> Readiness | JSONResponse:
+    """Readiness: the supernet, the predictor and at least one latency table are loaded."""
+    state = request.app.state
+    services = state.services
+    if services is None:
+        if state.load_error:
+            body = Readiness(status="failed", detail=state.load_error)
+        else:
+            body = Readiness(status="loading", detail="loading the supernet, predictor and latency tables")
+        return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE, headers={"Retry-After": "5"})
+    tables = len(services.tables.names())
+    if tables == 0:
+        body = Readiness(
+            status="no-tables",
+            detail="no latency tables: upload one with POST /devices/{name}/latency-table",
+            tables=0,
+            supernet_sha256=services.supernet_id,
+        )
+        return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE)
+    return Readiness(status="ready", tables=tables, supernet_sha256=services.supernet_id)

@@ -1,0 +1,222 @@
+"""``/subnet``: choose a sub-network for a device and budget, and download its weights and ONNX export."""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator
+from functools import partial
+from typing import IO, Any
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, StreamingResponse
+
+from easnet_search.export import parse_resolution
+from easnet_search.service.cache import CHUNK, ArtifactCache
+from easnet_search.service.deps import CacheDep, Offload, OffloadDep, SearchMemoDep, ServicesDep, SettingsDep
+from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
+from easnet_search.service.services import (
+    ONNX_FILE,
+    WEIGHTS_FILE,
+    BudgetTooTight,
+    DeviceNotFound,
+    ResolutionMismatch,
+    artifact_key,
+    format_resolution,
+)
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(prefix="/subnet", tags=["subnets"])
+
+UNPROCESSABLE = 422  # (Starlette renamed its constant for it; the number is what counts)
+
+DOWNLOADS: dict[str, tuple[str, str, str]] = {  # kind -> (cached file, media type, download suffix)
+    "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors"),
+    "onnx": (ONNX_FILE, "application/octet-stream", ".onnx"),
+}
+NOT_FOUND = {404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}}
+UNAVAILABLE = {503: {"model": ErrorBody, "description": "the service is loading"}}
+
+
+def _unknown_id(subnet_id: str) -> HTTPException:
+    return HTTPException(
+        status.HTTP_404_NOT_FOUND,
+        detail=f"no sub-network with id {subnet_id!r} (ids come from POST /subnet, look like "
+        "'<24 hex digits>-<12 hex digits>', and expire when the cache evicts them: POST /subnet again)",
+    )
+
+
+def _too_large(value: float, limit: float) -> RequestValidationError:
+    return RequestValidationError(
+        [
+            {
+                "type": "less_than_equal",
+                "loc": ("body", "latency_ms"),
+                "msg": f"Input should be less than or equal to {limit:g} (the server's EASNET_MAX_LATENCY_MS)",
+                "input": value,
+                "ctx": {"le": limit},
+            }
+        ]
+    )
+
+
+def _response(request: Request, record: dict[str, Any]) -> SubnetResponse:
+    sid = record["subnet_id"]
+    return SubnetResponse(
+        **record,
+        weights_url=str(request.url_for("get_subnet_weights", subnet_id=sid)),
+        onnx_url=str(request.url_for("get_subnet_onnx", subnet_id=sid)),
+    )
+
+
+@router.post(
+    "",
+    response_model=SubnetResponse,
+    responses={
+        400: {"model": ErrorBody, "description": "the body could not be decoded (not UTF-8 JSON)"},
+        404: {"model": ErrorBody, "description": "unknown device; the message lists the known tables"},
+        413: {"model": ErrorBody, "description": "request body over the size limit"},
+        422: {"model": BudgetError, "description": "invalid request, or a budget no sub-network meets"},
+        **UNAVAILABLE,
+    },
+)
+async def create_subnet(
+    body: SubnetRequest,
+    request: Request,
+    settings: SettingsDep,
+    services: ServicesDep,
+    cache: CacheDep,
+    memo: SearchMemoDep,
+    offload: OffloadDep,
+) -> SubnetResponse | JSONResponse:
+    """Choose the most accurate sub-network within ``latency_ms`` on ``device``; build and cache its files."""
+    if body.latency_ms > settings.max_latency_ms:
+        raise _too_large(body.latency_ms, settings.max_latency_ms)
+    resolution = None
+    if body.resolution is not None:
+        try:
+            resolution = parse_resolution(body.resolution)
+        except ValueError as exc:
+            raise RequestValidationError(
+                [{"type": "value_error", "loc": ("body", "resolution"), "msg": str(exc), "input": body.resolution}]
+            ) from exc
+    tables = services.tables
+    if tables.changed():
+        await offload.io(tables.refresh_if_changed)
+    try:
+        entry = tables.resolve(body.device, resolution)
+    except DeviceNotFound as exc:
+        return JSONResponse({"detail": str(exc), "known": exc.known}, status.HTTP_404_NOT_FOUND)
+    except ResolutionMismatch as exc:
+        return JSONResponse({"detail": str(exc), "device": body.device}, UNPROCESSABLE)
+    if body.latency_ms < entry.fastest_ms:
+        return _infeasible(entry.name, body.latency_ms, entry.fastest_ms)
+
+    try:
+        choice = await memo.get(
+            (entry.name, entry.fingerprint, body.latency_ms),
+            partial(offload.cpu, services.search, entry.table, body.latency_ms),
+        )
+    except BudgetTooTight as exc:
+        return _infeasible(entry.name, body.latency_ms, exc.fastest_ms)
+    res = entry.resolution
+    key = artifact_key(choice.arch, services.supernet_id, res, services.recalibrate)
+    record = {
+        "arch": choice.arch.to_json(),
+        "predicted_epe": float(choice.predicted_epe),
+        "predicted_latency_ms": float(choice.predicted_latency_ms),
+        "params": int(choice.params),
+        "flops": int(choice.flops),
+        "device": entry.name,
+        "resolution": format_resolution(res),
+    }
+    record["subnet_id"] = ArtifactCache.record_id(key, {**record, "table": entry.fingerprint})
+    for attempt in (1, 2):
+        built = await cache.ensure(
+            key, partial(services.build, choice.arch, res), _entry_meta(choice, res), offload.executor
+        )
+        record["sha256"] = {"weights": built.sha256(WEIGHTS_FILE), "onnx": built.sha256(ONNX_FILE)}
+        try:
+            await offload.io(cache.put_record, record["subnet_id"], record)
+            break
+        except FileNotFoundError:  # evicted by a concurrent build in between: build again, once
+            if attempt == 2:
+                raise
+            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+    return _response(request, record)
+
+
+def _entry_meta(choice: Any, resolution: tuple[int, int]) -> dict[str, Any]:
+    return {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(resolution)}
+
+
+def _infeasible(device: str, budget: float, fastest_ms: float) -> JSONResponse:
+    fastest = fastest_ms if math.isfinite(fastest_ms) else None
+    shown = f"{fastest_ms:.3f} ms" if fastest is not None else "unknown"
+    return JSONResponse(
+        {
+            "detail": f"no sub-network meets {budget:g} ms on {device!r}: the fastest achievable is {shown}",
+            "fastest_ms": fastest,
+            "device": device,
+        },
+        UNPROCESSABLE,
+    )
+
+
+@router.get("/{subnet_id}", response_model=SubnetResponse, responses={**NOT_FOUND})
+async def get_subnet(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> SubnetResponse:
+    """The JSON of a sub-network chosen earlier by ``POST /subnet``."""
+    record = await offload.io(cache.get_record, subnet_id)
+    if record is None:
+        raise _unknown_id(subnet_id)
+    return _response(request, record)
+
+
+def _iter_file(f: IO[bytes]) -> Iterator[bytes]:
+    try:
+        while chunk := f.read(CHUNK):
+            yield chunk
+    finally:
+        f.close()
+
+
+async def _download(kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> Response:
+    name, media_type, suffix = DOWNLOADS[kind]
+    record = await offload.io(cache.get_record, subnet_id)
+    opened = await offload.io(cache.open_file, subnet_id.split("-")[0], name) if record is not None else None
+    if opened is None:
+        raise _unknown_id(subnet_id)
+    entry, handle = opened
+    info = entry.files[name]
+    etag = f'"{info["sha256"]}"'
+    headers = {
+        "ETag": etag,
+        "Content-Length": str(info["bytes"]),
+        "Content-Disposition": f'attachment; filename="easnet-{subnet_id}{suffix}"',
+        "Cache-Control": "public, max-age=31536000, immutable",
+    }
+    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+        handle.close()
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": etag})
+    return StreamingResponse(_iter_file(handle), media_type=media_type, headers=headers)
+
+
+FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+    304: {"description": "not modified (If-None-Match matched the ETag)"},
+    **NOT_FOUND,
+}
+
+
+@router.get("/{subnet_id}/weights", response_class=Response, responses=FILE_RESPONSES)
+async def get_subnet_weights(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+    """The sub-network's weights: a safetensors file loadable with ``easnet_search.load_subnet``."""
+    return await _download("weights", subnet_id, request, cache, offload)
+
+
+@router.get("/{subnet_id}/onnx", response_class=Response, responses=FILE_RESPONSES)
+async def get_subnet_onnx(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+    """The sub-network as ONNX (BN folded; inputs ``left``, ``right`` ``[1, 3, H, W]``, output ``disparity``)."""
+    return await _download("onnx", subnet_id, request, cache, offload)

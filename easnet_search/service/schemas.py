@@ -1,0 +1,134 @@
+"""Request and response bodies of the HTTP service (they make its OpenAPI schema)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+RESOLUTION_PATTERN = r"^[0-9]{1,5}x[0-9]{1,5}$"
+
+
+class SubnetRequest(BaseModel):
+    """Find the most accurate sub-network of the supernet that meets a latency budget on a device."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"device": "cpu-onnxruntime-540x960", "latency_ms": 100}]},
+    )
+
+    device: str = Field(
+        min_length=1, max_length=256, description="latency table name (GET /devices), or a device name of one"
+    )
+    latency_ms: float = Field(
+        gt=0, strict=True, allow_inf_nan=False, description="latency budget in milliseconds (a JSON number > 0)"
+    )
+    resolution: str | None = Field(
+        None,
+        pattern=RESOLUTION_PATTERN,
+        description="input resolution HxW; default: the resolution the device's table was profiled at",
+    )
+
+
+class ArchModel(BaseModel):
+    """A sub-network in the once-for-all encoding: kernel sizes, expand ratios, depths, scale count."""
+
+    ks: list[int] = Field(description="16 per-block kernel sizes from {3, 5, 7}")
+    e: list[int] = Field(description="16 per-block expand ratios from {2, 4, 6, 8}")
+    d: list[int] = Field(description="4 per-unit depths from {2, 3, 4}")
+    s: int = Field(description="scale count from {2, 3, 4}")
+
+
+class Sha256(BaseModel):
+    """SHA-256 (hex) of the downloadable files."""
+
+    weights: str
+    onnx: str
+
+
+class SubnetRecord(BaseModel):
+    """A chosen sub-network and its files, as stored in the cache."""
+
+    subnet_id: str = Field(description="id for GET /subnet/{id}, /weights and /onnx")
+    arch: ArchModel
+    predicted_epe: float = Field(description="end-point error the accuracy predictor expects (pixels)")
+    predicted_latency_ms: float = Field(description="latency the device's table predicts (milliseconds)")
+    params: int = Field(description="parameter count")
+    flops: int = Field(description="FLOPs (2 x multiply-adds) at the resolution")
+    device: str = Field(description="the latency table used")
+    resolution: str = Field(description="input resolution HxW of the ONNX export and the latency figures")
+    sha256: Sha256
+
+
+class SubnetResponse(SubnetRecord):
+    """A chosen sub-network with the URLs of its weights (safetensors) and ONNX export."""
+
+    weights_url: str = Field(description="safetensors file, loadable with easnet_search.load_subnet")
+    onnx_url: str = Field(description="ONNX graph (inputs left, right [1, 3, H, W]; output disparity [1, H, W])")
+
+
+class LatencyRange(BaseModel):
+    """The fastest and slowest sub-network latency of a table."""
+
+    min: float
+    max: float
+
+
+class DeviceInfo(BaseModel):
+    """One latency table: where and how it was profiled, its latency range, how well it predicts."""
+
+    name: str = Field(description="table name: the value of device in POST /subnet")
+    device: str | None = None
+    device_model: str | None = None
+    backend: str | None = None
+    dtype: str | None = None
+    resolution: str
+    latency_ms: LatencyRange
+    validation: dict[str, Any] | None = Field(
+        None, description="held-out check of the table: n, within_10pct, mape, kendall_tau"
+    )
+    source: str = Field(description="shipped (with the package) or local (uploaded / extra folder)")
+    meta: dict[str, Any] = Field(default_factory=dict, description="all of the table's metadata")
+
+
+class DeviceList(BaseModel):
+    """Every latency table the service knows."""
+
+    devices: list[DeviceInfo]
+
+
+class TableUploaded(BaseModel):
+    """A latency table accepted by an upload."""
+
+    name: str
+    replaced: bool
+    device: DeviceInfo
+
+
+class Health(BaseModel):
+    """Liveness."""
+
+    status: str
+
+
+class Readiness(BaseModel):
+    """Readiness: the supernet, the predictor and the tables are loaded."""
+
+    status: str = Field(description="ready, loading, failed or no-tables")
+    detail: str | None = None
+    tables: int | None = None
+    supernet_sha256: str | None = None
+
+
+class ErrorBody(BaseModel):
+    """An error: what was wrong and, where it helps, what is accepted."""
+
+    detail: Any = Field(description="message, or FastAPI's list of validation errors")
+
+
+class BudgetError(BaseModel):
+    """No sub-network meets the budget (or another invalid request)."""
+
+    detail: Any
+    fastest_ms: float | None = Field(None, description="the fastest latency achievable on the device, when relevant")
+    device: str | None = None

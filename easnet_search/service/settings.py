@@ -1,0 +1,71 @@
+"""Typed settings of the HTTP service, read from ``EASNET_*`` environment variables (pydantic-settings)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+MIB = 1024 * 1024
+
+
+def default_data_dir() -> Path:
+    """Where the service keeps its state by default: ``$XDG_DATA_HOME/easnet`` (``~/.local/share/easnet``)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "easnet"
+
+
+class Settings(BaseSettings):
+    """Service settings; every field can be set as ``EASNET_<FIELD>`` (e.g. ``EASNET_API_TOKEN``).
+
+    Besides the shipped tables and the folders named here, the tables of ``EASNET_TABLES_DIR`` (read by
+    ``easnet_search.latency.list_tables``) are served too.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="EASNET_", extra="ignore", frozen=True)
+
+    data_dir: Path = Field(default_factory=default_data_dir, description="state folder: cache and uploaded tables")
+    cache_dir: Path | None = Field(None, description="sub-network cache (default: <data_dir>/cache)")
+    upload_dir: Path | None = Field(
+        None, description="where uploaded latency tables are written and read (default: <data_dir>/latency_tables)"
+    )
+    extra_tables_dirs: Annotated[list[Path], NoDecode] = Field(
+        default_factory=list, description=f"more read-only latency-table folders, separated by {os.pathsep!r}"
+    )
+    api_token: SecretStr | None = Field(None, description="bearer token for table uploads; unset: uploads disabled")
+    max_body_bytes: int = Field(2 * MIB, gt=0, description="largest accepted request body (413 above)")
+    cache_max_bytes: int = Field(2048 * MIB, gt=0, description="size bound of the sub-network cache (LRU eviction)")
+    max_latency_ms: float = Field(60_000.0, gt=0, allow_inf_nan=False, description="largest accepted latency_ms")
+    supernet_weights: Path | None = Field(None, description="supernet file (EASNet.save); default: the shipped one")
+    worker_threads: int = Field(2, gt=0, le=256, description="threads for search, extraction and export")
+    recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
+    search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
+    search_cache_size: int = Field(1024, ge=0, description="search results kept in memory (LRU)")
+    background_load: bool = Field(
+        True, description="load the supernet and tables after the server starts listening (/readyz 503 meanwhile)"
+    )
+
+    @field_validator("extra_tables_dirs", mode="before")
+    @classmethod
+    def _split_dirs(cls, value: object) -> object:
+        """Accept ``os.pathsep``-separated text (the environment form) as well as a list."""
+        if isinstance(value, str):
+            return [Path(p) for p in value.split(os.pathsep) if p.strip()]
+        return value
+
+    @property
+    def resolved_cache_dir(self) -> Path:
+        """The cache folder actually used."""
+        return self.cache_dir if self.cache_dir is not None else self.data_dir / "cache"
+
+    @property
+    def resolved_upload_dir(self) -> Path:
+        """The folder uploaded tables are written to."""
+        return self.upload_dir if self.upload_dir is not None else self.data_dir / "latency_tables"
+
+    def token(self) -> str | None:
+        """The upload token as plain text (None or empty: uploads disabled)."""
+        return self.api_token.get_secret_value() if self.api_token is not None else None

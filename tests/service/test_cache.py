@@ -1,0 +1,128 @@
+"""The disk cache and the single-flight helpers on their own."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+from service_fakes import leftovers
+
+from easnet_search.service.cache import ArtifactCache, MemoLRU, SingleFlight
+
+KEY = "0123456789abcdef01234567"
+
+
+def slow_writer(calls: list[int], delay: float = 0.3, size: int = 100):
+    def build(folder: Path) -> None:
+        calls.append(1)
+        time.sleep(delay)
+        (folder / "a.bin").write_bytes(b"a" * size)
+
+    return build
+
+
+def test_two_worker_processes_build_one_key_once(tmp_path: Path) -> None:
+    # two caches on one folder stand for two `--workers` processes: the file lock serialises their builds
+    first, second = ArtifactCache(tmp_path, 10**6), ArtifactCache(tmp_path, 10**6)
+    first.prepare()
+    calls: list[int] = []
+    with ThreadPoolExecutor(2) as pool:
+        a, b = pool.map(lambda c: c._build_sync(KEY, slow_writer(calls), {}), (first, second))
+    assert calls == [1] and a.files == b.files and first.builds + second.builds == 1
+    assert leftovers(tmp_path) == []
+
+
+def test_entries_hold_hashes_and_records(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    entry = asyncio.run(cache.ensure(KEY, slow_writer([], 0), {"x": 1}, None))
+    assert entry.files["a.bin"]["bytes"] == 100 and len(entry.sha256("a.bin")) == 64 and entry.meta == {"x": 1}
+    rid = cache.record_id(KEY, {"device": "d"})
+    assert rid.startswith(KEY + "-") and rid == cache.record_id(KEY, {"device": "d"}) != cache.record_id(KEY, {})
+    cache.put_record(rid, {"hello": 1})
+    assert cache.get_record(rid) == {"hello": 1}
+    assert cache.get_record(KEY + "-" + "0" * 12) is None and cache.get_record("../../x") is None
+    with pytest.raises(ValueError, match="24 hex"):
+        asyncio.run(cache.ensure("../escape", slow_writer([], 0), {}, None))
+
+
+def test_eviction_keeps_the_newest_and_the_protected(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 2500)
+    cache.prepare()
+    keys = [f"{i:024x}" for i in range(4)]
+    for k in keys:
+        cache._build_sync(k, slow_writer([], 0, size=1000), {})
+        time.sleep(0.01)
+    left = [k for _, _, k in cache.entries()]
+    assert left == keys[-2:] and cache.total_bytes() <= 2500
+    assert cache.evict(protect=keys[-2]) == []
+
+
+def test_single_flight_survives_a_cancelled_caller() -> None:
+    async def scenario() -> tuple[int, list[int]]:
+        flight: SingleFlight[str, int] = SingleFlight()
+        runs = []
+
+        async def compute() -> int:
+            runs.append(1)
+            await asyncio.sleep(0.1)
+            return 7
+
+        first = asyncio.create_task(flight.run("k", compute))
+        await asyncio.sleep(0.01)
+        second = asyncio.create_task(flight.run("k", compute))
+        await asyncio.sleep(0.01)
+        first.cancel()
+        value = await second
+        assert len(flight) == 0
+        return value, runs
+
+    value, runs = asyncio.run(scenario())
+    assert value == 7 and runs == [1]
+
+
+def test_memo_is_bounded_and_does_not_keep_errors() -> None:
+    async def scenario() -> list[str]:
+        memo: MemoLRU[int, int] = MemoLRU(2)
+        calls: list[str] = []
+
+        def compute(k: int):
+            async def run() -> int:
+                calls.append(f"c{k}")
+                if k < 0:
+                    raise ValueError("no")
+                return k * 10
+
+            return run
+
+        assert await memo.get(1, compute(1)) == 10
+        assert await memo.get(1, compute(1)) == 10
+        await memo.get(2, compute(2))
+        await memo.get(3, compute(3))  # evicts 1
+        await memo.get(1, compute(1))
+        for _ in range(2):
+            with pytest.raises(ValueError):
+                await memo.get(-1, compute(-1))
+        assert len(memo) == 2
+        return calls
+
+    assert asyncio.run(scenario()) == ["c1", "c2", "c3", "c1", "c-1", "c-1"]
+
+
+def test_a_crash_between_files_and_index_leaves_no_entry(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    stop = threading.Event()
+
+    def crashing(folder: Path) -> None:
+        (folder / "a.bin").write_bytes(b"half")
+        stop.set()
+        raise KeyboardInterrupt  # not even an Exception: the staging folder still goes
+
+    with pytest.raises(KeyboardInterrupt):
+        cache._build_sync(KEY, crashing, {})
+    assert stop.is_set() and cache.lookup(KEY) is None and leftovers(tmp_path) == []

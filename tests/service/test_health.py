@@ -1,0 +1,82 @@
+"""Liveness, readiness while loading / after a failed load, settings and the OpenAPI page."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from pydantic import ValidationError
+from service_fakes import make_app, wait_ready
+
+from easnet_search.service import Settings
+
+
+def test_healthz_answers_while_loading_and_readyz_waits(tmp_path: Path) -> None:
+    gate = threading.Event()
+    app, fakes = make_app(tmp_path, gate=gate)
+    with TestClient(app) as client:
+        assert client.get("/healthz").json() == {"status": "ok"}
+        r = client.get("/readyz")
+        assert r.status_code == 503 and r.json()["status"] == "loading"
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert r.status_code == 503 and "loading" in r.json()["detail"] and r.headers["retry-after"]
+        assert client.get("/devices").status_code == 503
+        gate.set()
+        wait_ready(client)
+        body = client.get("/readyz").json()
+        assert body["status"] == "ready" and body["tables"] == 3 and body["supernet_sha256"] == "f" * 64
+    assert len(fakes.loads) == 1
+
+
+def test_a_failed_load_is_reported_not_hidden(tmp_path: Path) -> None:
+    app, _ = make_app(tmp_path, fail_loading=True)
+    with TestClient(app) as client:
+        for _ in range(200):
+            r = client.get("/readyz")
+            if r.json()["status"] != "loading":
+                break
+        assert r.status_code == 503 and r.json()["status"] == "failed" and "unreadable" in r.json()["detail"]
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert r.status_code == 503 and "failed to load" in r.json()["detail"]
+        assert client.get("/healthz").status_code == 200
+
+
+def test_no_tables_is_not_ready(tmp_path: Path) -> None:
+    app, _ = make_app(tmp_path, tables=[])
+    with TestClient(app) as client:
+        for _ in range(200):
+            r = client.get("/readyz")
+            if r.json()["status"] != "loading":
+                break
+        assert r.status_code == 503 and r.json()["status"] == "no-tables"
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert r.status_code == 404 and "none" in r.json()["detail"]
+
+
+def test_docs_and_openapi(client: TestClient) -> None:
+    assert client.get("/docs").status_code == 200
+    schema = client.get("/openapi.json").json()
+    assert set(schema["paths"]) == {
+        "/subnet", "/subnet/{subnet_id}", "/subnet/{subnet_id}/weights", "/subnet/{subnet_id}/onnx",
+        "/devices", "/devices/{name}/latency-table", "/healthz", "/readyz",
+    }  # fmt: skip
+    for path in schema["paths"].values():
+        for op in path.values():
+            assert op.get("description") or op.get("summary")
+
+
+def test_settings_come_from_easnet_variables(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("EASNET_DATA_DIR", str(tmp_path))
+    monkeypatch.setenv("EASNET_API_TOKEN", "abc")
+    monkeypatch.setenv("EASNET_EXTRA_TABLES_DIRS", f"{tmp_path / 'a'}:{tmp_path / 'b'}")
+    monkeypatch.setenv("EASNET_CACHE_MAX_BYTES", "12345")
+    s = Settings()
+    assert s.token() == "abc" and "abc" not in repr(s)
+    assert s.extra_tables_dirs == [tmp_path / "a", tmp_path / "b"]
+    assert s.resolved_cache_dir == tmp_path / "cache" and s.resolved_upload_dir == tmp_path / "latency_tables"
+    assert s.cache_max_bytes == 12345
+    monkeypatch.setenv("EASNET_WORKER_THREADS", "0")
+    with pytest.raises(ValidationError, match="worker_threads"):
+        Settings()

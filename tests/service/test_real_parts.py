@@ -1,0 +1,108 @@
+"""The service on its real parts: LatencyTable uploads, the real registry, and the real extract-and-export builder."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import TOKEN
+from fastapi.testclient import TestClient
+from service_fakes import FakeChoice, leftovers, real_table_json, wait_ready
+
+from easnet_search import Arch, EASNet, load_subnet, normalize_image
+from easnet_search.latency import LatencyTable, list_tables
+from easnet_search.service import Settings, create_app
+from easnet_search.service.services import (
+    Services,
+    SubnetBuilder,
+    TableRegistry,
+    _parse_latency_table,
+    state_dict_sha256,
+)
+
+ort = pytest.importorskip("onnxruntime")
+pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+class SmallestSearch:
+    """Always the smallest arch (preset S) with the table's predicted latency: keeps the one real export quick."""
+
+    def __call__(self, table: LatencyTable, budget_ms: float) -> FakeChoice:
+        arch = Arch.preset("S")
+        return FakeChoice(arch, 2.0, table.predict(arch), 1, 1, table.name, table.resolution)
+
+
+def real_app(tmp_path: Path, net: EASNet | None = None) -> tuple[object, Settings]:
+    settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2)
+    net = net if net is not None else EASNet().eval()
+
+    def loader(s: Settings) -> Services:
+        registry = TableRegistry(list_tables, s.resolved_upload_dir, s.extra_tables_dirs)
+        registry.load()
+        return Services(
+            tables=registry,
+            search=SmallestSearch(),
+            build=SubnetBuilder(net, s.recalibrate),
+            parse_table=_parse_latency_table,
+            supernet_id=state_dict_sha256(net),
+            recalibrate=s.recalibrate,
+        )
+
+    return create_app(settings, loader=loader), settings
+
+
+def test_real_latency_tables_upload_and_validate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
+    app, settings = real_app(tmp_path)
+    with TestClient(app) as client:
+        wait_ready(client, allow_no_tables=True)
+        doc = real_table_json()
+        r = client.post("/devices/test-cpu-96x192/latency-table", json=doc, headers=AUTH)
+        assert r.status_code == 201, r.text
+        info = r.json()["device"]
+        table = LatencyTable.load(settings.resolved_upload_dir / "test-cpu-96x192.json")
+        assert table.name == "test-cpu-96x192" and table.to_json() == LatencyTable.from_json(doc).to_json()
+        assert info["latency_ms"]["min"] == pytest.approx(table.fastest()[1])
+        assert info["validation"]["kendall_tau"] == 0.8 and info["backend"] == "torch"
+        broken = {**doc, "entries": dict(list(doc["entries"].items())[:10])}
+        r = client.post("/devices/broken/latency-table", json=broken, headers=AUTH)
+        assert r.status_code == 422 and "entries are missing" in r.json()["detail"]
+        r = client.post("/devices/v2/latency-table", json={**doc, "version": 2}, headers=AUTH)
+        assert r.status_code == 422 and "version" in r.json()["detail"]
+        fastest = table.fastest()[1]
+        r = client.post("/subnet", json={"device": "test-cpu-96x192", "latency_ms": fastest * 0.9})
+        assert r.status_code == 422 and r.json()["fastest_ms"] == pytest.approx(fastest)
+    assert leftovers(tmp_path / "data") == []
+
+
+def test_real_build_downloads_load_and_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    app, settings = real_app(tmp_path, net)
+    LatencyTable.from_json(real_table_json(), name="tiny").save(settings.resolved_upload_dir / "tiny.json")
+    with TestClient(app) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json={"device": "tiny", "latency_ms": 1000}).json()
+        assert out["resolution"] == "96x192" and Arch.from_json(out["arch"]) == Arch.preset("S")
+        weights = client.get(out["weights_url"])
+        onnx_file = client.get(out["onnx_url"])
+    for r, kind in ((weights, "weights"), (onnx_file, "onnx")):
+        assert r.status_code == 200 and hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+    (tmp_path / "s.safetensors").write_bytes(weights.content)
+    sub = load_subnet(tmp_path / "s.safetensors")
+    g = torch.Generator().manual_seed(1)
+    left = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
+    right = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
+    with torch.no_grad():
+        expected = net.extract(Arch.preset("S")).eval()(left, right)
+        got = sub(left, right)
+    torch.testing.assert_close(got, expected)
+    session = ort.InferenceSession(onnx_file.content, providers=["CPUExecutionProvider"])
+    (disp,) = session.run(None, {"left": left.numpy(), "right": right.numpy()})
+    assert disp.shape == (1, 96, 192) and np.isfinite(disp).all()
+    np.testing.assert_allclose(disp, expected.numpy(), rtol=1e-3, atol=1e-2)

@@ -1,0 +1,129 @@
+"""A real ``easnet serve`` process on loopback: search, download, load and run the weights and the ONNX export."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import torch
+from service_fakes import real_table_json
+
+from easnet_search import load_subnet, normalize_image
+from easnet_search.latency import LatencyTable
+
+pytest.importorskip("easnet_search.search.find", reason="the search (find_subnet) is not in this checkout yet")
+ort = pytest.importorskip("onnxruntime")
+
+TOKEN = "serve-test-token"
+TABLE = "tiny-cpu-96x192"
+STARTUP_S = 120
+
+
+def _predictor_missing() -> str | None:
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    try:
+        AccuracyPredictor.default()
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    """``easnet serve`` with its state in ``tmp_path`` and one small latency table; its base URL."""
+    missing = _predictor_missing()
+    if missing:
+        pytest.skip(f"no accuracy predictor to search with: {missing}")
+    uploads = tmp_path / "tables"
+    LatencyTable.from_json(real_table_json(), name=TABLE).save(uploads / f"{TABLE}.json")
+    env = {
+        **os.environ,
+        "EASNET_DATA_DIR": str(tmp_path / "data"),
+        "EASNET_UPLOAD_DIR": str(uploads),
+        "EASNET_TABLES_DIR": str(tmp_path / "no-such-dir"),
+        "EASNET_RECALIBRATE": "0",
+        "EASNET_WORKER_THREADS": "2",
+        "EASNET_API_TOKEN": TOKEN,
+    }
+    port = free_port()
+    log = open(tmp_path / "server.log", "wb")  # closed below, after the process
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "easnet_search", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while True:
+            assert proc.poll() is None, f"server exited: {(tmp_path / 'server.log').read_text()}"
+            try:
+                if httpx.get(f"{base}/readyz", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, f"not ready in {STARTUP_S} s: {(tmp_path / 'server.log').read_text()}"
+            time.sleep(0.25)
+        yield base, tmp_path
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            code = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = proc.wait()
+        log.close()
+    assert code == 0, (tmp_path / "server.log").read_text()
+
+
+def test_easnet_serve_end_to_end(server: tuple[str, Path]) -> None:
+    base, tmp_path = server
+    with httpx.Client(base_url=base, timeout=300) as http:
+        assert http.get("/healthz").json() == {"status": "ok"}
+        assert http.get("/docs").status_code == 200
+        devices = {d["name"]: d for d in http.get("/devices").json()["devices"]}
+        assert devices[TABLE]["resolution"] == "96x192"
+        budget = devices[TABLE]["latency_ms"]["min"] * 1.02  # only the smallest sub-networks fit: a quick export
+        r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget})
+        assert r.status_code == 200, r.text
+        out = r.json()
+        assert out["predicted_latency_ms"] <= budget and out["resolution"] == "96x192"
+        assert http.get(f"/subnet/{out['subnet_id']}").json() == out
+        weights = http.get(out["weights_url"])
+        onnx_file = http.get(out["onnx_url"])
+        too_tight = http.post("/subnet", json={"device": TABLE, "latency_ms": budget / 2})
+        assert too_tight.status_code == 422 and too_tight.json()["fastest_ms"] > budget / 2
+    for resp, kind in ((weights, "weights"), (onnx_file, "onnx")):
+        assert resp.status_code == 200 and int(resp.headers["content-length"]) == len(resp.content)
+        assert resp.headers["etag"] == f'"{out["sha256"][kind]}"'
+        assert hashlib.sha256(resp.content).hexdigest() == out["sha256"][kind]
+    (tmp_path / "sub.safetensors").write_bytes(weights.content)
+    sub = load_subnet(tmp_path / "sub.safetensors")
+    assert sub.arch.to_json() == out["arch"]
+    g = torch.Generator().manual_seed(0)
+    left = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
+    right = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
+    with torch.no_grad():
+        disp = sub(left, right)
+    session = ort.InferenceSession(onnx_file.content, providers=["CPUExecutionProvider"])
+    (onnx_disp,) = session.run(None, {"left": left.numpy(), "right": right.numpy()})
+    assert onnx_disp.shape == (1, 96, 192) and np.isfinite(onnx_disp).all()
+    np.testing.assert_allclose(onnx_disp, disp.numpy(), rtol=1e-3, atol=1e-2)
