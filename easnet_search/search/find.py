@@ -1,0 +1,133 @@
+"""The one call behind ``easnet-search --budget`` and the HTTP service: the best sub-network for a device and budget."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from easnet_search.arch import Arch
+from easnet_search.search.encoding import arch_flops, arch_params
+from easnet_search.search.evolution import (
+    AccuracyModel,
+    EvolutionConfig,
+    NoFeasibleArch,
+    SearchResult,
+    check_budget,
+    evolutionary_search,
+)
+
+log = logging.getLogger(__name__)
+
+
+class DeviceTable(Protocol):
+    """What ``find_subnet`` needs of a latency table (``easnet_search.latency.LatencyTable`` has it)."""
+
+    name: str
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """The input resolution ``(H, W)`` the table was profiled at."""
+        ...
+
+    def predict(self, arch: Arch) -> float:
+        """Predicted latency of ``arch`` in ms."""
+        ...
+
+    def fastest(self) -> tuple[Arch, float]:
+        """The fastest sub-network and its predicted latency (ms)."""
+        ...
+
+
+@dataclass(frozen=True)
+class SubnetChoice:
+    """The chosen sub-network with its predictions and exact cost at the table's resolution."""
+
+    arch: Arch
+    predicted_epe: float
+    predicted_latency_ms: float
+    params: int
+    flops: int
+    #: the latency table's name
+    device: str
+    resolution: tuple[int, int]
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"arch", "predicted_epe", "predicted_latency_ms", "params", "flops", "device", "resolution": "HxW"}``."""
+        return {
+            "arch": self.arch.to_json(),
+            "predicted_epe": self.predicted_epe,
+            "predicted_latency_ms": self.predicted_latency_ms,
+            "params": self.params,
+            "flops": self.flops,
+            "device": self.device,
+            "resolution": f"{self.resolution[0]}x{self.resolution[1]}",
+        }
+
+
+class _TableLatency:
+    """A table as a ``LatencyModel``: ``predict`` as the call, ``fastest`` kept for the feasibility check."""
+
+    def __init__(self, table: DeviceTable) -> None:
+        self.table = table
+
+    def __call__(self, arch: Arch) -> float:
+        return self.table.predict(arch)
+
+    def fastest(self) -> tuple[Arch, float]:
+        return self.table.fastest()
+
+
+def subnet_cost(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
+    """Exact (parameters, FLOPs at ``resolution``) of ``arch``, as ``easnet info`` reports them."""
+    return arch_params(arch), arch_flops(arch, resolution)
+
+
+def find_subnet(
+    table: DeviceTable,
+    budget_ms: float,
+    predictor: AccuracyModel | None = None,
+    seed: int = 0,
+    config: EvolutionConfig | None = None,
+) -> tuple[SubnetChoice, SearchResult]:
+    """The sub-network of lowest predicted EPE whose predicted latency on ``table`` is within ``budget_ms``.
+
+    ``predictor`` defaults to the shipped ``AccuracyPredictor``; the search is deterministic per ``seed``.
+    Raises ``NoFeasibleArch`` (a ``ValueError`` naming the table and its fastest latency) if nothing fits.
+    """
+    budget_ms = check_budget(budget_ms)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    _fastest_arch, fastest_ms = table.fastest()
+    if fastest_ms > budget_ms:
+        raise NoFeasibleArch(budget_ms, fastest_ms, device=table.name)
+    if predictor is None:
+        from easnet_search.search.predictor import AccuracyPredictor
+
+        predictor = AccuracyPredictor.default()
+    latency = _TableLatency(table)
+    result = evolutionary_search(latency, predictor, budget_ms, config, np.random.default_rng(int(seed)))
+    best = result.best
+    resolution = tuple(int(v) for v in table.resolution)
+    params, flops = subnet_cost(best.arch, resolution)  # type: ignore[arg-type]
+    choice = SubnetChoice(
+        arch=best.arch,
+        predicted_epe=float(best.predicted_epe),
+        predicted_latency_ms=float(best.predicted_latency_ms),
+        params=params,
+        flops=flops,
+        device=table.name,
+        resolution=(resolution[0], resolution[1]),
+    )
+    log.info(
+        "%s within %.3f ms on %s: EPE %.3f px, %.3f ms, %d evaluations",
+        best.arch.summary(),
+        budget_ms,
+        table.name,
+        best.predicted_epe,
+        best.predicted_latency_ms,
+        result.evaluations,
+    )
+    return choice, result

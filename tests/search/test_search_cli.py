@@ -1,0 +1,195 @@
+"""``easnet-search`` and ``easnet accuracy-predictor fit`` against latency tables written in a temporary folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from search_fakes import linear_predictor, write_accuracy_csv, write_table
+
+from easnet_search import Arch, EASNet, EASNetSubnet, load_subnet
+from easnet_search import cli as cli_module
+from easnet_search.cli import main, search_main
+from easnet_search.search import predictor as P
+from easnet_search.search.encoding import arch_flops
+from easnet_search.search.find import SubnetChoice, find_subnet
+
+CHOICE_KEYS = {"arch", "predicted_epe", "predicted_latency_ms", "params", "flops", "device", "resolution"}
+
+
+@pytest.fixture()
+def tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Only our tables are visible: fakecpu at 96x192 and 144x288, a GPU table; a fitted predictor is the default."""
+    folder = tmp_path / "tables"
+    folder.mkdir()
+    write_table(folder, "fakecpu-96x192", (96, 192))
+    write_table(folder, "fakecpu-144x288", (144, 288))
+    write_table(folder, "fakegpu-96x192", (96, 192), device="cuda:0", model="Fake GPU")
+    import easnet_search.latency.registry as registry
+
+    monkeypatch.setattr(registry, "shipped_dir", lambda: tmp_path / "no-shipped-tables")
+    monkeypatch.setenv(registry.TABLES_ENV, str(folder))
+    pred = tmp_path / "predictor.json"
+    linear_predictor().save(pred)
+    monkeypatch.setattr(P, "DEFAULT_PATH", pred)
+    return folder
+
+
+def _search_json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
+    assert search_main([*argv, "--json"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1
+    return json.loads(out)
+
+
+def test_json_output(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--json prints exactly the SubnetChoice keys; the choice fits the budget and its counts are exact."""
+    from easnet_search.latency import resolve_table
+
+    out = _search_json(capsys, ["--budget", "4ms", "--device", "fakecpu-96x192"])
+    assert set(out) == CHOICE_KEYS
+    arch = Arch.from_json(out["arch"])
+    table = resolve_table("fakecpu-96x192")
+    assert out["predicted_latency_ms"] == pytest.approx(table.predict(arch)) and out["predicted_latency_ms"] <= 4.0
+    assert out["device"] == "fakecpu-96x192" and out["resolution"] == "96x192"
+    assert out["params"] == EASNetSubnet(arch).num_params()
+    assert out["flops"] == arch_flops(arch, (96, 192))
+    assert out["predicted_epe"] == pytest.approx(float(P.AccuracyPredictor.default().predict([arch])[0]))
+    # the same as the library call with the same seed
+    choice, _ = find_subnet(table, 4.0, P.AccuracyPredictor.default(), seed=0)
+    assert choice.to_json() == out
+    assert set(SubnetChoice.to_json(choice)) == CHOICE_KEYS
+
+
+def test_budget_forms_agree(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """4ms, 0.004s and 4 are the same budget; a larger budget does not give a worse predicted EPE."""
+    a = _search_json(capsys, ["--budget", "4ms", "--device", "fakecpu-96x192"])
+    b = _search_json(capsys, ["--budget", "0.004s", "--device", "fakecpu-96x192"])
+    assert a == b
+    c = _search_json(capsys, ["--budget", "8", "--device", "fakecpu-96x192"])
+    assert c["predicted_epe"] <= a["predicted_epe"]
+
+
+def test_human_output(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --json: summary, arch JSON, predicted EPE and latency, params, FLOPs."""
+    assert search_main(["--budget", "5ms", "--device", "fakecpu-96x192"]) == 0
+    out = capsys.readouterr().out
+    for word in ("arch JSON", "predicted EPE", "predicted latency", "params", "GFLOPs", "fakecpu-96x192", "K["):
+        assert word in out
+    line = next(x for x in out.splitlines() if x.startswith("arch JSON"))
+    Arch.from_json(line.split("  ", 1)[1].strip())
+
+
+def test_default_device_and_resolution_choice(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """No --device: a CPU table; --resolution picks that device's table at it; a family name works too."""
+    out = _search_json(capsys, ["--budget", "6ms"])
+    assert out["device"].startswith("fakecpu-")
+    out = _search_json(capsys, ["--budget", "6ms", "--device", "fakecpu-96x192", "--resolution", "144x288"])
+    assert out["device"] == "fakecpu-144x288" and out["resolution"] == "144x288"
+    out = _search_json(capsys, ["--budget", "6ms", "--device", "fakecpu", "--resolution", "96x192"])
+    assert out["device"] == "fakecpu-96x192"
+    out = _search_json(capsys, ["--budget", "6ms", "--resolution", "144x288"])
+    assert out["device"] == "fakecpu-144x288"
+    out = _search_json(capsys, ["--budget", "6ms", "--device", str(tables / "fakegpu-96x192.json")])
+    assert out["device"] == "fakegpu-96x192"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--budget", "6ms", "--device", "fakecpu-96x192", "--resolution", "48x96"], "96x192"),
+        (["--budget", "6ms", "--device", "fakecpu"], "choose one with --resolution"),
+        (["--budget", "6ms", "--device", "nosuch"], "known tables"),
+        (["--budget", "6ms", "--resolution", "480x480"], "available resolutions"),
+        (["--budget", "1min"], "0.1s"),
+        (["--budget=-3ms"], "100ms"),
+        (["--budget", "0"], "> 0"),
+        (["--device", "fakecpu-96x192"], "--budget is required"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--export", "x.pt"], ".onnx"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--weights", "x.onnx"], ".safetensors"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--plot", "x.jpg"], ".png"),
+        (["--budget", "5", "--seed", "-1"], "--seed"),
+    ],
+)
+def test_usage_errors(tables: Path, capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+    """Bad input exits with 2 and a message naming the problem and what is accepted."""
+    assert search_main(argv) == 2
+    captured = capsys.readouterr()
+    assert message in captured.err and captured.out == ""
+
+
+def test_infeasible_budget(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A budget below the device's fastest sub-network: exit 2 naming the fastest predicted latency."""
+    from easnet_search.latency import resolve_table
+
+    fastest = resolve_table("fakecpu-96x192").fastest()[1]
+    assert search_main(["--budget", f"{fastest * 0.5}ms", "--device", "fakecpu-96x192"]) == 2
+    err = capsys.readouterr().err
+    assert f"{fastest:.3f} ms" in err and "fakecpu-96x192" in err
+
+
+def test_missing_predictor(tables: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without a shipped predictor: exit 2 telling how to fit one."""
+    monkeypatch.setattr(P, "DEFAULT_PATH", tables / "absent.json")
+    assert search_main(["--budget", "5ms", "--device", "fakecpu-96x192"]) == 2
+    assert "easnet accuracy-predictor fit" in capsys.readouterr().err
+
+
+def test_list_devices(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--list-devices names every table with its resolution and validation figures (and as JSON)."""
+    assert search_main(["--list-devices"]) == 0
+    out = capsys.readouterr().out
+    for word in ("fakecpu-96x192", "fakecpu-144x288", "fakegpu-96x192", "144x288", "92% within 10%", "MAPE 4.5%"):
+        assert word in out
+    assert search_main(["--list-devices", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert sorted(d["name"] for d in doc["devices"]) == ["fakecpu-144x288", "fakecpu-96x192", "fakegpu-96x192"]
+
+
+def test_export_weights_and_plot(
+    tables: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--weights writes a loadable sub-network of the chosen arch, --export an ONNX model, --plot a PNG."""
+    import onnx
+
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    seen: list[str | None] = []
+    monkeypatch.setattr(cli_module, "load_supernet", lambda weights: seen.append(weights) or net)
+    weights, onnx_path, png = tmp_path / "sub.safetensors", tmp_path / "sub.onnx", tmp_path / "pareto.png"
+    argv = ["--budget", "3ms", "--device", "fakecpu-96x192", "--recalibrate", "0", "--supernet", "super.safetensors"]
+    out = _search_json(capsys, [*argv, "--weights", str(weights), "--export", str(onnx_path), "--plot", str(png)])
+    assert seen == ["super.safetensors"]
+    arch = Arch.from_json(out["arch"])
+    sub = load_subnet(weights)
+    assert sub.arch == arch and weights.with_suffix(".json").is_file()
+    ref = net.extract(arch).eval()
+    for (k, v), (k2, v2) in zip(sub.state_dict().items(), ref.state_dict().items()):
+        assert k == k2 and torch.equal(v, v2)
+    model = onnx.load(str(onnx_path))
+    dims = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim]
+    assert dims[-2:] == [96, 192]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_accuracy_predictor_fit_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`easnet accuracy-predictor fit` writes a loadable predictor and prints its report."""
+    csv = write_accuracy_csv(tmp_path / "acc.csv", 40)
+    out_path = tmp_path / "pred.json"
+    argv = ["accuracy-predictor", "fit", "--data", str(csv), "-o", str(out_path), "--models", "ridge", "--seed", "1"]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["model"] == "ridge" and report["seed"] == 1 and report["output"] == str(out_path)
+    assert {"rmse", "kendall_tau", "spearman_rho", "flops_kendall_tau", "meets_bar", "cv"} <= set(report)
+    loaded = P.AccuracyPredictor.load(out_path)
+    assert loaded.predict([Arch.preset("S")]).shape == (1,)
+    assert main(argv) == 0
+    assert "Kendall tau" in capsys.readouterr().out
+    assert main(["accuracy-predictor", "fit", "--data", str(tmp_path / "none.csv"), "-o", str(out_path)]) == 2
+    assert "easnet accuracy-dataset" in capsys.readouterr().err
+    assert main(["accuracy-predictor", "fit", "--data", str(csv), "--models", "forest", "-o", str(out_path)]) == 2
+    assert main(["accuracy-predictor"]) == 2
+    assert np.isfinite(loaded.y_mean)
