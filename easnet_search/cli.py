@@ -617,22 +617,258 @@ def main(argv: Sequence[str] | None = None) -> int:
     return _run(f"{PROG} {args.command}", args._run, args)
 
 
+# easnet accuracy-predictor / easnet-search ---------------------------------------------------------
+def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet accuracy-predictor fit``."""
+    from easnet_search.search.predictor import CANDIDATE_NAMES, DEFAULT_DATA, DEFAULT_PATH
+
+    actions = parser.add_subparsers(dest="predictor_action", metavar="ACTION", required=True)
+    fit = actions.add_parser(
+        "fit", help="fit the predictor on an accuracy CSV", description="fit the predictor on an accuracy CSV"
+    )
+    _add_verbose_option(fit, default=argparse.SUPPRESS)
+    fit.add_argument("--data", default=str(DEFAULT_DATA), help=f"accuracy CSV (default: {DEFAULT_DATA})")
+    fit.add_argument(
+        "-o", "--output", default=str(DEFAULT_PATH), help=f"predictor JSON to write (default: {DEFAULT_PATH})"
+    )
+    fit.add_argument("--seed", type=int, default=0, help="held-out split, CV folds and model seeds (default 0)")
+    fit.add_argument(
+        "--models",
+        default=None,
+        help=f"comma-separated candidates to compare (default: all of {','.join(CANDIDATE_NAMES)})",
+    )
+    fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+@register("accuracy-predictor", "fit the accuracy predictor the search uses", _accuracy_predictor_arguments)
+def _accuracy_predictor(args: argparse.Namespace) -> int:
+    """Run ``easnet accuracy-predictor fit``."""
+    from easnet_search.search.predictor import fit
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    predictor, report = fit(args.data, seed=args.seed, models=models)
+    predictor.save(args.output)
+    if args.json:
+        print(json.dumps({**report.to_json(), "output": args.output}))
+    else:
+        print(report.summary())
+        print(f"wrote {args.output}")
+    return EXIT_OK
+
+
+def _budget_option(text: str) -> float:
+    """``--budget`` in ms; a bad value is an argparse usage error naming the accepted forms."""
+    from easnet_search.search.budget import parse_budget
+
+    try:
+        return parse_budget(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def build_search_parser() -> argparse.ArgumentParser:
-    """The ``easnet-search`` parser (the search options are settled with the search itself)."""
-    parser = argparse.ArgumentParser(prog=SEARCH_PROG, description="search EASNet for a sub-network within a budget")
+    """The ``easnet-search`` parser."""
+    parser = argparse.ArgumentParser(
+        prog=SEARCH_PROG,
+        description="the EASNet sub-network of lowest predicted error whose predicted latency on a device fits a budget",
+    )
     parser.add_argument("--version", action="version", version=f"{SEARCH_PROG} {__version__}")
     _add_verbose_option(parser)
-    parser.add_argument("--budget", default=None, help="the budget to search within (e.g. a latency in ms)")
-    _add_resolution_option(parser)
-    _add_weights_option(parser)
+    parser.add_argument(
+        "--budget",
+        type=_budget_option,
+        default=None,
+        metavar="LATENCY",
+        help="latency budget: 100ms, 12.5ms, 0.1s or 100 (ms)",
+    )
+    parser.add_argument(
+        "--device",
+        default=None,
+        metavar="NAME|PATH",
+        help="latency table: a name from --list-devices (or its name without -HxW) or a table file; "
+        "default: the table for this machine's CPU",
+    )
+    parser.add_argument(
+        "--resolution",
+        default=None,
+        help="input resolution HxW; a table of the device must exist at it (default: the table's)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--export", default=None, metavar="SUB.onnx", help="write the chosen sub-network as ONNX")
+    parser.add_argument(
+        "--weights", default=None, metavar="SUB.safetensors", help="write the chosen sub-network's weights (+ .json)"
+    )
+    parser.add_argument("--plot", default=None, metavar="PARETO.png", help="write the Pareto front as a PNG")
+    parser.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
+    parser.add_argument(
+        "--supernet",
+        default=None,
+        metavar="PATH",
+        help="supernet to extract from for --export/--weights (EASNet.save file); default: the shipped one",
+    )
+    parser.add_argument(
+        "--recalibrate", type=int, default=8, help="BN recalibration batches for --export/--weights (0: off)"
+    )
     return parser
 
 
+_SAME_DEVICE_FIELDS: tuple[str, ...] = ("device", "device_model", "backend", "dtype", "threads")
+
+
+def _family(table: Any) -> str:
+    """A table's name without a trailing ``-HxW``."""
+    import re
+
+    return re.sub(r"-\d+x\d+$", "", table.name)
+
+
+def _search_table(device: str | None, resolution: tuple[int, int] | None) -> Any:
+    """The latency table for ``--device`` / ``--resolution``; ``ValueError`` listing what exists otherwise."""
+    from easnet_search.latency import TableError, default_table, list_tables, resolve_table
+
+    def res_text(r: tuple[int, int]) -> str:
+        return f"{r[0]}x{r[1]}"
+
+    if device is None:
+        if resolution is None:
+            return default_table()
+        try:
+            return default_table(resolution=resolution)
+        except TableError:
+            have = sorted(
+                {res_text(t.resolution) for t in list_tables() if str(t.meta.get("device", "")).startswith("cpu")}
+            )
+            raise ValueError(
+                f"--resolution {res_text(resolution)}: no CPU latency table at that resolution; "
+                f"available resolutions: {', '.join(have) or 'none'}"
+            ) from None
+    table = None
+    try:
+        table = resolve_table(device)
+        family = [t for t in list_tables() if all(t.meta.get(k) == table.meta.get(k) for k in _SAME_DEVICE_FIELDS)]
+        family = family or [table]
+    except TableError:
+        family = [t for t in list_tables() if _family(t) == device]
+        if not family:
+            raise
+    if resolution is None:
+        if table is not None:
+            return table
+        if len(family) == 1:
+            return family[0]
+        from easnet_search.latency.registry import DEFAULT_RESOLUTION
+
+        preferred = [t for t in family if t.resolution == DEFAULT_RESOLUTION]
+        if preferred:
+            return preferred[0]
+        raise ValueError(
+            f"--device {device} has tables at {', '.join(sorted(res_text(t.resolution) for t in family))}; "
+            "choose one with --resolution"
+        )
+    if table is not None and table.resolution == resolution:
+        return table
+    matches = [t for t in family if t.resolution == resolution]
+    if matches:
+        return matches[0]
+    have = sorted({res_text(t.resolution) for t in family})
+    raise ValueError(
+        f"--resolution {res_text(resolution)}: device {device} has latency tables only at {', '.join(have)}; "
+        "choose one of those or profile the device at that resolution (`easnet profile`)"
+    )
+
+
+def _list_devices(as_json: bool) -> int:
+    """Print every latency table with its resolution, latency range and validation figures."""
+    from easnet_search.latency import list_tables
+
+    tables = [t.describe() for t in list_tables()]
+    if as_json:
+        print(json.dumps({"devices": tables}))
+        return EXIT_OK
+    if not tables:
+        print("no latency tables found (profile one with `easnet profile`)")
+        return EXIT_OK
+    for d in tables:
+        lo, hi = d["latency_range_ms"]
+        v = d["validation"]
+        valid = (
+            "not validated"
+            if v is None
+            else f"validation n={v['n']:g}: {100 * v['within_10pct']:.0f}% within 10%, MAPE {v['mape']:.1f}%, "
+            f"Kendall tau {v['kendall_tau']:.2f}"
+        )
+        print(f"{d['name']}  {d['device_model']} {d['backend']} {d['dtype']} {d['resolution']}  ")
+        print(f"    latency {lo:.2f} .. {hi:.2f} ms; {valid}")
+    return EXIT_OK
+
+
+def _check_suffix(option: str, path: str | None, suffix: str) -> None:
+    if path is not None and Path(path).suffix.lower() != suffix:
+        raise ValueError(f"{option} writes a {suffix} file; give a path ending in {suffix}, got {path!r}")
+
+
+def _search(args: argparse.Namespace) -> int:
+    """Run ``easnet-search``."""
+    from easnet_search.search.find import find_subnet
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    if args.list_devices:
+        return _list_devices(args.json)
+    if args.budget is None:
+        raise ValueError("--budget is required (e.g. --budget 100ms), unless --list-devices is given")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.recalibrate < 0:
+        raise ValueError(f"--recalibrate must be >= 0, got {args.recalibrate}")
+    _check_suffix("--export", args.export, ".onnx")
+    _check_suffix("--weights", args.weights, ".safetensors")
+    _check_suffix("--plot", args.plot, ".png")
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    table = _search_table(args.device, resolution)
+    predictor = AccuracyPredictor.default()
+    choice, result = find_subnet(table, args.budget, predictor, seed=args.seed)
+    note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
+    if args.json:
+        print(json.dumps(choice.to_json()))
+    else:
+        h, w = choice.resolution
+        rows = [
+            ("device", f"{choice.device} ({h}x{w})"),
+            ("budget", f"{args.budget:g} ms"),
+            ("arch", choice.arch.summary()),
+            ("arch JSON", json.dumps(choice.arch.to_json())),
+            ("predicted EPE", f"{choice.predicted_epe:.3f} px"),
+            ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
+            ("params", f"{choice.params / 1e6:.3f} M"),
+            ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
+            ("searched", f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"),
+        ]
+        width = max(len(k) for k, _ in rows)
+        for key, value in rows:
+            print(f"{key:<{width}}  {value}")
+    if args.export or args.weights:
+        from easnet_search.evaluate import prepare_subnet
+
+        sub = prepare_subnet(load_supernet(args.supernet), choice.arch, args.recalibrate)
+        for path, fmt in ((args.export, "onnx"), (args.weights, "safetensors")):
+            if path:
+                written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
+                print(f"wrote {' and '.join(str(p) for p in written)}", file=note)
+    if args.plot:
+        from easnet_search.search.plot import plot_pareto
+
+        plot_pareto(result, args.plot, table, predictor, title=f"{choice.device}: budget {args.budget:g} ms")
+        print(f"wrote {args.plot}", file=note)
+    return EXIT_OK
+
+
 def search_main(argv: Sequence[str] | None = None) -> int:
-    """``easnet-search``: not implemented yet; says so on stderr and returns 2."""
+    """``easnet-search``: parse ``argv``, search, print the chosen sub-network; 2 on bad input or no fit."""
     args = _parse(build_search_parser(), argv)
     if isinstance(args, int):
         return args
     configure_logging(args.verbose)
-    print(SEARCH_NOT_IMPLEMENTED, file=sys.stderr)
-    return EXIT_USAGE
+    return _run(SEARCH_PROG, _search, args)
