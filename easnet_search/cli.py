@@ -480,8 +480,7 @@ def _tqdm_progress() -> Callable[[str, float, float], None]:
         if bar is None:
             for other in bars.values():
                 other.close()
-            unit = "op" if phase == "operations" else "ms"
-            bar = bars[phase] = tqdm(total=total, desc=phase, unit=unit, unit_scale=phase != "operations")
+            bar = bars[phase] = tqdm(total=total, desc=phase, unit="job")
         bar.update(done - bar.n)
         if done >= total:
             bar.close()
@@ -563,6 +562,40 @@ def _latency(args: argparse.Namespace) -> int:
         print(f"{arch.summary()} on {table.name} ({out['resolution']}): predicted {out['predicted_ms']:.1f} ms")
         if args.measure:
             print(f"measured {out['measured_ms']:.1f} ms here (prediction off by {out['error_pct']:+.1f} %)")
+    return EXIT_OK
+
+
+def _serve_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``easnet serve`` (everything else comes from ``EASNET_*`` variables, see service/README.md)."""
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default: 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="TCP port (default: 8000)")
+    parser.add_argument("--workers", type=int, default=1, help="server processes (default: 1)")
+
+
+@register("serve", "run the HTTP service (POST /subnet, GET /devices, ...)", _serve_arguments)
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from easnet_search.service import Settings
+
+    if not 1 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        Settings()  # fail here, with the variable named, rather than in every worker
+    except ValidationError as exc:
+        problems = "; ".join(f"EASNET_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors())
+        raise ValueError(f"invalid service settings: {problems}") from None
+    uvicorn.run(
+        "easnet_search.service.app:create_app",
+        factory=True,
+        host=args.host,
+        port=args.port,
+        workers=args.workers,
+        log_level="debug" if args.verbose > 1 else "info",
+    )
     return EXIT_OK
 
 
