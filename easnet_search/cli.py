@@ -38,10 +38,6 @@ EXIT_OK = 0
 EXIT_USAGE = 2  # what argparse itself exits with on bad arguments
 FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors"}  # output suffix -> export format
 RANDOM_WEIGHTS_WARNING = "no trained supernet available; using random weights"
-SEARCH_NOT_IMPLEMENTED = (
-    "easnet-search: the sub-network search is not implemented yet "
-    "(see issue: accuracy predictor and evolutionary search); use `easnet info` / `easnet export`"
-)
 
 ArgumentsFn = Callable[[argparse.ArgumentParser], None]
 RunFn = Callable[[argparse.Namespace], int]

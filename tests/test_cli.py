@@ -217,13 +217,10 @@ def test_registry_adds_commands(monkeypatch: pytest.MonkeyPatch, capsys: pytest.
         register("info", "again")(run)
 
 
-def test_search_not_implemented(capsys: pytest.CaptureFixture[str]) -> None:
-    """``easnet-search`` parses its options, then says the search is not implemented and returns 2."""
-    assert search_main(["--budget", "20"]) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    assert "not implemented yet" in captured.err and "easnet info" in captured.err
+def test_search_version(capsys: pytest.CaptureFixture[str]) -> None:
+    """``easnet-search --version`` prints the version and returns 0."""
     assert search_main(["--version"]) == 0
+    assert "easnet-search" in capsys.readouterr().out
 
 
 def _console_script(name: str) -> str | None:
