@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import platform
 import statistics
 import tempfile
 import time
@@ -24,19 +23,9 @@ import torch
 from easnet_search import Arch, EASNet
 from easnet_search.export import export_onnx, parse_resolution
 from easnet_search.flops import count_flops
+from easnet_search.latency.profile import device_model
 
 REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-
-
-def cpu_model() -> str:
-    """The CPU model string from /proc/cpuinfo (or platform's guess)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def median_seconds(fn: Callable[[], object], runs: int, warmup: int) -> float:
@@ -122,7 +111,7 @@ def main() -> None:
 
     info = {
         "date": dt.date.today().isoformat(),
-        "cpu": cpu_model(),
+        "cpu": device_model("cpu"),
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "onnxruntime": ort.__version__,

@@ -37,6 +37,7 @@ from typing import Any
 import httpx
 
 from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.profile import device_model
 
 log = logging.getLogger("bench_service")
 RESULTS = Path(__file__).resolve().parent / "results" / "service.json"
@@ -52,17 +53,6 @@ class Shot:
     status: int  # 0: transport error
     seconds: float
     subnet_id: str | None
-
-
-def cpu_model() -> str:
-    """The CPU model string from /proc/cpuinfo (or platform's guess)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def free_port() -> int:
@@ -273,7 +263,7 @@ def main() -> int:
                     proc.kill()
     report = {
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "machine": {"cpu": device_model("cpu"), "cores": os.cpu_count(), "python": platform.python_version()},
         "config": {
             k: getattr(args, k)
             for k in ("requests", "concurrency", "new_fraction", "warm", "workers", "threads", "recalibrate", "seed")
