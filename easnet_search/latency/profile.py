@@ -108,11 +108,15 @@ def measure_arch(
     seed: int = 0,
 ) -> Timing:
     """End-to-end latency of ``arch`` extracted from ``net`` and run on ``backend`` at ``resolution`` (ms)."""
+    sub = net.extract(arch).fuse().eval()
+    return time_callable(backend.prepare(sub, _image_pair(resolution, seed)), repetitions, warmup)
+
+
+def _image_pair(resolution: tuple[int, int], seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A random normalised-image pair ``[1, 3, H, W]`` (latency does not depend on the content)."""
     gen = torch.Generator().manual_seed(seed)
     h, w = resolution
-    left, right = torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen)
-    sub = net.extract(arch).fuse().eval()
-    return time_callable(backend.prepare(sub, (left, right)), repetitions, warmup)
+    return torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen)
 
 
 def fit_calibration(
@@ -208,9 +212,7 @@ def profile_table(
     seen.update(a.id for a in presets)
     cal_archs = presets + _distinct_archs(np.random.default_rng([seed, 0]), calibrate - len(presets), seen)
     val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
-    gen = torch.Generator().manual_seed(seed)
-    h, w = resolution
-    images = (torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen))
+    images = _image_pair(resolution, seed)
 
     jobs: list[_Job] = []
     total = num_pieces() + len(cal_archs) + len(val_archs)
