@@ -343,6 +343,25 @@ def _initial_population(
     return list(population.items())
 
 
+def _first_feasible_children(
+    ev: _Evaluator,
+    tries: np.ndarray,
+    mask: np.ndarray | None,
+    budget_ms: float,
+    config: EvolutionConfig,
+    rng: np.random.Generator,
+    taken: dict[bytes, np.ndarray],
+) -> dict[bytes, np.ndarray]:
+    """For each child's ``tries`` ``[t, genes]``, the first new feasible one (``mask``: the genes it changed)."""
+    children: dict[bytes, np.ndarray] = {}
+    for c in range(len(tries)):
+        changed = None if mask is None else mask[c]
+        got = ev.first_new_feasible(tries[c], budget_ms, (taken, children), changed, config.repair_steps, rng)
+        if got is not None:
+            children[got[0]] = got[1]
+    return children
+
+
 def _mutants(
     ev: _Evaluator,
     parents: Sequence[np.ndarray],
@@ -360,12 +379,7 @@ def _mutants(
     mask = rng.random((n, t, NUM_GENES)) < config.mutate_prob
     fresh = rng.integers(0, GENE_SIZES, size=(n, t, NUM_GENES))
     tries = np.where(mask, fresh, base)  # [n, t, 37]
-    children: dict[bytes, np.ndarray] = {}
-    for c in range(n):
-        got = ev.first_new_feasible(tries[c], budget_ms, (taken, children), mask[c], config.repair_steps, rng)
-        if got is not None:
-            children[got[0]] = got[1]
-    return children
+    return _first_feasible_children(ev, tries, mask, budget_ms, config, rng, taken)
 
 
 def _crossovers(
@@ -388,12 +402,7 @@ def _crossovers(
         first = second = np.zeros((n, t), dtype=np.int64)
     pick = rng.random((n, t, NUM_GENES)) < 0.5
     tries = np.where(pick, stack[first], stack[second])  # [n, t, 37]
-    children: dict[bytes, np.ndarray] = {}
-    for c in range(n):
-        got = ev.first_new_feasible(tries[c], budget_ms, (taken, children), None, config.repair_steps, rng)
-        if got is not None:
-            children[got[0]] = got[1]
-    return children
+    return _first_feasible_children(ev, tries, None, budget_ms, config, rng, taken)
 
 
 def evolutionary_search(
