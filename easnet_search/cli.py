@@ -274,6 +274,14 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         "--stages", default=",".join(STAGE_ORDER), help="comma-separated subset of the stages, in order"
     )
     parser.add_argument("--synthetic-max-disp", type=float, default=192.0, help="largest generated disparity (px)")
+    parser.add_argument(
+        "--synthetic-size",
+        default=None,
+        help="render synthetic scenes at HxW and take random --crop windows of them (default: render at the crop)",
+    )
+    parser.add_argument(
+        "--synthetic-layers", default="4-12", help="foreground layers per synthetic scene, MIN-MAX (default 4-12)"
+    )
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -286,6 +294,18 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true")
 
 
+def _parse_range(text: str, option: str) -> tuple[int, int]:
+    """``"4-12"`` -> (4, 12); a clear error otherwise."""
+    parts = text.split("-")
+    try:
+        lo, hi = (int(parts[0]), int(parts[1])) if len(parts) == 2 else (int(text), int(text))
+    except ValueError:
+        raise ValueError(f"{option}: {text!r} is not MIN-MAX with integers (e.g. 4-12)") from None
+    if not 0 <= lo <= hi <= 250:
+        raise ValueError(f"{option}: {text!r} needs 0 <= MIN <= MAX <= 250")
+    return lo, hi
+
+
 @register("train", "train the supernet with progressive shrinking", _train_arguments)
 def _train(args: argparse.Namespace) -> int:
     from easnet_search.train import TrainConfig, paper_stages, scaled_stages, train
@@ -293,6 +313,10 @@ def _train(args: argparse.Namespace) -> int:
     crop = parse_resolution_option(args.crop)
     if crop[0] % 48 or crop[1] % 48:
         raise ValueError(f"--crop: {args.crop} must be a multiple of 48 in both dimensions (e.g. 144x288)")
+    synthetic_size = parse_resolution_option(args.synthetic_size) if args.synthetic_size else None
+    if synthetic_size and (synthetic_size[0] < crop[0] or synthetic_size[1] < crop[1]):
+        raise ValueError(f"--synthetic-size: {args.synthetic_size} must be at least the crop {args.crop}")
+    layers = _parse_range(args.synthetic_layers, "--synthetic-layers")
     names = [s.strip() for s in args.stages.split(",") if s.strip()]
     bad = [n for n in names if n not in STAGE_ORDER]
     if bad or not names:
@@ -309,6 +333,8 @@ def _train(args: argparse.Namespace) -> int:
         crop=crop,
         batch_size=args.batch_size,
         synthetic_max_disp=args.synthetic_max_disp,
+        synthetic_size=synthetic_size,
+        synthetic_layers=layers,
         num_workers=args.workers,
         seed=args.seed,
         device=args.device,

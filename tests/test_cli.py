@@ -175,6 +175,23 @@ def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str) -> 
     assert "540x960" in captured.err or "48x48" in captured.err
 
 
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--synthetic-layers", "12-4"], "--synthetic-layers"),
+        (["--synthetic-layers", "a-b"], "MIN-MAX"),
+        (["--synthetic-size", "96x192"], "at least the crop"),
+        (["--crop", "100x200"], "multiple of 48"),
+    ],
+)
+def test_train_option_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], needle: str) -> None:
+    """Bad training-data options are exit code 2 naming the option; nothing is written."""
+    out = tmp_path / "run"
+    assert main(["train", "--out", str(out), "--crop", "144x288", *extra]) == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_version_help_and_usage_errors(capsys: pytest.CaptureFixture[str]) -> None:
     """``--version`` and ``--help`` return 0; a missing command or option returns argparse's 2."""
     assert main(["--version"]) == 0

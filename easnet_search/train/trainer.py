@@ -38,6 +38,10 @@ class TrainConfig:
     crop: tuple[int, int] = (144, 288)
     batch_size: int = 4
     synthetic_max_disp: float = 192.0
+    #: size the synthetic scenes are rendered at before the random crop (None: render at the crop size)
+    synthetic_size: tuple[int, int] | None = None
+    #: (min, max) foreground layers per synthetic scene
+    synthetic_layers: tuple[int, int] = (4, 12)
     num_workers: int = 1
     seed: int = 0
     device: str = "cpu"
@@ -53,6 +57,8 @@ class TrainConfig:
         d["out_dir"] = str(self.out_dir)
         d["stages"] = [asdict(s) for s in self.stages]
         d["crop"] = list(self.crop)
+        d["synthetic_size"] = list(self.synthetic_size) if self.synthetic_size else None
+        d["synthetic_layers"] = list(self.synthetic_layers)
         return d
 
 
@@ -83,12 +89,20 @@ class ResumableSampler(Sampler[int]):
 
 
 def build_train_set(cfg: TrainConfig) -> Dataset:
-    """Normalised training samples: the synthetic generator at crop size, or a user dataset with random crops."""
+    """Normalised training samples: synthetic scenes (rendered at crop size, or larger and randomly cropped, as
+    real training crops a larger image), or a user dataset with random crops."""
     from easnet_search.data import EvalTransform, SyntheticStereo, TrainAugment, make_dataset
 
     if cfg.data == "synthetic":
-        synthetic = SyntheticStereo(length=10**9, size=cfg.crop, max_disp=cfg.synthetic_max_disp, seed=cfg.seed)
-        return EvalTransform().wrap(synthetic)
+        size = tuple(cfg.synthetic_size or cfg.crop)
+        if size[0] < cfg.crop[0] or size[1] < cfg.crop[1]:
+            raise ValueError(f"synthetic_size {size} must be at least the crop {cfg.crop} in both dimensions")
+        synthetic = SyntheticStereo(
+            length=10**9, size=size, max_disp=cfg.synthetic_max_disp, seed=cfg.seed, layers=cfg.synthetic_layers
+        )
+        if size == tuple(cfg.crop):
+            return EvalTransform().wrap(synthetic)
+        return TrainAugment(synthetic, crop=cfg.crop, seed=cfg.seed)
     return TrainAugment(make_dataset(cfg.data), crop=cfg.crop, seed=cfg.seed)
 
 

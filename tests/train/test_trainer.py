@@ -78,3 +78,25 @@ def test_ddp_replicas_stay_identical(tmp_path):
     assert any(not torch.equal(a[k], b[k]) for k in a if k.endswith("running_mean"))  # the data did differ per rank
     init = EASNet().state_dict()
     assert any(not torch.equal(a[k], init[k]) for k in a if k.endswith("weight"))  # it did train
+
+
+def test_synthetic_scenes_rendered_larger_are_cropped_to_the_training_crop(tmp_path):
+    from easnet_search.train.trainer import build_train_set
+
+    cfg = _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(96, 192), synthetic_layers=(10, 20))
+    ds = build_train_set(cfg)
+    a, b = ds[3], ds[3]
+    assert a["left"].shape == (3, 48, 96) and a["disp"].shape == (48, 96)
+    assert torch.equal(a["left"], b["left"]) and torch.equal(a["disp"], b["disp"])  # deterministic per index
+    assert float(a["disp"].max()) <= 24.0
+    at_crop = build_train_set(_config(tmp_path, [StageConfig("large", 1, 1e-3, 1)]))
+    assert at_crop[3]["left"].shape == (3, 48, 96)
+    assert not torch.equal(at_crop[3]["left"], a["left"])
+
+
+def test_synthetic_size_smaller_than_the_crop_is_refused(tmp_path):
+    from easnet_search.train.trainer import build_train_set
+
+    cfg = _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(48, 48))
+    with pytest.raises(ValueError, match="must be at least the crop"):
+        build_train_set(cfg)
