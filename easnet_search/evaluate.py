@@ -22,8 +22,10 @@ log = logging.getLogger(__name__)
 VALIDATION_SEED = 1_000_003
 VALIDATION_SIZE = (288, 576)
 VALIDATION_MAX_DISP = 96.0
-#: what BN recalibration draws from: synthetic training scenes at the training crop
+#: what BN recalibration draws from: crops of synthetic training scenes, as the shipped supernet saw them
 CALIBRATION_CROP = (144, 288)
+CALIBRATION_SCENE = (288, 576)
+CALIBRATION_LAYERS = (10, 28)
 
 
 def synthetic_validation_set(length: int = 16) -> Dataset:
@@ -34,17 +36,25 @@ def synthetic_validation_set(length: int = 16) -> Dataset:
 
 
 def calibration_batches(
-    n: int, batch_size: int = 4, crop: tuple[int, int] = CALIBRATION_CROP, seed: int = 7
+    n: int,
+    batch_size: int = 4,
+    crop: tuple[int, int] = CALIBRATION_CROP,
+    seed: int = 7,
+    scene: tuple[int, int] | None = CALIBRATION_SCENE,
+    layers: tuple[int, int] = CALIBRATION_LAYERS,
 ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-    """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``)."""
-    from easnet_search.data import SyntheticStereo
+    """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``): random
+    ``crop`` windows of scenes rendered at ``scene`` (None: rendered at the crop size) with ``layers`` layers."""
+    from easnet_search.data import SyntheticStereo, TrainAugment
 
-    ds = SyntheticStereo(length=n * batch_size, size=crop, max_disp=VALIDATION_MAX_DISP, seed=seed)
+    size = scene or crop
+    ds: Dataset = SyntheticStereo(
+        length=n * batch_size, size=size, max_disp=VALIDATION_MAX_DISP, seed=seed, layers=layers
+    )
+    ds = TrainAugment(ds, crop=crop, seed=seed)
     for b in range(n):
         items = [ds[b * batch_size + i] for i in range(batch_size)]
-        left = normalize_image(torch.stack([it["left"] for it in items]))
-        right = normalize_image(torch.stack([it["right"] for it in items]))
-        yield left, right
+        yield torch.stack([it["left"] for it in items]), torch.stack([it["right"] for it in items])
 
 
 @dataclass

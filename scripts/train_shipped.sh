@@ -1,10 +1,30 @@
 #!/usr/bin/env bash
-# The exact recipe of the supernet shipped in easnet_search/assets/ (CPU, about 70 minutes on an idle 2-core machine).
-# Resumable: run it again after an interruption and it continues from runs/shipped/checkpoint.pt.
+# The exact recipe of the supernet shipped in easnet_search/assets/ (CPU only, synthetic data only).
+# Three runs, each resumable: run the script again after an interruption and it continues where it stopped.
+#   1. session 1 (61 min): 600 full-network steps and 4 x 40 shrinking steps on 144x288 scenes
+#      rendered at the crop size, disparities up to 96 px;
+#   2. session 3 (2026-12-15, ~90 min): 2200 more full-network steps from run 1's result, on random 144x288 crops
+#      of 288x576 scenes with 10-28 layers (scene scale and disparity range of Scene Flow at half resolution);
+#   3. session 3 (~25 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result.
+# Usage: scripts/train_shipped.sh [OUT_DIR]   (the final supernet is OUT_DIR/3-shrink/supernet.safetensors)
 set -euo pipefail
 out=${1:-runs/shipped}
-resume=()
-[ -f "$out/checkpoint.pt" ] && resume=(--resume)
-easnet train --out "$out" --data synthetic --crop 144x288 --batch-size 4 --synthetic-max-disp 96 \
-  --recipe scaled --large-steps 600 --stage-steps 40 --lr-large 1e-3 --lr-stage 5e-4 \
-  --workers 1 --seed 0 --checkpoint-every 25 --log-every 10 "${resume[@]}"
+common=(--data synthetic --crop 144x288 --batch-size 4 --recipe scaled --workers 1 --checkpoint-every 25
+  --log-every 10)
+
+run() {  # run DIR ARGS...: a training run that resumes when its checkpoint exists and is skipped when done
+  local dir=$1
+  shift
+  [ -f "$dir/supernet.safetensors" ] && return 0
+  local resume=()
+  [ -f "$dir/checkpoint.pt" ] && resume=(--resume)
+  easnet train --out "$dir" "${common[@]}" "$@" "${resume[@]}"
+}
+
+run "$out/1-first" --synthetic-max-disp 96 --large-steps 600 --stage-steps 40 --lr-large 1e-3 --lr-stage 5e-4 \
+  --seed 0
+run "$out/2-large" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 --stages large \
+  --large-steps 2200 --lr-large 1e-3 --seed 1 --init "$out/1-first/supernet.safetensors"
+run "$out/3-shrink" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 \
+  --stages kernel,depth,width,scale --stage-steps 50 --lr-stage 2e-4 --seed 2 \
+  --init "$out/2-large/supernet.safetensors"

@@ -12,7 +12,7 @@ from PIL import Image
 from easnet_search import Arch, EASNet
 from easnet_search.cli import main
 from easnet_search.data import default_sample_path, read_pfm
-from easnet_search.evaluate import evaluate, predict_disparity, synthetic_validation_set
+from easnet_search.evaluate import calibration_batches, evaluate, predict_disparity, synthetic_validation_set
 from easnet_search.supernet import pretrained_path
 
 
@@ -123,3 +123,16 @@ def test_shipped_supernet_loads():
     net = EASNet.from_pretrained()
     assert not net.training
     assert pretrained_path().stat().st_size < 25 * 2**20
+
+
+@pytest.mark.parametrize("scene", [(96, 192), None])
+def test_calibration_batches_are_normalised_deterministic_crops(scene):
+    batches = list(calibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
+    again = list(calibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
+    assert len(batches) == 2
+    for (left, right), (left2, right2) in zip(batches, again):
+        assert left.shape == right.shape == (2, 3, 48, 96)
+        assert torch.equal(left, left2) and torch.equal(right, right2)
+        assert float(left.min()) < 0 < float(left.max())  # ImageNet-normalised, not [0, 1]
+    other = next(calibration_batches(1, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6), seed=8))
+    assert not torch.equal(other[0], batches[0][0])
