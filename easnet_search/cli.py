@@ -448,7 +448,7 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
     parser.add_argument("--val-pairs", type=int, default=6, help="validation scenes per sub-network (default: 6)")
-    parser.add_argument("--recalibrate", type=int, default=1, help="BN recalibration batches (default: 1)")
+    parser.add_argument("--recalibrate", type=int, default=2, help="BN recalibration batches (default: 2)")
     parser.add_argument("--no-progress", action="store_true")
 
 

@@ -42,7 +42,7 @@ class AccuracyConfig:
     #: the resolution the sub-network runs at (its disparity is rescaled to the scenes' 288x576)
     resolution: tuple[int, int] = (144, 288)
     #: synthetic training batches (4 crops of 144x288 each) for BN recalibration
-    recalibrate: int = 1
+    recalibrate: int = 2
     #: torch threads per worker process
     threads: int = 1
 
