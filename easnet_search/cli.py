@@ -447,7 +447,10 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
-    parser.add_argument("--val-pairs", type=int, default=6, help="validation scenes per sub-network (default: 6)")
+    parser.add_argument("--val-pairs", type=int, default=4, help="validation scenes per sub-network (default: 4)")
+    parser.add_argument(
+        "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
+    )
     parser.add_argument("--recalibrate", type=int, default=2, help="BN recalibration batches (default: 2)")
     parser.add_argument("--no-progress", action="store_true")
 
@@ -460,7 +463,12 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
 def _accuracy_dataset(args: argparse.Namespace) -> int:
     from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
 
-    config = AccuracyConfig(val_pairs=args.val_pairs, recalibrate=args.recalibrate, threads=args.threads)
+    config = AccuracyConfig(
+        val_pairs=args.val_pairs,
+        resolution=parse_resolution_option(args.resolution),
+        recalibrate=args.recalibrate,
+        threads=args.threads,
+    )
     progress = None
     if not args.no_progress:
         from tqdm import tqdm

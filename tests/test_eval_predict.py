@@ -125,6 +125,18 @@ def test_shipped_supernet_loads():
     assert pretrained_path().stat().st_size < 25 * 2**20
 
 
+@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+def test_shipped_supernet_meets_the_quality_bar_on_the_real_pair():
+    """EASNet-L of the shipped supernet: dense EPE <= 6.0 px on the real Scene Flow pair, run at 270x480 and scored
+    at 540x960 (BENCHMARKS.md measured 4.87 px; a broken supernet, loader or recalibration lands far above)."""
+    from easnet_search.data import SceneFlowSample
+    from easnet_search.evaluate import prepare_subnet
+
+    sub = prepare_subnet(EASNet.from_pretrained(), Arch.preset("L"), recalibrate=8)
+    metrics = evaluate(sub, SceneFlowSample(), resolution=(270, 480)).metrics
+    assert metrics["epe"] <= 6.0, metrics
+
+
 @pytest.mark.parametrize("scene", [(96, 192), None])
 def test_calibration_batches_are_normalised_deterministic_crops(scene):
     batches = list(calibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))

@@ -3,8 +3,9 @@
 Each row is one sub-network: extracted from the supernet, BN-recalibrated on synthetic training batches
 (``easnet_search.evaluate.calibration_batches``), and scored on the fixed synthetic validation set
 (``easnet_search.evaluate.synthetic_validation_set``: seed 1000003, 288x576, disparities up to 96 px), run at
-half that resolution (144x288, the training crop) in fp32 and scored at 288x576. Half resolution keeps one
-measurement at a few seconds on a 2-core CPU; the set is fixed, so differences between sub-networks are exact. The CSV is rewritten atomically after every row, so an interrupted run resumes where it stopped.
+its native 288x576 in fp32, the scale the shipped supernet was trained at (an earlier protocol ran it at 144x288,
+which shows the network a world at half the scale it learned and ranked EASNet-L below EASNet-M).
+The CSV is rewritten atomically after every row, so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -38,9 +39,9 @@ class AccuracyConfig:
     """How each sub-network is measured (the defaults are what the shipped dataset used)."""
 
     #: scenes of the synthetic validation set scored per sub-network
-    val_pairs: int = 6
+    val_pairs: int = 4
     #: the resolution the sub-network runs at (its disparity is rescaled to the scenes' 288x576)
-    resolution: tuple[int, int] = (144, 288)
+    resolution: tuple[int, int] = (288, 576)
     #: synthetic training batches (4 crops of 144x288 each) for BN recalibration
     recalibrate: int = 2
     #: torch threads per worker process
