@@ -5,7 +5,8 @@
 #      rendered at the crop size, disparities up to 96 px;
 #   2. session 3 (2026-12-15, ~90 min): 2200 more full-network steps from run 1's result, on random 144x288 crops
 #      of 288x576 scenes with 10-28 layers (scene scale and disparity range of Scene Flow at half resolution);
-#   3. session 3 (~25 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result.
+#   3. session 3 (19 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result.
+# (The shipped run 2 started from the fp16 copy of run 1 that session 1 committed to easnet_search/assets/.)
 # Usage: scripts/train_shipped.sh [OUT_DIR]   (the final supernet is OUT_DIR/3-shrink/supernet.safetensors)
 set -euo pipefail
 out=${1:-runs/shipped}
