@@ -7,7 +7,7 @@
 #      of 288x576 scenes with 10-28 layers (scene scale and disparity range of Scene Flow at half resolution);
 #   3. session 3 (19 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result.
 # (The shipped run 2 started from the fp16 copy of run 1 that session 1 committed to easnet_search/assets/.)
-# Usage: scripts/train_shipped.sh [OUT_DIR]   (the final supernet is OUT_DIR/3-shrink/supernet.safetensors)
+# Usage: scripts/train_shipped.sh [OUT_DIR]   (it writes the final supernet to easnet_search/assets/)
 set -euo pipefail
 out=${1:-runs/shipped}
 common=(--data synthetic --crop 144x288 --batch-size 4 --recipe scaled --workers 1 --checkpoint-every 25
@@ -29,3 +29,18 @@ run "$out/2-large" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-
 run "$out/3-shrink" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 \
   --stages kernel,depth,width,scale --stage-steps 50 --lr-stage 2e-4 --seed 2 \
   --init "$out/2-large/supernet.safetensors"
+# 4. Store EASNet-L's BN statistics (8 calibration batches) in the shipped file, so that extracting the full
+#    network without calibration data works; every other path recalibrates from reset, so this changes no figure.
+python - "$out/3-shrink/supernet.safetensors" <<'PY'
+import sys
+
+import torch
+
+from easnet_search import Arch, EASNet
+from easnet_search.evaluate import calibration_batches
+from easnet_search.train import recalibrate_bn
+
+net = EASNet.load(sys.argv[1])
+recalibrate_bn(net, Arch.largest(), calibration_batches(8))
+net.save("easnet_search/assets/supernet.safetensors", dtype=torch.float16)
+PY
