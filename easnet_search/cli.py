@@ -314,8 +314,6 @@ def _train(args: argparse.Namespace) -> int:
     if crop[0] % 48 or crop[1] % 48:
         raise ValueError(f"--crop: {args.crop} must be a multiple of 48 in both dimensions (e.g. 144x288)")
     synthetic_size = parse_resolution_option(args.synthetic_size) if args.synthetic_size else None
-    if synthetic_size and (synthetic_size[0] < crop[0] or synthetic_size[1] < crop[1]):
-        raise ValueError(f"--synthetic-size: {args.synthetic_size} must be at least the crop {args.crop}")
     layers = _parse_range(args.synthetic_layers, "--synthetic-layers")
     names = [s.strip() for s in args.stages.split(",") if s.strip()]
     bad = [n for n in names if n not in STAGE_ORDER]

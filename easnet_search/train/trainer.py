@@ -51,6 +51,11 @@ class TrainConfig:
     checkpoint_every: int = 25
     init_weights: str | None = None
 
+    def __post_init__(self) -> None:
+        size = self.synthetic_size
+        if size is not None and (size[0] < self.crop[0] or size[1] < self.crop[1]):
+            raise ValueError(f"synthetic_size {tuple(size)} must be at least the crop {tuple(self.crop)}")
+
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable view (for the checkpoint and the metrics log)."""
         d = asdict(self)
@@ -95,8 +100,6 @@ def build_train_set(cfg: TrainConfig) -> Dataset:
 
     if cfg.data == "synthetic":
         size = tuple(cfg.synthetic_size or cfg.crop)
-        if size[0] < cfg.crop[0] or size[1] < cfg.crop[1]:
-            raise ValueError(f"synthetic_size {size} must be at least the crop {cfg.crop} in both dimensions")
         synthetic = SyntheticStereo(
             length=10**9, size=size, max_disp=cfg.synthetic_max_disp, seed=cfg.seed, layers=cfg.synthetic_layers
         )

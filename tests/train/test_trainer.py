@@ -95,8 +95,5 @@ def test_synthetic_scenes_rendered_larger_are_cropped_to_the_training_crop(tmp_p
 
 
 def test_synthetic_size_smaller_than_the_crop_is_refused(tmp_path):
-    from easnet_search.train.trainer import build_train_set
-
-    cfg = _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(48, 48))
     with pytest.raises(ValueError, match="must be at least the crop"):
-        build_train_set(cfg)
+        _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(48, 48))
