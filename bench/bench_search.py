@@ -24,7 +24,8 @@ import numpy as np
 
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import default_table, resolve_table
-from easnet_search.search.evolution import EvolutionConfig, NoFeasibleArch, evolutionary_search, random_search
+from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.search.evolution import EvolutionConfig, evolutionary_search, random_search
 from easnet_search.search.find import find_subnet
 from easnet_search.search.predictor import AccuracyPredictor
 

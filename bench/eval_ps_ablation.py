@@ -18,7 +18,8 @@ from pathlib import Path
 from easnet_search import Arch, EASNet
 from easnet_search.arch import UNIFORM_SETTINGS
 from easnet_search.data import SceneFlowSample
-from easnet_search.evaluate import evaluate, prepare_subnet, synthetic_validation_set
+from easnet_search.deploy import prepare_subnet
+from easnet_search.evaluate import evaluate, synthetic_validation_set
 from easnet_search.export import parse_resolution
 
 

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.evaluate import evaluate, prepare_subnet
+from easnet_search.deploy import prepare_subnet
+from easnet_search.evaluate import evaluate
 from easnet_search.export import parse_resolution
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -161,9 +162,15 @@ class Arch:
         """The ``{"ks", "e", "d", "s"}`` encoding as plain lists and ints."""
         return {"ks": list(self.ks), "e": list(self.e), "d": list(self.d), "s": self.s}
 
+    def blocks(self) -> Iterator[tuple[int, int, int]]:
+        """``(unit, position in unit, block index 0..15)`` of every feature block this sub-network runs, in order."""
+        for u in range(self.s):
+            for p in range(self.d[u]):
+                yield u, p, u * BLOCKS_PER_UNIT + p
+
     def active_blocks(self) -> list[int]:
         """Indices (0..15) of the feature blocks this sub-network runs."""
-        return [u * BLOCKS_PER_UNIT + b for u in range(self.s) for b in range(self.d[u])]
+        return [i for _, _, i in self.blocks()]
 
     def canonical(self) -> Arch:
         """The same sub-network with the choices of skipped blocks and units set to fixed values."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
@@ -15,17 +15,12 @@ from easnet_search.metrics import StereoMetrics
 from easnet_search.ops.disparity import resize, upsample_disparity
 from easnet_search.stereo import PAD_MULTIPLE, normalize_image
 from easnet_search.subnet import EASNetSubnet
-from easnet_search.supernet import EASNet
 
 log = logging.getLogger(__name__)
 #: the fixed synthetic validation set: its own seed, never used for training (training uses --seed, default 0)
 VALIDATION_SEED = 1_000_003
 VALIDATION_SIZE = (288, 576)
 VALIDATION_MAX_DISP = 96.0
-#: what BN recalibration draws from: crops of synthetic training scenes, as the shipped supernet saw them
-CALIBRATION_CROP = (144, 288)
-CALIBRATION_SCENE = (288, 576)
-CALIBRATION_LAYERS = (10, 28)
 
 
 def synthetic_validation_set(length: int = 16) -> Dataset:
@@ -33,28 +28,6 @@ def synthetic_validation_set(length: int = 16) -> Dataset:
     from easnet_search.data import SyntheticStereo
 
     return SyntheticStereo(length=length, size=VALIDATION_SIZE, max_disp=VALIDATION_MAX_DISP, seed=VALIDATION_SEED)
-
-
-def calibration_batches(
-    n: int,
-    batch_size: int = 4,
-    crop: tuple[int, int] = CALIBRATION_CROP,
-    seed: int = 7,
-    scene: tuple[int, int] | None = CALIBRATION_SCENE,
-    layers: tuple[int, int] = CALIBRATION_LAYERS,
-) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-    """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``): random
-    ``crop`` windows of scenes rendered at ``scene`` (None: rendered at the crop size) with ``layers`` layers."""
-    from easnet_search.data import SyntheticStereo, TrainAugment
-
-    size = scene or crop
-    ds: Dataset = SyntheticStereo(
-        length=n * batch_size, size=size, max_disp=VALIDATION_MAX_DISP, seed=seed, layers=layers
-    )
-    ds = TrainAugment(ds, crop=crop, seed=seed)
-    for b in range(n):
-        items = [ds[b * batch_size + i] for i in range(batch_size)]
-        yield torch.stack([it["left"] for it in items]), torch.stack([it["right"] for it in items])
 
 
 @dataclass
@@ -74,11 +47,6 @@ class EvalResult:
             **self.metrics,
             "seconds_per_pair": self.seconds_per_pair,
         }
-
-
-def prepare_subnet(net: EASNet, arch: Arch, recalibrate: int = 8) -> EASNetSubnet:
-    """Extract ``arch`` and, with ``recalibrate`` > 0, re-estimate its BN statistics on that many synthetic batches."""
-    return net.extract(arch, calibration_batches(recalibrate) if recalibrate > 0 else None).eval()
 
 
 @torch.no_grad()
@@ -118,3 +86,6 @@ def evaluate(
     if metrics.pairs == 0:
         raise ValueError("the dataset gave no samples to evaluate")
     return EvalResult(sub.arch, resolution, metrics.summary(), seconds / metrics.pairs)
+
+
+from easnet_search.deploy import calibration_batches, prepare_subnet  # noqa: F401, E402  TEMPORARY re-export

@@ -7,7 +7,7 @@ from torch import nn
 
 from easnet_search.modules.aggregation import DISPARITIES
 from easnet_search.ops.deform_conv import ModulatedDeformConv2d
-from easnet_search.stereo import PAD_MULTIPLE, StereoNet
+from easnet_search.stereo import StereoNet, padded_size
 
 
 def _conv_macs(module: nn.Module, out: torch.Tensor) -> int:
@@ -22,9 +22,7 @@ def count_flops(net: StereoNet, resolution: tuple[int, int], forward_kwargs: dic
     Counted with hooks on the real modules on the ``meta`` device, so no arithmetic runs; batch norm,
     activations, softmax and resizing are not counted (the usual convention).
     """
-    h, w = resolution
-    h += (-h) % PAD_MULTIPLE
-    w += (-w) % PAD_MULTIPLE
+    h, w = padded_size(resolution)
     total = 0
 
     def hook(module: nn.Module, _inp: tuple, out: torch.Tensor) -> None:

@@ -20,14 +20,41 @@ MIN_SIZE = 48
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
-__all__ = ["IMAGENET_MEAN", "IMAGENET_STD", "MAX_DISP", "StereoNet", "StereoTrace", "normalize_image"]
+__all__ = [
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "MAX_DISP",
+    "StereoNet",
+    "StereoTrace",
+    "denormalize_image",
+    "normalize_image",
+    "padded_size",
+]
+
+
+def _imagenet_stats(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    # built in the input's own dtype (not cast from float32), so float64 inputs get the exact constants
+    mean = torch.tensor(IMAGENET_MEAN, dtype=like.dtype, device=like.device).view(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, dtype=like.dtype, device=like.device).view(3, 1, 1)
+    return mean, std
 
 
 def normalize_image(rgb: torch.Tensor) -> torch.Tensor:
-    """``[B, 3, H, W]`` RGB in [0, 1] -> the ImageNet-normalised input the network expects."""
-    mean = torch.tensor(IMAGENET_MEAN, dtype=rgb.dtype, device=rgb.device).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, dtype=rgb.dtype, device=rgb.device).view(1, 3, 1, 1)
+    """``[B, 3, H, W]`` (or one ``[3, H, W]``) RGB in [0, 1] -> the ImageNet-normalised input the network expects."""
+    mean, std = _imagenet_stats(rgb)
     return (rgb - mean) / std
+
+
+def denormalize_image(x: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`normalize_image`, e.g. to look at a training crop."""
+    mean, std = _imagenet_stats(x)
+    return x * std + mean
+
+
+def padded_size(resolution: tuple[int, int]) -> tuple[int, int]:
+    """The size the network runs at for an ``(H, W)`` input: both rounded up to a multiple of ``PAD_MULTIPLE``."""
+    h, w = resolution
+    return h + (-h) % PAD_MULTIPLE, w + (-w) % PAD_MULTIPLE
 
 
 @dataclass
@@ -69,10 +96,6 @@ def as_input(x: torch.Tensor) -> torch.Tensor:
     return x if x.dtype == torch.float32 else x.float()
 
 
-def _pad_amounts(h: int, w: int) -> tuple[int, int]:
-    return (-h) % PAD_MULTIPLE, (-w) % PAD_MULTIPLE
-
-
 class StereoNet(nn.Module):
     """Base of the supernet and of extracted sub-networks: everything after the feature pyramid."""
 
@@ -105,7 +128,8 @@ class StereoNet(nn.Module):
         check_pair(left, right)
         left, right = as_input(left), as_input(right)
         h, w = left.shape[-2:]
-        ph, pw = _pad_amounts(h, w)
+        full_h, full_w = padded_size((h, w))
+        ph, pw = full_h - h, full_w - w
         if self.training:
             if ph or pw:
                 raise ValueError(

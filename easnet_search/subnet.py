@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from easnet_search.arch import BLOCKS_PER_UNIT, Arch
+from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes, read_config, save_weights
 from easnet_search.layers.conv_bn import fuse_bn_
 from easnet_search.layers.mbconv import MBBlock, middle_channels, se_channels
@@ -55,15 +55,11 @@ class EASNetSubnet(StereoNet):
 
 
 def _empty_features(arch: Arch) -> Features:
-    units = []
-    for u in range(arch.s):
-        blocks = []
-        for p in range(arch.d[u]):
-            i = u * BLOCKS_PER_UNIT + p
-            cin, cout, stride, se = block_io(u, p)
-            mid = middle_channels(cin, arch.e[i])
-            blocks.append(MBBlock(cin, mid, cout, arch.ks[i], stride, se_channels(mid) if se else None))
-        units.append(blocks)
+    units: list[list[MBBlock]] = [[] for _ in range(arch.s)]
+    for u, p, i in arch.blocks():
+        cin, cout, stride, se = block_io(u, p)
+        mid = middle_channels(cin, arch.e[i])
+        units[u].append(MBBlock(cin, mid, cout, arch.ks[i], stride, se_channels(mid) if se else None))
     return Features(units)
 
 

@@ -11,6 +11,7 @@ import torch
 
 from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes, load_tensors, read_config, save_weights
+from easnet_search.modules.calibration import recalibrate_bn
 from easnet_search.modules.features import ElasticFeatures
 from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
 from easnet_search.subnet import EASNetSubnet
@@ -54,9 +55,7 @@ class EASNet(StereoNet):
         sub.refinement.load_state_dict(self.refinement.state_dict())
         sub.train(self.training)
         if calibration is not None:
-            from easnet_search.train.bn import recalibrate_bn
-
-            recalibrate_bn(sub, None, calibration)
+            recalibrate_bn(sub, calibration, sub.trace)
         return sub
 
     def sort_channels_(self) -> None:

@@ -36,11 +36,11 @@ import sys
 
 import torch
 
-from easnet_search import Arch, EASNet
-from easnet_search.evaluate import calibration_batches
-from easnet_search.train import recalibrate_bn
+from easnet_search import EASNet
+from easnet_search.deploy import calibration_batches
+from easnet_search.modules.calibration import recalibrate_bn
 
 net = EASNet.load(sys.argv[1])
-recalibrate_bn(net, Arch.largest(), calibration_batches(8))
+recalibrate_bn(net, calibration_batches(8), net.trace)  # trace with no arch runs the largest, EASNet-L
 net.save("easnet_search/assets/supernet.safetensors", dtype=torch.float16)
 PY

@@ -225,6 +225,21 @@ def test_active_blocks(arch: Arch) -> None:
     assert arch.active_blocks() == _active(arch)
 
 
+@pytest.mark.parametrize("arch", PRESETS + SAMPLED, ids=_arch_ids(PRESETS + SAMPLED))
+def test_blocks_run_unit_by_unit_in_order(arch: Arch) -> None:
+    blocks = list(arch.blocks())
+    assert len(blocks) == sum(arch.d[: arch.s])
+    # written out: unit by unit over the first S units, positions 0..d-1, block index = unit * 4 + position
+    assert blocks == [(u, p, u * 4 + p) for u in range(arch.s) for p in range(arch.d[u])]
+    assert [i for _, _, i in blocks] == arch.active_blocks()
+
+
+def test_blocks_of_the_presets() -> None:
+    assert len(list(Arch.preset("L").blocks())) == 16
+    assert [i for _, _, i in Arch.preset("M").blocks()] == [0, 1, 4, 5, 8, 9, 12, 13]
+    assert list(Arch.preset("S").blocks()) == [(0, 0, 0), (0, 1, 1), (1, 0, 4), (1, 1, 5)]
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_skipped_blocks_and_units_do_not_change_identity(seed: int) -> None:
     rng = np.random.default_rng(1000 + seed)

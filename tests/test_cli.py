@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import shutil
 import subprocess
@@ -15,8 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from easnet_search import Arch, EASNet, __version__, cli, load_subnet
+from easnet_search import Arch, EASNet, __version__, load_subnet
 from easnet_search.cli import COMMANDS, main, register, search_main
+from easnet_search.cli import core as cli_core
+from easnet_search.cli.options import resolve_format
 
 RES = "96x96"
 
@@ -64,16 +65,16 @@ def test_info_human(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_resolve_format() -> None:
     """The format comes from ``--format`` or the suffix; disagreeing or unknown ones are ValueErrors."""
-    assert cli.resolve_format("a/s.onnx", None) == "onnx"
-    assert cli.resolve_format("s.SAFETENSORS", None) == "safetensors"
-    assert cli.resolve_format("s.onnx", "onnx") == "onnx"
-    assert cli.resolve_format("model", "safetensors") == "safetensors"  # no suffix: the explicit format wins
+    assert resolve_format("a/s.onnx", None) == "onnx"
+    assert resolve_format("s.SAFETENSORS", None) == "safetensors"
+    assert resolve_format("s.onnx", "onnx") == "onnx"
+    assert resolve_format("model", "safetensors") == "safetensors"  # no suffix: the explicit format wins
     with pytest.raises(ValueError, match="disagrees"):
-        cli.resolve_format("s.safetensors", "onnx")
+        resolve_format("s.safetensors", "onnx")
     with pytest.raises(ValueError, match=r"\.onnx, \.safetensors"):
-        cli.resolve_format("s.pt", None)
+        resolve_format("s.pt", None)
     with pytest.raises(ValueError, match="sidecar"):
-        cli.resolve_format("s.json", "safetensors")
+        resolve_format("s.json", "safetensors")
 
 
 def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -89,15 +90,19 @@ def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert disp.shape == (1, 96, 96)
 
 
-def test_export_safetensors_with_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """``--weights`` picks the supernet; the safetensors export loads back with ``load_subnet`` and the same weights."""
+@pytest.mark.parametrize("option", ["--supernet", "--weights"])
+def test_export_safetensors_with_supernet(tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str) -> None:
+    """``--supernet`` (or its old spelling ``--weights``, with a warning) picks the supernet; the safetensors
+    export loads back with ``load_subnet`` and the same weights."""
     torch.manual_seed(0)
     net = EASNet().eval()
     weights = tmp_path / "supernet.safetensors"
     net.save(weights)
     out = tmp_path / "s.safetensors"
-    assert main(["export", "--arch", "S", "-o", str(out), "--weights", str(weights)]) == 0
-    printed = capsys.readouterr().out
+    assert main(["export", "--arch", "S", "-o", str(out), option, str(weights)]) == 0
+    captured = capsys.readouterr()
+    assert ("deprecated; use --supernet" in captured.err) == (option == "--weights")
+    printed = captured.out
     assert str(out) in printed and str(out.with_suffix(".json")) in printed
     sub = load_subnet(out)
     assert sub.arch == Arch.preset("S")
@@ -107,14 +112,40 @@ def test_export_safetensors_with_weights(tmp_path: Path, capsys: pytest.CaptureF
     assert all(torch.equal(got[k], expected[k]) for k in expected)
 
 
-def test_export_without_weights_warns(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    """Without ``--weights`` (and no pretrained supernet) the export uses random weights and says so."""
-    if hasattr(EASNet, "from_pretrained"):
-        pytest.skip("a pretrained supernet exists now")
-    with caplog.at_level(logging.WARNING, logger="easnet_search"):
-        assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.safetensors")]) == 0
-    assert cli.RANDOM_WEIGHTS_WARNING in caplog.text
-    assert load_subnet(tmp_path / "s.safetensors").arch == Arch.preset("S")
+def _no_shipped_supernet(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(cls: type) -> EASNet:
+        raise ValueError("no shipped supernet in this installation (expected /nowhere/supernet.safetensors)")
+
+    monkeypatch.setattr(EASNet, "from_pretrained", classmethod(refuse))
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["easnet", "export", "--arch", "S", "-o", "{tmp}/s.safetensors"],
+        ["easnet", "eval", "--arch", "S", "--data", "synthetic", "--synthetic-pairs", "1", "--resolution", "96x192"],
+        ["easnet", "predict", "--left", "{tmp}/l.png", "--right", "{tmp}/l.png", "-o", "{tmp}/d.png"],
+        ["easnet", "profile", "-o", "{tmp}/t.json", "--resolution", "96x96"],
+        ["easnet-search", "--budget", "600s", "--export", "{tmp}/s.onnx", "--json"],
+    ],
+    ids=["export", "eval", "predict", "profile", "easnet-search --export"],
+)
+def test_no_supernet_is_an_error_never_random_weights(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, argv: list[str]
+) -> None:
+    """When the shipped supernet cannot be loaded, every command that needs it exits 1 with the reason, in one
+    line, and writes nothing (there is no fallback to random weights)."""
+    from PIL import Image
+
+    Image.fromarray(np.zeros((96, 96, 3), dtype=np.uint8)).save(tmp_path / "l.png")
+    _no_shipped_supernet(monkeypatch)
+    run = main if argv[0] == "easnet" else search_main
+    args = [a.replace("{tmp}", str(tmp_path)) for a in argv[1:]]
+    assert run(args) == 1
+    captured = capsys.readouterr()
+    assert "cannot load the shipped supernet" in captured.err and "/nowhere/" in captured.err
+    assert captured.err.count("\n") == 1 and "Traceback" not in captured.err and captured.out == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.png"]
 
 
 @pytest.mark.parametrize(
@@ -137,13 +168,14 @@ def test_export_format_errors(
 
 
 def test_export_unknown_format_and_missing_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """An unknown ``--format`` lists the accepted ones; a missing ``--weights`` file is named; both exit 2."""
+    """An unknown ``--format`` lists the accepted ones (exit 2); a missing ``--supernet`` file is named (exit 1)."""
     assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.onnx"), "--format", "tflite"]) == 2
     err = capsys.readouterr().err
     assert "tflite" in err and "onnx" in err and "safetensors" in err
     missing = tmp_path / "nope.safetensors"
-    assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.onnx"), "--weights", str(missing)]) == 2
-    assert str(missing) in capsys.readouterr().err
+    assert main(["export", "--arch", "S", "-o", str(tmp_path / "s.onnx"), "--supernet", str(missing)]) == 1
+    err = capsys.readouterr().err
+    assert str(missing) in err and err.count("\n") == 1 and "Traceback" not in err
 
 
 @pytest.mark.parametrize(
@@ -217,7 +249,7 @@ def test_verbose_flag_on_either_side(capsys: pytest.CaptureFixture[str]) -> None
 
 def test_registry_adds_commands(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     """A command is added by registering an (add_arguments, run) pair; duplicates are refused."""
-    monkeypatch.setattr(cli, "COMMANDS", dict(COMMANDS))
+    monkeypatch.setattr(cli_core, "COMMANDS", dict(COMMANDS))
 
     def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--times", type=int, default=1)
@@ -227,11 +259,36 @@ def test_registry_adds_commands(monkeypatch: pytest.MonkeyPatch, capsys: pytest.
         print("ok " * args.times)
         return 3
 
-    assert "echo-test" in cli.COMMANDS and "echo-test" not in COMMANDS
+    assert "echo-test" in cli_core.COMMANDS and "echo-test" not in COMMANDS
     assert main(["echo-test", "--times", "2"]) == 3
     assert capsys.readouterr().out.strip() == "ok ok"
     with pytest.raises(ValueError, match="twice"):
         register("info", "again")(run)
+
+
+def test_a_missing_sample_pair_is_one_line_naming_what_to_do(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A fresh clone without ../shared: the real pair is missing; the error says where to point, no traceback."""
+    monkeypatch.setenv("EASNET_SAMPLE_DIR", str(tmp_path / "absent"))
+    assert main(["eval", "--arch", "S", "--data", "sceneflow-sample"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "absent" in err and "EASNET_SAMPLE_DIR" in err and "--data synthetic" in err
+
+
+def test_an_unexpected_error_is_one_line_too(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A bug inside a command still gives one line and exit 1; ``-vv`` logs the traceback."""
+
+    def broken(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
+        raise KeyError("boom")
+
+    monkeypatch.setattr("easnet_search.search.find.subnet_cost", broken)
+    assert main(["info", "--arch", "S"]) == 1
+    err = capsys.readouterr().err
+    assert err == "easnet info: error: KeyError: 'boom' (run with -vv for the traceback)\n"
 
 
 def test_search_version(capsys: pytest.CaptureFixture[str]) -> None:

@@ -12,7 +12,8 @@ from PIL import Image
 from easnet_search import Arch, EASNet
 from easnet_search.cli import main
 from easnet_search.data import default_sample_path, read_pfm
-from easnet_search.evaluate import calibration_batches, evaluate, predict_disparity, synthetic_validation_set
+from easnet_search.deploy import calibration_batches
+from easnet_search.evaluate import evaluate, predict_disparity, synthetic_validation_set
 from easnet_search.supernet import pretrained_path
 
 
@@ -21,6 +22,7 @@ def _eval_json(capsys, *args: str) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
+@pytest.mark.slow
 def test_eval_on_synthetic_validation_set(capsys):
     out = _eval_json(
         capsys,
@@ -42,6 +44,7 @@ def test_eval_on_synthetic_validation_set(capsys):
 
 
 @pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@pytest.mark.slow
 def test_eval_on_sceneflow_sample(capsys):
     out = _eval_json(
         capsys, "--arch", "S", "--data", "sceneflow-sample", "--resolution", "96x192", "--recalibrate", "0"
@@ -72,6 +75,7 @@ def test_evaluate_counts_every_pair():
     assert result.metrics["pairs"] == 2 and result.seconds_per_pair > 0
 
 
+@pytest.mark.slow
 def test_predict_writes_png_and_pfm(tmp_path, capsys):
     rng = np.random.default_rng(0)
     for name in ("l", "r"):
@@ -126,11 +130,13 @@ def test_shipped_supernet_loads():
 
 
 @pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # EASNet-L with BN recalibration on a full 540x960 pair: the slowest test
 def test_shipped_supernet_meets_the_quality_bar_on_the_real_pair():
     """EASNet-L of the shipped supernet: dense EPE <= 6.0 px on the real Scene Flow pair, run at 270x480 and scored
     at 540x960 (BENCHMARKS.md measured 4.87 px; a broken supernet, loader or recalibration lands far above)."""
     from easnet_search.data import SceneFlowSample
-    from easnet_search.evaluate import prepare_subnet
+    from easnet_search.deploy import prepare_subnet
 
     sub = prepare_subnet(EASNet.from_pretrained(), Arch.preset("L"), recalibrate=8)
     metrics = evaluate(sub, SceneFlowSample(), resolution=(270, 480)).metrics

@@ -64,6 +64,7 @@ def exported(net: EASNet, tmp_path_factory: pytest.TempPathFactory) -> dict[str,
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.slow
 def test_onnx_matches_pytorch(exported: dict, case: str) -> None:
     sub, path = exported[case]
     _, (h, w) = CASES[case]
@@ -86,6 +87,7 @@ def test_onnx_matches_pytorch(exported: dict, case: str) -> None:
     assert rel < 1e-3, rel
 
 
+@pytest.mark.slow
 def test_onnx_model_is_valid(exported: dict) -> None:
     _, path = exported["S-96x144"]
     model = onnx.load(str(path))
@@ -96,6 +98,7 @@ def test_onnx_model_is_valid(exported: dict) -> None:
     assert not any(node.op_type == "BatchNormalization" for node in model.graph.node)
 
 
+@pytest.mark.slow
 def test_export_leaves_module_unchanged(exported: dict) -> None:
     sub, _ = exported["S-96x144"]
     assert any(isinstance(m, nn.BatchNorm2d) for m in sub.modules())

@@ -118,6 +118,7 @@ def test_manifest_keys_match_file(manifest: dict, authors_state: dict[str, torch
 
 
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.slow
 def test_supernet_reproduces_reference(traces: dict[str, StereoTrace], ref: dict, manifest: dict, name: str) -> None:
     _compare(traces[name], ref, name, _arch(manifest, name))
 
@@ -144,6 +145,7 @@ def test_output_shapes_and_parameter_counts_match_manifest(
     assert net.extract(arch).num_params() + unused_heads == info["params_extracted_reference"]
 
 
+@pytest.mark.slow
 def test_eval_forward_equals_trace_disparity(net: EASNet, ref: dict, traces: dict[str, StereoTrace]) -> None:
     arch = Arch.preset("S")
     with torch.no_grad():

@@ -281,15 +281,29 @@ def test_minimum_size_runs(net: EASNet) -> None:
     assert torch.isfinite(out).all()
 
 
-def test_float64_input_runs_or_is_rejected_cleanly(net: EASNet) -> None:
-    """``torch.from_numpy(img / 255.0)`` is float64: it must run, or fail with a ValueError that says so."""
+# float32 -> dtype -> float32 is exact for float64; float16 and bfloat16 round the inputs (11 and 8 significant bits)
+FLOAT_INPUT_TOL = {torch.float64: 1e-6, torch.float16: 1e-2, torch.bfloat16: 5e-2}
+
+
+@pytest.mark.parametrize("dtype", sorted(FLOAT_INPUT_TOL, key=str), ids=str)
+def test_other_float_inputs_run_as_float32(net: EASNet, small_sub: EASNetSubnet, dtype: torch.dtype) -> None:
+    """``torch.from_numpy(img / 255.0)`` is float64, and half inputs are common: they are cast to float32 and run."""
+    arch = PRESETS["S"]
     left, right = images()
-    try:
-        with torch.no_grad():
-            out = net(left.double(), right.double(), arch=PRESETS["S"])
-    except ValueError:
-        return
-    assert out.shape == (1, H, W)
+    l_in, r_in = left.to(dtype), right.to(dtype)
+    with torch.no_grad():
+        ref = net(left, right, arch=arch)
+        # exactly the float32 run of the (rounded) inputs
+        as_f32 = net(l_in.float(), r_in.float(), arch=arch)
+        outs = {
+            "supernet": net(l_in, r_in, arch=arch),
+            "subnet": small_sub(l_in, r_in),
+            "trace": net.trace(l_in, r_in, arch).disparity,
+        }
+    for name, out in outs.items():
+        assert out.dtype == torch.float32 and out.shape == (1, H, W), name
+        torch.testing.assert_close(out, as_f32, rtol=1e-5, atol=1e-4, msg=name)
+        assert rel_l2(out, ref) < FLOAT_INPUT_TOL[dtype], name
 
 
 # -------------------------------------------------------------- (e) save and load -------------------------------------

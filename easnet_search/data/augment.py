@@ -13,22 +13,13 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from easnet_search.stereo import IMAGENET_MEAN, IMAGENET_STD
+from easnet_search.stereo import denormalize_image, normalize_image
 
 __all__ = ["EvalTransform", "TrainAugment", "denormalize", "normalize"]
 
-_MEAN = torch.tensor(IMAGENET_MEAN, dtype=torch.float32).view(3, 1, 1)
-_STD = torch.tensor(IMAGENET_STD, dtype=torch.float32).view(3, 1, 1)
-
-
-def normalize(rgb: torch.Tensor) -> torch.Tensor:
-    """``[3, H, W]`` RGB in [0, 1] -> ImageNet-normalised (the network's input convention)."""
-    return (rgb - _MEAN.to(rgb.dtype)) / _STD.to(rgb.dtype)
-
-
-def denormalize(x: torch.Tensor) -> torch.Tensor:
-    """Inverse of :func:`normalize`, e.g. to look at a training crop."""
-    return x * _STD.to(x.dtype) + _MEAN.to(x.dtype)
+#: the data package's names for the network's input convention, which lives in easnet_search.stereo
+normalize = normalize_image
+denormalize = denormalize_image
 
 
 def _check_sample(sample: dict[str, Any], where: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -354,8 +354,14 @@ class SceneFlowSample(StereoDataset):
     def __init__(self, path: PathLike | None = None) -> None:
         folder = Path(path).expanduser() if path is not None else default_sample_path()
         if not folder.is_dir():
+            hint = (
+                ""
+                if path is not None
+                else "; the pair is not shipped with the package: point EASNET_SAMPLE_DIR or sceneflow-sample:<folder> "
+                "at a folder holding it, or use the synthetic validation set (--data synthetic)"
+            )
             raise FileNotFoundError(
-                f"SceneFlowSample: no folder {folder} (expected it to hold {', '.join(self.FILES)})"
+                f"SceneFlowSample: no folder {folder} (expected it to hold {', '.join(self.FILES)}){hint}"
             )
         left, right, disp = (_require(folder / f, "SceneFlowSample", "file") for f in self.FILES)
         super().__init__([(left, right, disp)], read_disparity)

@@ -1,8 +1,15 @@
 """Latency lookup tables: profile once per device, then predict any sub-network's latency in microseconds."""
 
 from easnet_search.latency.backends import BACKENDS, OnnxRuntimeBackend, TorchBackend, make_backend
+from easnet_search.latency.catalog import (
+    ResolutionNotProfiled,
+    TableCatalog,
+    TableEntry,
+    UnknownDevice,
+    list_tables,
+    resolve_table,
+)
 from easnet_search.latency.profile import measure_arch, profile_table
-from easnet_search.latency.registry import default_table, list_tables, resolve_table, table_dirs
 from easnet_search.latency.table import Calibration, LatencyTable, TableError
 
 __all__ = [
@@ -10,13 +17,15 @@ __all__ = [
     "Calibration",
     "LatencyTable",
     "OnnxRuntimeBackend",
+    "ResolutionNotProfiled",
+    "TableCatalog",
+    "TableEntry",
     "TableError",
     "TorchBackend",
-    "default_table",
+    "UnknownDevice",
     "list_tables",
     "make_backend",
     "measure_arch",
     "profile_table",
     "resolve_table",
-    "table_dirs",
 ]

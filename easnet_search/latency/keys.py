@@ -7,14 +7,7 @@ the aggregation for its scale count, and the two fixed refinement modules.
 
 from __future__ import annotations
 
-from easnet_search.arch import (
-    BLOCKS_PER_UNIT,
-    EXPAND_CHOICES,
-    KERNEL_CHOICES,
-    NUM_UNITS,
-    SCALE_CHOICES,
-    Arch,
-)
+from easnet_search.arch import EXPAND_CHOICES, KERNEL_CHOICES, NUM_UNITS, SCALE_CHOICES, Arch
 
 REFINE_KEYS: tuple[str, ...] = ("refine/half", "refine/full")
 
@@ -41,11 +34,7 @@ def aggregation_key(num_scales: int) -> str:
 
 def arch_keys(arch: Arch) -> list[str]:
     """The entries ``arch`` runs, one per operation (repeated block shapes repeat their key)."""
-    keys = []
-    for u in range(arch.s):
-        for p in range(arch.d[u]):
-            i = u * BLOCKS_PER_UNIT + p
-            keys.append(block_key(u, p, arch.ks[i], arch.e[i]))
+    keys = [block_key(u, p, arch.ks[i], arch.e[i]) for u, p, i in arch.blocks()]
     keys += [cost_key(s) for s in range(arch.s)]
     keys += [regress_key(s) for s in range(arch.s)]
     keys.append(aggregation_key(arch.s))

@@ -20,7 +20,7 @@ from easnet_search.modules.features import IN_CHANNELS, UNIT_CHANNELS, UNIT_STRI
 from easnet_search.modules.refinement import Refinement
 from easnet_search.ops.cost_volume import correlation_volume
 from easnet_search.ops.disparity import resize, soft_argmax
-from easnet_search.stereo import PAD_MULTIPLE
+from easnet_search.stereo import padded_size
 from easnet_search.supernet import EASNet
 
 
@@ -77,15 +77,9 @@ class RefinePiece(nn.Module):
         return self.refinement(disp, left, right)
 
 
-def padded(resolution: tuple[int, int]) -> tuple[int, int]:
-    """The size the network runs at for ``resolution`` (padded up to a multiple of 48)."""
-    h, w = resolution
-    return h + (-h) % PAD_MULTIPLE, w + (-w) % PAD_MULTIPLE
-
-
 def scale_size(resolution: tuple[int, int], unit: int) -> tuple[int, int]:
     """Spatial size of unit ``unit``'s features (1/3, 1/6, 1/12, 1/24 of the padded input)."""
-    h, w = padded(resolution)
+    h, w = padded_size(resolution)
     f = UNIT_STRIDES[0] * 2**unit
     return h // f, w // f
 
@@ -108,7 +102,7 @@ def _copy_refinement(source: nn.Module) -> Refinement:
 def iter_pieces(net: EASNet, resolution: tuple[int, int], seed: int = 0) -> Iterator[Piece]:
     """Every piece a complete table needs at ``resolution``, built from ``net``'s weights (fused, eval)."""
     gen = torch.Generator().manual_seed(seed)
-    h, w = padded(resolution)
+    h, w = padded_size(resolution)
     sizes = [scale_size(resolution, u) for u in range(NUM_UNITS)]
     # no torch.no_grad() around the yields: it would leak into the caller's code between pieces
     for u in range(NUM_UNITS):

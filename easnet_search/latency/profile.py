@@ -11,7 +11,6 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,8 +18,10 @@ import torch
 
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import Backend, RunOnce, make_backend
-from easnet_search.latency.pieces import iter_pieces, num_pieces, padded
+from easnet_search.latency.catalog import machine_model
+from easnet_search.latency.pieces import iter_pieces, num_pieces
 from easnet_search.latency.table import Calibration, LatencyTable
+from easnet_search.stereo import padded_size
 from easnet_search.supernet import EASNet
 
 log = logging.getLogger(__name__)
@@ -80,13 +81,7 @@ def device_model(device: str) -> str:
     """The CPU model string (from /proc/cpuinfo) or the CUDA device name."""
     if device.startswith("cuda"):
         return torch.cuda.get_device_name(torch.device(device))
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
+    return machine_model("cpu")
 
 
 def _ort_version() -> str:
@@ -247,7 +242,7 @@ def profile_table(
         "backend": backend,
         "dtype": dtype,
         "resolution": list(resolution),
-        "padded_resolution": list(padded(resolution)),
+        "padded_resolution": list(padded_size(resolution)),
         "threads": runner.threads(),
         "backend_options": dataclasses.asdict(runner) if dataclasses.is_dataclass(runner) else {},
         "torch": torch.__version__,

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.arch import (
-    BLOCKS_PER_UNIT,
     DEPTH_CHOICES,
     EXPAND_CHOICES,
     KERNEL_CHOICES,
@@ -145,16 +144,18 @@ class LatencyTable:
             ks, es, ds = [min(KERNEL_CHOICES)] * NUM_BLOCKS, [min(EXPAND_CHOICES)] * NUM_BLOCKS, []
             raw = sum(self._ms(k) for k in (aggregation_key(s), *REFINE_KEYS))
             raw += sum(self._ms(cost_key(i)) + self._ms(regress_key(i)) for i in range(s))
+            picks = []  # per unit: the (ms, kernel, expand) of its first block and of the others
             for u in range(s):
                 first = pick((self._ms(block_key(u, 0, k, e)), k, e) for k in KERNEL_CHOICES for e in EXPAND_CHOICES)
                 rest = pick((self._ms(block_key(u, 1, k, e)), k, e) for k in KERNEL_CHOICES for e in EXPAND_CHOICES)
                 d = pick((first[0] + (d - 1) * rest[0], d) for d in DEPTH_CHOICES)[1]
                 ds.append(d)
+                picks.append((first, rest))
                 raw += first[0] + (d - 1) * rest[0]
-                for p in range(d):
-                    i = u * BLOCKS_PER_UNIT + p
-                    ks[i], es[i] = (first if p == 0 else rest)[1:]
             ds += [min(DEPTH_CHOICES)] * (NUM_UNITS - s)
+            layout = Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s)  # the depths chosen, blocks still to fill
+            for u, p, i in layout.blocks():
+                ks[i], es[i] = picks[u][0 if p == 0 else 1][1:]
             candidate = (Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s), raw)
             best = candidate if best is None else pick((best, candidate), key=lambda c: c[1])
         assert best is not None

@@ -33,22 +33,17 @@ class ElasticFeatures(nn.Module):
 
     def forward(self, x: torch.Tensor, arch: Arch) -> list[torch.Tensor]:
         feats = []
-        for u in range(arch.s):
-            for p in range(arch.d[u]):
-                i = u * BLOCKS_PER_UNIT + p
-                x = self.units[u][p](x, arch.ks[i], arch.e[i])
-            feats.append(x)
+        for u, p, i in arch.blocks():
+            x = self.units[u][p](x, arch.ks[i], arch.e[i])
+            if p == arch.d[u] - 1:  # a unit's output is its last running block's
+                feats.append(x)
         return feats
 
     def extract(self, arch: Arch) -> Features:
         """Static copy of the blocks ``arch`` runs."""
-        units = []
-        for u in range(arch.s):
-            blocks = []
-            for p in range(arch.d[u]):
-                i = u * BLOCKS_PER_UNIT + p
-                blocks.append(self.units[u][p].extract(arch.ks[i], arch.e[i]))
-            units.append(blocks)
+        units: list[list[MBBlock]] = [[] for _ in range(arch.s)]
+        for u, p, i in arch.blocks():
+            units[u].append(self.units[u][p].extract(arch.ks[i], arch.e[i]))
         return Features(units)
 
     @torch.no_grad()

@@ -1,18 +1,10 @@
 """Search for the most accurate sub-network within a latency budget: encodings, accuracy predictor, evolution."""
 
-from easnet_search.search.budget import parse_budget
-from easnet_search.search.evolution import (
-    AccuracyModel,
-    Candidate,
-    EvolutionConfig,
-    LatencyModel,
-    NoFeasibleArch,
-    SearchResult,
-    evolutionary_search,
-    random_search,
-)
+from easnet_search.search.budget import NoFeasibleArch, check_budget, parse_budget
+from easnet_search.search.evolution import EvolutionConfig, evolutionary_search, random_search
 from easnet_search.search.find import SubnetChoice, find_subnet
 from easnet_search.search.predictor import AccuracyPredictor, PredictorReport
+from easnet_search.search.scoring import AccuracyModel, Candidate, LatencyModel, SearchResult
 
 __all__ = [
     "AccuracyModel",
@@ -24,6 +16,7 @@ __all__ = [
     "PredictorReport",
     "SearchResult",
     "SubnetChoice",
+    "check_budget",
     "evolutionary_search",
     "find_subnet",
     "parse_budget",

@@ -1,7 +1,7 @@
 """Measured sub-network errors: the training data of the accuracy predictor.
 
 Each row is one sub-network: extracted from the supernet, BN-recalibrated on synthetic training batches
-(``easnet_search.evaluate.calibration_batches``), and scored on the fixed synthetic validation set
+(``easnet_search.deploy.calibration_batches``), and scored on the fixed synthetic validation set
 (``easnet_search.evaluate.synthetic_validation_set``: seed 1000003, 288x576, disparities up to 96 px), run at
 its native 288x576 in fp32, the scale the shipped supernet was trained at (an earlier protocol ran it at 144x288,
 which shows the network a world at half the scale it learned and ranked EASNet-L below EASNet-M).
@@ -110,7 +110,8 @@ def measure_epe(
     net: EASNet, arch: Arch, samples: list[dict[str, torch.Tensor]], config: AccuracyConfig
 ) -> dict[str, float]:
     """EPE, D1 and bad-k of ``arch``: extracted, BN-recalibrated and scored as every dataset row is."""
-    from easnet_search.evaluate import evaluate, prepare_subnet
+    from easnet_search.deploy import prepare_subnet
+    from easnet_search.evaluate import evaluate
 
     sub = prepare_subnet(net, arch, recalibrate=config.recalibrate)
     return evaluate(sub.fuse(), samples, resolution=config.resolution).metrics

@@ -34,7 +34,7 @@ from easnet_search.arch import (
 )
 from easnet_search.layers.mbconv import middle_channels, se_channels
 from easnet_search.modules.features import UNIT_STRIDES, block_io
-from easnet_search.stereo import MIN_SIZE, PAD_MULTIPLE
+from easnet_search.stereo import MIN_SIZE, PAD_MULTIPLE, padded_size
 
 log = logging.getLogger(__name__)
 
@@ -227,14 +227,14 @@ def decode(x: np.ndarray) -> Arch:
 
 # analytic costs -----------------------------------------------------------------------------------
 def padded(resolution: tuple[int, int]) -> tuple[int, int]:
-    """``resolution`` padded up to a multiple of 48, as the network pads its input."""
+    """``resolution`` checked and padded up to a multiple of 48, as the network pads its input."""
     try:
         h, w = (int(v) for v in resolution)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"resolution must be (H, W) ints, got {resolution!r}") from exc
     if h < MIN_SIZE or w < MIN_SIZE:
         raise ValueError(f"resolution must be at least {MIN_SIZE}x{MIN_SIZE}, got {h}x{w}")
-    return h + (-h) % PAD_MULTIPLE, w + (-w) % PAD_MULTIPLE
+    return padded_size((h, w))
 
 
 def _unit_input_stride(unit: int, position: int) -> int:

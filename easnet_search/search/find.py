@@ -4,41 +4,19 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from easnet_search.arch import Arch
 from easnet_search.search.encoding import arch_flops, arch_params
-from easnet_search.search.evolution import (
-    AccuracyModel,
-    EvolutionConfig,
-    NoFeasibleArch,
-    SearchResult,
-    check_budget,
-    evolutionary_search,
-)
+from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
+from easnet_search.search.scoring import AccuracyModel, SearchResult
+
+if TYPE_CHECKING:
+    from easnet_search.latency.catalog import Table
 
 log = logging.getLogger(__name__)
-
-
-class DeviceTable(Protocol):
-    """What ``find_subnet`` needs of a latency table (``easnet_search.latency.LatencyTable`` has it)."""
-
-    name: str
-
-    @property
-    def resolution(self) -> tuple[int, int]:
-        """The input resolution ``(H, W)`` the table was profiled at."""
-        ...
-
-    def predict(self, arch: Arch) -> float:
-        """Predicted latency of ``arch`` in ms."""
-        ...
-
-    def fastest(self) -> tuple[Arch, float]:
-        """The fastest sub-network and its predicted latency (ms)."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -50,8 +28,7 @@ class SubnetChoice:
     predicted_latency_ms: float
     params: int
     flops: int
-    #: the latency table's name
-    device: str
+    table_name: str
     resolution: tuple[int, int]
 
     def to_json(self) -> dict[str, Any]:
@@ -62,16 +39,17 @@ class SubnetChoice:
             "predicted_latency_ms": self.predicted_latency_ms,
             "params": self.params,
             "flops": self.flops,
-            "device": self.device,
+            "device": self.table_name,
             "resolution": f"{self.resolution[0]}x{self.resolution[1]}",
         }
 
 
 class _TableLatency:
-    """A table as a ``LatencyModel``: ``predict`` as the call, ``fastest`` kept for the feasibility check."""
+    """A table as a ``LatencyModel``: ``predict`` as the call, ``fastest`` and ``name`` for the budget check."""
 
-    def __init__(self, table: DeviceTable) -> None:
+    def __init__(self, table: Table) -> None:
         self.table = table
+        self.name = table.name
 
     def __call__(self, arch: Arch) -> float:
         return self.table.predict(arch)
@@ -86,7 +64,7 @@ def subnet_cost(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
 
 
 def find_subnet(
-    table: DeviceTable,
+    table: Table,
     budget_ms: float,
     predictor: AccuracyModel | None = None,
     seed: int = 0,
@@ -97,12 +75,8 @@ def find_subnet(
     ``predictor`` defaults to the shipped ``AccuracyPredictor``; the search is deterministic per ``seed``.
     Raises ``NoFeasibleArch`` (a ``ValueError`` naming the table and its fastest latency) if nothing fits.
     """
-    budget_ms = check_budget(budget_ms)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
-    _fastest_arch, fastest_ms = table.fastest()
-    if fastest_ms > budget_ms:
-        raise NoFeasibleArch(budget_ms, fastest_ms, device=table.name)
     if predictor is None:
         from easnet_search.search.predictor import AccuracyPredictor
 
@@ -118,7 +92,7 @@ def find_subnet(
         predicted_latency_ms=float(best.predicted_latency_ms),
         params=params,
         flops=flops,
-        device=table.name,
+        table_name=table.name,
         resolution=(resolution[0], resolution[1]),
     )
     log.info(

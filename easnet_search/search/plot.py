@@ -9,7 +9,7 @@ from pathlib import Path
 
 from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes
-from easnet_search.search.evolution import AccuracyModel, LatencyModel, SearchResult
+from easnet_search.search.scoring import AccuracyModel, LatencyModel, SearchResult
 
 log = logging.getLogger(__name__)
 

@@ -18,6 +18,8 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from easnet_search import __version__
+from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
+from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.routers import devices, health, subnet
 from easnet_search.service.services import ServicesLoader, load_services
@@ -103,6 +105,22 @@ async def validation_error(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
 
 
+async def unknown_device(request: Request, exc: UnknownDevice) -> JSONResponse:
+    """404 naming the device and listing the known tables."""
+    return JSONResponse({"detail": str(exc), "known": exc.known}, 404)
+
+
+async def resolution_not_profiled(request: Request, exc: ResolutionNotProfiled) -> JSONResponse:
+    """422: the device has tables, but none fits the resolution asked for."""
+    return JSONResponse({"detail": str(exc), "device": exc.device}, 422)
+
+
+async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONResponse:
+    """422 with the fastest achievable latency of the table."""
+    fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
+    return JSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
+
+
 async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
     """Build the services in the thread pool and publish them on ``app.state`` (or the error)."""
     try:
@@ -153,6 +171,9 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
     )
     app.state.settings = settings
     app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(UnknownDevice, unknown_device)
+    app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
+    app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.include_router(subnet.router)
     app.include_router(devices.router)

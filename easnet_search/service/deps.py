@@ -11,6 +11,7 @@ from typing import Annotated, Any, TypeVar
 from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from easnet_search.latency.catalog import TableCatalog
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
@@ -73,6 +74,16 @@ def get_offload(executor: Annotated[Executor, Depends(get_executor)]) -> Offload
     return Offload(executor)
 
 
+async def get_catalog(
+    services: Annotated[Services, Depends(get_services)], offload: Annotated[Offload, Depends(get_offload)]
+) -> TableCatalog:
+    """The table catalog, reloaded first (off the event loop) if a tables folder changed, e.g. by another worker."""
+    catalog = services.catalog
+    if catalog.changed():
+        await offload.io(catalog.refresh)
+    return catalog
+
+
 def require_upload_token(
     settings: Annotated[Settings, Depends(get_settings)],
     credentials: Annotated[HTTPAuthorizationCredentials | None, Security(bearer_scheme)],
@@ -104,3 +115,4 @@ CacheDep = Annotated[ArtifactCache, Depends(get_cache)]
 SearchMemoDep = Annotated[MemoLRU[Any, Any], Depends(get_search_memo)]
 ExecutorDep = Annotated[Executor, Depends(get_executor)]
 OffloadDep = Annotated[Offload, Depends(get_offload)]
+CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]

@@ -1,4 +1,5 @@
-"""What the service runs on: the latency-table registry, the search, the sub-network builder, and their loader.
+"""What the service runs on: the table catalog, the search, the sub-network builder, their loader, and the one
+operation behind ``POST /subnet`` (``choose_subnet``).
 
 Everything heavy is built by ``load_services(settings)`` (called from the app's lifespan) and injected through
 ``Services``; tests pass their own loader with small fakes.
@@ -7,24 +8,27 @@ Everything heavy is built by ``load_services(settings)`` (called from the app's 
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
-import os
 import re
 import threading
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from fastapi.exceptions import RequestValidationError
+
 from easnet_search.arch import Arch
-from easnet_search.service.cache import sha256_file
+from easnet_search.latency.catalog import Table, TableCatalog, TableEntry, format_resolution
+from easnet_search.service.cache import ArtifactCache, MemoLRU, sha256_file
 from easnet_search.service.settings import Settings
 
 if TYPE_CHECKING:
     from torch import nn
 
+    from easnet_search.service.deps import Offload
     from easnet_search.supernet import EASNet
 
 log = logging.getLogger(__name__)
@@ -34,23 +38,6 @@ ONNX_FILE = "model.onnx"
 ARTIFACT_FORMAT = "easnet-service-artifact/1"
 TABLE_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 TABLE_NAME_RULE = "1-128 characters from A-Z a-z 0-9 . _ -, starting with a letter or digit"
-
-
-class Table(Protocol):
-    """What the service needs of a latency table (``easnet_search.latency.LatencyTable``)."""
-
-    @property
-    def name(self) -> str: ...
-    @property
-    def resolution(self) -> tuple[int, int]: ...
-    @property
-    def meta(self) -> dict[str, Any]: ...
-    @property
-    def validation(self) -> dict[str, Any] | None: ...
-    def fastest(self) -> tuple[Arch, float]: ...
-    def slowest(self) -> tuple[Arch, float]: ...
-    def to_json(self) -> dict[str, Any]: ...
-    def save(self, path: str | os.PathLike[str]) -> None: ...
 
 
 class Choice(Protocol):
@@ -68,160 +55,8 @@ class Choice(Protocol):
     def flops(self) -> int: ...
 
 
-class BudgetTooTight(ValueError):
-    """No sub-network meets the latency budget; ``fastest_ms`` is the fastest achievable latency."""
-
-    def __init__(self, message: str, fastest_ms: float) -> None:
-        super().__init__(message)
-        self.fastest_ms = float(fastest_ms)
-
-
-class DeviceNotFound(LookupError):
-    """No latency table of that name (or device); ``known`` lists the table names."""
-
-    def __init__(self, device: str, known: list[str]) -> None:
-        shown = ", ".join(known) if known else "none (upload one with POST /devices/{name}/latency-table)"
-        super().__init__(f"unknown device {device!r}; known latency tables: {shown}")
-        self.known = known
-
-
-class ResolutionMismatch(ValueError):
-    """The tables of the device are profiled at other resolutions than the one asked for."""
-
-
 SearchFn = Callable[[Table, float], Choice]
 ArchBuildFn = Callable[[Arch, tuple[int, int], Path], None]
-ListTablesFn = Callable[[Sequence[Path]], list[Table]]
-ParseTableFn = Callable[[dict[str, Any], str, str], Table]  # (JSON, source for messages, name)
-
-
-def format_resolution(resolution: Sequence[int]) -> str:
-    """``(540, 960)`` -> ``"540x960"``."""
-    return f"{int(resolution[0])}x{int(resolution[1])}"
-
-
-def table_fingerprint(table: Table) -> str:
-    """SHA-256 of the table's canonical JSON (changes whenever its content does)."""
-    return hashlib.sha256(json.dumps(table.to_json(), sort_keys=True, default=str).encode()).hexdigest()
-
-
-@dataclass(frozen=True)
-class TableEntry:
-    """A loaded latency table with what the service derives from it."""
-
-    table: Table
-    fingerprint: str
-    source: str  # "shipped" (easnet's own table folders) or "local" (the service's upload and extra folders)
-    fastest_ms: float
-    slowest_ms: float
-
-    @property
-    def name(self) -> str:
-        """The table's name (what ``device`` refers to)."""
-        return self.table.name
-
-    @property
-    def resolution(self) -> tuple[int, int]:
-        """``(H, W)`` the table was profiled at."""
-        h, w = self.table.resolution
-        return int(h), int(w)
-
-
-class TableRegistry:
-    """The latency tables the service knows: shipped ones plus those in its tables folder and extra folders.
-
-    ``refresh_if_changed`` reloads when a folder changed (an upload by another worker process).
-    """
-
-    def __init__(self, list_tables: ListTablesFn, writable_dir: Path, extra_dirs: Sequence[Path] = ()) -> None:
-        self._list_tables = list_tables
-        self.writable_dir = Path(writable_dir)
-        self.dirs = [self.writable_dir, *(Path(d) for d in extra_dirs)]
-        self._entries: dict[str, TableEntry] = {}
-        self._signature: tuple[tuple[str, int], ...] | None = None
-        self._lock = threading.Lock()
-
-    def load(self) -> None:
-        """(Re)load every table; raises what ``list_tables`` raises, keeping the old tables in that case."""
-        with self._lock:
-            signature = self._dir_signature()
-            builtin = {t.name: table_fingerprint(t) for t in self._list_tables(())}
-            entries: dict[str, TableEntry] = {}
-            for table in self._list_tables(self.dirs):  # a later folder's table shadows one of the same name
-                _, fastest = table.fastest()
-                _, slowest = table.slowest()
-                fingerprint = table_fingerprint(table)
-                source = "shipped" if builtin.get(table.name) == fingerprint else "local"
-                entries[table.name] = TableEntry(table, fingerprint, source, float(fastest), float(slowest))
-            self._entries = entries
-            self._signature = signature
-        log.info("loaded %d latency tables: %s", len(entries), ", ".join(entries) or "none")
-
-    def changed(self) -> bool:
-        """Whether a tables folder changed since the last load."""
-        return self._dir_signature() != self._signature
-
-    def refresh_if_changed(self) -> None:
-        """Reload if a folder changed; a failing reload is logged and the old tables kept."""
-        if not self.changed():
-            return
-        try:
-            self.load()
-        except Exception:
-            log.exception("reloading the latency tables failed; keeping the previous ones")
-
-    def _dir_signature(self) -> tuple[tuple[str, int], ...]:
-        sig = []
-        for d in self.dirs:
-            try:
-                sig.append((str(d), os.stat(d).st_mtime_ns))
-            except OSError:
-                sig.append((str(d), -1))
-        return tuple(sig)
-
-    def entries(self) -> list[TableEntry]:
-        """Every table, by name."""
-        return [self._entries[n] for n in sorted(self._entries)]
-
-    def names(self) -> list[str]:
-        """The table names, sorted."""
-        return sorted(self._entries)
-
-    def get(self, name: str) -> TableEntry | None:
-        """The table called ``name``, or None."""
-        return self._entries.get(name)
-
-    def resolve(self, device: str, resolution: tuple[int, int] | None) -> TableEntry:
-        """The table for ``device`` (a table name, or a device name from the tables' metadata) at ``resolution``."""
-        entry = self._entries.get(device)
-        candidates = (
-            [entry] if entry is not None else [e for e in self.entries() if e.table.meta.get("device") == device]
-        )
-        if not candidates:
-            raise DeviceNotFound(device, self.names())
-        if resolution is None:
-            if len(candidates) == 1:
-                return candidates[0]
-            offered = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in candidates)
-            raise ResolutionMismatch(
-                f"device {device!r} has latency tables at several resolutions ({offered}); "
-                "give resolution, or name one table as device"
-            )
-        matching = [e for e in candidates if e.resolution == tuple(resolution)]
-        if len(matching) == 1:
-            return matching[0]
-        if matching:
-            names = ", ".join(e.name for e in matching)
-            raise ResolutionMismatch(
-                f"device {device!r} has several latency tables at {format_resolution(resolution)} ({names}); "
-                "name one of them as device"
-            )
-        offered = ", ".join(f"{e.name}: {format_resolution(e.resolution)}" for e in candidates)
-        raise ResolutionMismatch(
-            f"no latency table of {device!r} is profiled at {format_resolution(resolution)} (available: {offered}); "
-            "latencies hold only at the resolution a table was measured at: omit resolution, or profile the device "
-            f"at {format_resolution(resolution)} with `easnet profile` and upload the table"
-        )
 
 
 def state_dict_sha256(net: nn.Module) -> str:
@@ -252,7 +87,7 @@ class SubnetBuilder:
 
     def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
         """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``."""
-        from easnet_search.evaluate import prepare_subnet
+        from easnet_search.deploy import prepare_subnet
         from easnet_search.export import export_onnx
 
         sub = prepare_subnet(self.net, arch, self.recalibrate)
@@ -263,7 +98,7 @@ class SubnetBuilder:
 
 
 class SearchAdapter:
-    """``find_subnet`` with the service's predictor and seed, raising ``BudgetTooTight`` for infeasible budgets."""
+    """``find_subnet`` with the service's predictor and seed (it raises ``NoFeasibleArch`` for infeasible budgets)."""
 
     def __init__(self, predictor: Any, seed: int) -> None:
         self.predictor = predictor
@@ -271,13 +106,9 @@ class SearchAdapter:
 
     def __call__(self, table: Table, budget_ms: float) -> Choice:
         """The best sub-network of ``table`` within ``budget_ms``."""
-        from easnet_search.search.evolution import NoFeasibleArch
         from easnet_search.search.find import find_subnet
 
-        try:
-            choice, _ = find_subnet(table, budget_ms, predictor=self.predictor, seed=self.seed)
-        except NoFeasibleArch as exc:
-            raise BudgetTooTight(str(exc), exc.fastest_ms) from exc
+        choice, _ = find_subnet(table, budget_ms, predictor=self.predictor, seed=self.seed)
         return choice
 
 
@@ -285,10 +116,9 @@ class SearchAdapter:
 class Services:
     """The heavy, injected parts of the service (built once per process, in the lifespan)."""
 
-    tables: TableRegistry
+    catalog: TableCatalog
     search: SearchFn
     build: ArchBuildFn
-    parse_table: ParseTableFn
     supernet_id: str
     recalibrate: int
     info: dict[str, Any] = field(default_factory=dict)
@@ -297,32 +127,91 @@ class Services:
 ServicesLoader = Callable[[Settings], Services]
 
 
-def _parse_latency_table(doc: dict[str, Any], source: str, name: str) -> Table:
-    """``LatencyTable.from_json`` under ``name``."""
-    from easnet_search.latency import LatencyTable
-
-    return LatencyTable.from_json(doc, source, name=name)
-
-
 def load_services(settings: Settings) -> Services:
     """Load the supernet, the latency tables and the accuracy predictor named by ``settings``."""
-    from easnet_search.latency import list_tables
     from easnet_search.search.predictor import AccuracyPredictor
     from easnet_search.supernet import EASNet, pretrained_path
 
     weights = settings.supernet_weights if settings.supernet_weights is not None else pretrained_path()
     net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
     supernet_id = sha256_file(Path(weights))
-    registry = TableRegistry(list_tables, settings.resolved_upload_dir, settings.extra_tables_dirs)
-    registry.load()
+    catalog = TableCatalog(local_dirs=settings.extra_tables_dirs, upload_dir=settings.resolved_upload_dir)
+    catalog.load()
     predictor = AccuracyPredictor.default()
-    log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(registry.names()))
+    log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
-        tables=registry,
+        catalog=catalog,
         search=SearchAdapter(predictor, settings.search_seed),
         build=SubnetBuilder(net, settings.recalibrate),
-        parse_table=_parse_latency_table,
         supernet_id=supernet_id,
         recalibrate=settings.recalibrate,
         info={"supernet": str(weights), "supernet_sha256": supernet_id},
     )
+
+
+def check_request_limit(budget_ms: float, settings: Settings) -> None:
+    """422 (as a validation error of ``latency_ms``) for a budget over the server's ``EASNET_MAX_LATENCY_MS``."""
+    if budget_ms > settings.max_latency_ms:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "less_than_equal",
+                    "loc": ("body", "latency_ms"),
+                    "msg": f"Input should be less than or equal to {settings.max_latency_ms:g} "
+                    "(the server's EASNET_MAX_LATENCY_MS)",
+                    "input": budget_ms,
+                    "ctx": {"le": settings.max_latency_ms},
+                }
+            ]
+        )
+
+
+async def choose_subnet(
+    services: Services,
+    cache: ArtifactCache,
+    memo: MemoLRU[Any, Any],
+    offload: Offload,
+    entry: TableEntry,
+    budget_ms: float,
+) -> dict[str, Any]:
+    """The stored record of the best sub-network of ``entry``'s table within ``budget_ms``, its files built once.
+
+    The search is memoised per (table, content, budget); it raises ``NoFeasibleArch`` when nothing fits.
+    """
+    choice = await memo.get(
+        (entry.name, entry.fingerprint, budget_ms), partial(offload.cpu, services.search, entry.table, budget_ms)
+    )
+    res = entry.resolution
+    key = artifact_key(choice.arch, services.supernet_id, res, services.recalibrate)
+    record: dict[str, Any] = {
+        "arch": choice.arch.to_json(),
+        "predicted_epe": float(choice.predicted_epe),
+        "predicted_latency_ms": float(choice.predicted_latency_ms),
+        "params": int(choice.params),
+        "flops": int(choice.flops),
+        "device": entry.name,
+        "resolution": format_resolution(res),
+    }
+    record["subnet_id"] = ArtifactCache.record_id(key, {**record, "table": entry.fingerprint})
+    meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(res)}
+    build = partial(services.build, choice.arch, res)
+    try:
+        return await _build_and_store(cache, offload, key, build, meta, record)
+    except FileNotFoundError:  # evicted by a concurrent build before its record was written: build again, once
+        log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+        return await _build_and_store(cache, offload, key, build, meta, record)
+
+
+async def _build_and_store(
+    cache: ArtifactCache,
+    offload: Offload,
+    key: str,
+    build: Callable[[Path], None],
+    meta: dict[str, Any],
+    record: dict[str, Any],
+) -> dict[str, Any]:
+    """Build (or reuse) the cache entry ``key`` and store ``record`` with its files' sha256."""
+    built = await cache.ensure(key, build, meta, offload.executor)
+    record = {**record, "sha256": {"weights": built.sha256(WEIGHTS_FILE), "onnx": built.sha256(ONNX_FILE)}}
+    await offload.io(cache.put_record, record["subnet_id"], record)
+    return record

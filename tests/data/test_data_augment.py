@@ -8,7 +8,7 @@ from torch.utils.data import Dataset
 
 from easnet_search import stereo
 from easnet_search.data import EvalTransform, TrainAugment, denormalize, normalize
-from easnet_search.data.augment import IMAGENET_MEAN, IMAGENET_STD
+from easnet_search.stereo import IMAGENET_MEAN, IMAGENET_STD
 
 
 class Coordinates(Dataset):
@@ -36,8 +36,23 @@ def window(item: dict[str, torch.Tensor], w: int = 30) -> tuple[int, int]:
     return first // w, first % w
 
 
-def test_constants_come_from_stereo() -> None:
-    assert IMAGENET_MEAN is stereo.IMAGENET_MEAN and IMAGENET_STD is stereo.IMAGENET_STD
+def test_normalize_uses_the_imagenet_statistics() -> None:
+    # the published ImageNet statistics, written out: the mean colour maps to 0 and mean + std to 1, per channel
+    assert IMAGENET_MEAN == (0.485, 0.456, 0.406) and IMAGENET_STD == (0.229, 0.224, 0.225)
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1).expand(3, 2, 5)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1).expand(3, 2, 5)
+    torch.testing.assert_close(normalize(mean), torch.zeros(3, 2, 5))
+    torch.testing.assert_close(normalize(mean + std), torch.ones(3, 2, 5))
+    torch.testing.assert_close(normalize(torch.zeros(3, 2, 5)), -mean / std)
+    # the dtype is kept (float64 gets the constants in float64: the mean colour maps to exactly 0), and denormalize
+    # undoes normalize
+    mean64 = torch.tensor([0.485, 0.456, 0.406], dtype=torch.float64).view(3, 1, 1).expand(3, 2, 5)
+    assert torch.equal(normalize(mean64), torch.zeros(3, 2, 5, dtype=torch.float64))
+    rgb = Coordinates()[0]["left"].double()
+    assert normalize(rgb).dtype == denormalize(rgb).dtype == torch.float64
+    torch.testing.assert_close(denormalize(normalize(rgb)), rgb)
+    # it is the network's own convention: the same as stereo.normalize_image on a batch of one
+    torch.testing.assert_close(normalize(rgb), stereo.normalize_image(rgb[None])[0])
 
 
 def test_crop_is_the_same_window_everywhere() -> None:

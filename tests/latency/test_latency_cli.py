@@ -14,7 +14,7 @@ from easnet_search.latency import LatencyTable
 def random_supernet(monkeypatch):
     from easnet_search import EASNet
 
-    monkeypatch.setattr("easnet_search.cli.load_supernet", lambda weights: EASNet().eval())
+    monkeypatch.setattr("easnet_search.cli.latency.load_supernet", lambda path: EASNet().eval())
 
 
 def test_latency_json(tmp_path, capsys):
@@ -34,9 +34,10 @@ def test_latency_measure(tmp_path, capsys):
 
 def test_latency_unknown_table(capsys):
     assert main(["latency", "--arch", "S", "--table", "no-such-table"]) == 2
-    assert "unknown latency table" in capsys.readouterr().err
+    assert "unknown device 'no-such-table'; known latency tables" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_profile_writes_a_table(tmp_path, capsys):
     out = tmp_path / "tiny.json"
     argv = ["profile", "--resolution", "48x96", "-o", str(out), "--repetitions", "1", "--warmup", "0"]

@@ -8,8 +8,9 @@ from easnet_search import Arch, EASNet
 from easnet_search.latency import LatencyTable, OnnxRuntimeBackend, TorchBackend, make_backend, profile_table
 from easnet_search.latency.backends import check_device
 from easnet_search.latency.keys import all_keys
-from easnet_search.latency.pieces import iter_pieces, num_pieces, padded
+from easnet_search.latency.pieces import iter_pieces, num_pieces
 from easnet_search.latency.profile import fit_calibration, time_callable, validation_figures
+from easnet_search.stereo import padded_size
 
 TINY = (48, 96)
 
@@ -43,9 +44,11 @@ def test_pieces_chain_like_the_network(net):
             assert pieces[f"cost/s{u}"].inputs[0].shape[1:] == x.shape[1:]
 
 
-def test_padded():
-    assert padded((540, 960)) == (576, 960)
-    assert padded((48, 96)) == (48, 96)
+def test_padded_size():
+    assert padded_size((540, 960)) == (576, 960)
+    assert padded_size((48, 96)) == (48, 96)
+    assert padded_size((49, 95)) == (96, 96)
+    assert padded_size((1, 47)) == (48, 48)
 
 
 def test_time_callable_counts_calls():
@@ -109,6 +112,7 @@ def test_onnxruntime_backend_matches_torch(net):
             np.testing.assert_allclose(g, e.numpy(), rtol=1e-3, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_tiny_profile_gives_a_valid_calibrated_validated_table(net, tmp_path):
     phases = []
     table = profile_table(

@@ -7,14 +7,9 @@ import pytest
 from search_fakes import FakeAccuracy, FakeTable, PlainLatency, fake_latency_ms, synthetic_epe
 
 from easnet_search import Arch
-from easnet_search.search.evolution import (
-    Candidate,
-    EvolutionConfig,
-    NoFeasibleArch,
-    evolutionary_search,
-    pareto_front,
-    random_search,
-)
+from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.search.evolution import EvolutionConfig, evolutionary_search, random_search
+from easnet_search.search.scoring import Candidate, pareto_front
 
 SMALL = EvolutionConfig(population=30, generations=8)
 
@@ -147,7 +142,8 @@ def test_config_is_validated(field: str, value: object) -> None:
 def test_repair_shrinks_until_feasible() -> None:
     """Repair lowers unfrozen kernel / expand / depth choices of run blocks, never S or frozen genes, until it fits."""
     from easnet_search.search.encoding import genes
-    from easnet_search.search.evolution import _Evaluator, _shrinkable
+    from easnet_search.search.scoring import Evaluator as _Evaluator
+    from easnet_search.search.scoring import _shrinkable
 
     big = genes(Arch.uniform(7, 8, 4, 3))
     frozen = np.zeros_like(big, dtype=bool)

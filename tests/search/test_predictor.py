@@ -1,118 +1,68 @@
-"""The accuracy predictor: fitting, the JSON file format and its validation."""
+"""The runtime accuracy predictor: numpy-only import, the JSON file format and its validation."""
 
 from __future__ import annotations
 
-import hashlib
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from search_fakes import linear_predictor, synthetic_epe, write_accuracy_csv
+from search_fakes import linear_predictor
 
 from easnet_search import Arch
 from easnet_search.search import predictor as P
-from easnet_search.search.encoding import FEATURE_NAMES, features
+from easnet_search.search.encoding import FEATURE_NAMES, genes_batch
 
 
-@pytest.fixture(scope="module")
-def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[P.AccuracyPredictor, P.PredictorReport, Path]:
-    """A predictor fitted on 80 synthetic rows (ridge and kernel ridge compared)."""
-    csv = write_accuracy_csv(tmp_path_factory.mktemp("acc") / "accuracy.csv", 80, seed=0)
-    predictor, report = P.fit(csv, seed=0, models=["ridge", "kernel_ridge", "gradient_boosting"])
-    return predictor, report, csv
-
-
-def test_fit_report(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
-    """The report holds the held-out 20 %, the CV comparison and the FLOPs baseline; the synthetic EPE is learnable."""
-    predictor, report, csv = fitted
-    assert (report.n_train, report.n_test) == (64, 16)
-    assert report.model in ("ridge", "kernel_ridge")
-    assert [s.name for s in report.cv] == ["ridge", "kernel_ridge", "gradient_boosting"]
-    assert [s.serializable for s in report.cv] == [True, True, False]
-    assert report.kendall_tau > 0.7 and report.spearman_rho > 0.85 and report.rmse < 0.5
-    assert -1 <= report.flops_kendall_tau <= 1 and report.flops_rmse > 0
-    assert report.meets_bar == (
-        report.kendall_tau >= 0.7
-        and report.kendall_tau > report.flops_kendall_tau
-        and report.spearman_rho > report.flops_spearman_rho
+def test_import_needs_no_scikit_learn() -> None:
+    """The search and the HTTP service import the predictor package: that must not load scikit-learn (nor scipy)."""
+    code = (
+        "import sys, easnet_search.search.predictor\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'sklearn', 'scipy', 'threadpoolctl'}))"
     )
-    assert predictor.report == report
-    assert predictor.data_sha256 == hashlib.sha256(csv.read_bytes()).hexdigest()
-    assert "Kendall tau" in report.summary()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
 
 
-def test_fit_is_deterministic(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
-    """Same data and seed, same predictor."""
-    predictor, report, csv = fitted
-    again, report2 = P.fit(csv, seed=0, models=["ridge", "kernel_ridge", "gradient_boosting"])
-    rng = np.random.default_rng(9)
-    archs = [Arch.sample(rng) for _ in range(10)]
-    assert report2 == report
-    assert np.array_equal(again.predict(archs), predictor.predict(archs))
-
-
-def test_predictions_track_the_target(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
-    """Predictions of unseen archs rank like the synthetic EPE, and predict_genes agrees with predict."""
-    from scipy.stats import kendalltau
-
-    from easnet_search.search.encoding import genes_batch
-
-    predictor = fitted[0]
-    rng = np.random.default_rng(123)
-    archs = [Arch.sample(rng) for _ in range(60)]
+def test_shipped_predictor_file_is_stable() -> None:
+    """The shipped predictor loads, predicts finite EPEs by both paths, and saves back to the very same bytes."""
+    if not P.DEFAULT_PATH.is_file():
+        pytest.skip(f"no shipped predictor at {P.DEFAULT_PATH}")
+    predictor = P.AccuracyPredictor.default()
+    archs = [Arch.sample(np.random.default_rng(i)) for i in range(20)]
     pred = predictor.predict(archs)
-    assert pred.shape == (60,)
-    assert kendalltau(pred, [synthetic_epe(a) for a in archs]).statistic > 0.6
+    assert pred.shape == (20,) and np.all(np.isfinite(pred)) and np.all(pred > 0)
     assert np.allclose(predictor.predict_genes(genes_batch(archs)), pred)
-    assert predictor.predict([]).shape == (0,)
+    text = json.dumps(predictor.to_json(), allow_nan=False, separators=(",", ":")).encode()
+    assert text == P.DEFAULT_PATH.read_bytes()
 
 
-def test_save_load_round_trip(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path], tmp_path: Path) -> None:
+def test_save_load_round_trip(tmp_path: Path) -> None:
     """The JSON file (no pickle) reproduces the predictions and carries format, feature spec, data hash, report."""
-    predictor = fitted[0]
+    report = P.PredictorReport("ridge", 0, 8, 2, 0.1, 0.8, 0.9, 0.5, 0.3, 0.4, (P.ModelScore("ridge", 0.2, 0.7, True),))
+    predictor = P.AccuracyPredictor(**{**vars(linear_predictor(n=60)), "report": report})
     path = tmp_path / "p.json"
     predictor.save(path)
     doc = json.loads(path.read_text())
     assert doc["format"] == P.PREDICTOR_FORMAT
     assert doc["feature_spec"]["names"] == list(FEATURE_NAMES)
-    assert doc["training_data"]["sha256"] == predictor.data_sha256
-    assert doc["report"]["kendall_tau"] == fitted[1].kendall_tau
+    assert doc["training_data"]["sha256"] == predictor.data_sha256 == "0" * 64
+    assert doc["report"] == report.to_json()
     back = P.AccuracyPredictor.load(path)
-    rng = np.random.default_rng(5)
-    archs = [Arch.sample(rng) for _ in range(20)]
-    assert np.allclose(back.predict(archs), predictor.predict(archs))
-    assert back.report == fitted[1]
+    archs = [Arch.sample(np.random.default_rng(i)) for i in range(20)]
+    assert np.array_equal(back.predict(archs), predictor.predict(archs))
+    assert back.report == report
+    assert predictor(archs[:3]).shape == (3,) and predictor.predict([]).shape == (0,)
 
 
-@pytest.mark.parametrize("name", ["ridge", "kernel_ridge", "svr", "mlp"])
-def test_serialized_models_match_scikit_learn(name: str) -> None:
-    """Every selectable model predicts identically from its arrays and in scikit-learn."""
-    rng = np.random.default_rng(0)
-    archs = [Arch.sample(rng) for _ in range(40)]
-    x = features(archs)
-    x = (x - x.mean(0)) / np.where(x.std(0) > 0, x.std(0), 1)
-    y = np.array([synthetic_epe(a) for a in archs])
-    y = (y - y.mean()) / y.std()
-    make, serializable = P._candidates(0, x.shape[1])[name]
-    assert serializable
-    if name == "mlp":
-        from sklearn.neural_network import MLPRegressor
-
-        est = MLPRegressor(hidden_layer_sizes=(8,), solver="lbfgs", max_iter=50, random_state=0)
-    else:
-        est = make()
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est.fit(x, y)
-    model = P._serialize(est)
-    assert np.allclose(P._model_predict(model, x), est.predict(x), atol=1e-8)
-    with pytest.raises(ValueError, match="cannot serialize"):
-        from sklearn.ensemble import GradientBoostingRegressor
-
-        P._serialize(GradientBoostingRegressor(n_estimators=2).fit(x, y))
+def test_dict_models_are_converted() -> None:
+    """A model given as a dict (the old in-memory form, numpy arrays allowed) becomes its registered kind."""
+    predictor = linear_predictor(n=60)  # builds its model as a dict
+    assert isinstance(predictor.model, P.LinearModel)
+    with pytest.raises(ValueError, match="unknown model kind"):
+        P.AccuracyPredictor({"kind": "forest"}, predictor.x_mean, predictor.x_scale, 0.0, 1.0)
 
 
 def _doc(tmp_path: Path) -> tuple[dict, Path]:
@@ -165,49 +115,4 @@ def test_default_missing_says_how_to_fit(tmp_path: Path, monkeypatch: pytest.Mon
     with pytest.raises(ValueError, match="easnet accuracy-predictor fit"):
         P.AccuracyPredictor.default()
     linear_predictor(n=60).save(tmp_path / "none.json")
-    assert P.AccuracyPredictor.default().model["kind"] == "linear"
-
-
-def test_csv_errors(tmp_path: Path) -> None:
-    """Bad CSVs name the file (and line) and what is expected."""
-    good = write_accuracy_csv(tmp_path / "good.csv", 12).read_text().splitlines()
-    cases = {
-        "nohdr.csv": ("arch,score\n", "missing column"),
-        "arch.csv": ("\n".join(good[:2] + ['"{""ks"": [1]}",x,random,1.0,0,0,0'] + good[3:]), "arch.csv:3: bad arch"),
-        "epe.csv": ("\n".join(good[:3] + [good[3].replace(good[3].split(",")[-4], "fast")]), "not a number"),
-        "neg.csv": ("\n".join(good[:3] + [good[3].replace(good[3].split(",")[-4], "-1")]), ">= 0"),
-        "few.csv": ("\n".join(good[:5]), "at least 10"),
-    }
-    for name, (text, match) in cases.items():
-        path = tmp_path / name
-        path.write_text(text)
-        with pytest.raises(ValueError, match=match):
-            P.read_accuracy_csv(path)
-    with pytest.raises(ValueError, match="easnet accuracy-dataset"):
-        P.read_accuracy_csv(tmp_path / "missing.csv")
-
-
-def test_duplicates_are_averaged(tmp_path: Path) -> None:
-    """An arch measured twice counts once with its mean EPE."""
-    path = write_accuracy_csv(tmp_path / "a.csv", 12)
-    lines = path.read_text().splitlines()
-    first = lines[1].split(",")
-    epe_col = len(first) - 4
-    dup = ",".join(first[:epe_col] + [f"{float(first[epe_col]) + 1.0:.5f}"] + first[epe_col + 1 :])
-    path.write_text("\n".join([*lines, dup]) + "\n")
-    data = P.read_accuracy_csv(path)
-    assert len(data.archs) == 12
-    assert data.epe[0] == pytest.approx(float(first[epe_col]) + 0.5)
-
-
-def test_fit_arguments_are_checked(tmp_path: Path) -> None:
-    """Unknown models, a bad split or a negative seed are ValueErrors."""
-    csv = write_accuracy_csv(tmp_path / "a.csv", 12)
-    with pytest.raises(ValueError, match="unknown model"):
-        P.fit(csv, models=["forest"])
-    with pytest.raises(ValueError, match="test_fraction"):
-        P.fit(csv, test_fraction=0.9)
-    with pytest.raises(ValueError, match="seed"):
-        P.fit(csv, seed=-1)
-    with pytest.raises(ValueError, match="no serializable"):
-        P.fit(csv, models=["gradient_boosting"])
+    assert P.AccuracyPredictor.default().model.kind == "linear"

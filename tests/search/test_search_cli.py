@@ -10,8 +10,8 @@ import pytest
 from search_fakes import linear_predictor, write_accuracy_csv, write_table
 
 from easnet_search import Arch, EASNet, EASNetSubnet, load_subnet
-from easnet_search import cli as cli_module
 from easnet_search.cli import main, search_main
+from easnet_search.cli import search as search_cli
 from easnet_search.search import predictor as P
 from easnet_search.search.encoding import arch_flops
 from easnet_search.search.find import SubnetChoice, find_subnet
@@ -27,10 +27,10 @@ def tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     write_table(folder, "fakecpu-96x192", (96, 192))
     write_table(folder, "fakecpu-144x288", (144, 288))
     write_table(folder, "fakegpu-96x192", (96, 192), device="cuda:0", model="Fake GPU")
-    import easnet_search.latency.registry as registry
+    import easnet_search.latency.catalog as catalog
 
-    monkeypatch.setattr(registry, "shipped_dir", lambda: tmp_path / "no-shipped-tables")
-    monkeypatch.setenv(registry.TABLES_ENV, str(folder))
+    monkeypatch.setattr(catalog, "shipped_dir", lambda: tmp_path / "no-shipped-tables")
+    monkeypatch.setenv(catalog.TABLES_ENV, str(folder))
     pred = tmp_path / "predictor.json"
     linear_predictor().save(pred)
     monkeypatch.setattr(P, "DEFAULT_PATH", pred)
@@ -100,15 +100,16 @@ def test_default_device_and_resolution_choice(tables: Path, capsys: pytest.Captu
     ("argv", "message"),
     [
         (["--budget", "6ms", "--device", "fakecpu-96x192", "--resolution", "48x96"], "96x192"),
-        (["--budget", "6ms", "--device", "fakecpu"], "choose one with --resolution"),
-        (["--budget", "6ms", "--device", "nosuch"], "known tables"),
-        (["--budget", "6ms", "--resolution", "480x480"], "available resolutions"),
+        (["--budget", "6ms", "--device", "fakecpu"], "give a resolution"),
+        (["--budget", "6ms", "--device", "nosuch"], "known latency tables: fakecpu-144x288"),
+        (["--budget", "6ms", "--resolution", "480x480"], "available: fakecpu-144x288 (144x288)"),
         (["--budget", "1min"], "0.1s"),
         (["--budget=-3ms"], "100ms"),
         (["--budget", "0"], "> 0"),
         (["--device", "fakecpu-96x192"], "--budget is required"),
         (["--budget", "5", "--device", "fakecpu-96x192", "--export", "x.pt"], ".onnx"),
-        (["--budget", "5", "--device", "fakecpu-96x192", "--weights", "x.onnx"], ".safetensors"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--save-weights", "x.onnx"], ".safetensors"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--weights", "x.onnx"], "--save-weights"),
         (["--budget", "5", "--device", "fakecpu-96x192", "--plot", "x.jpg"], ".png"),
         (["--budget", "5", "--seed", "-1"], "--seed"),
     ],
@@ -148,20 +149,21 @@ def test_list_devices(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert sorted(d["name"] for d in doc["devices"]) == ["fakecpu-144x288", "fakecpu-96x192", "fakegpu-96x192"]
 
 
+@pytest.mark.slow
 def test_export_weights_and_plot(
     tables: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """--weights writes a loadable sub-network of the chosen arch, --export an ONNX model, --plot a PNG."""
+    """--save-weights writes a loadable sub-network of the chosen arch, --export an ONNX model, --plot a PNG."""
     import onnx
 
     torch = pytest.importorskip("torch")
     torch.manual_seed(0)
     net = EASNet().eval()
     seen: list[str | None] = []
-    monkeypatch.setattr(cli_module, "load_supernet", lambda weights: seen.append(weights) or net)
+    monkeypatch.setattr(search_cli, "load_supernet", lambda path: seen.append(path) or net)
     weights, onnx_path, png = tmp_path / "sub.safetensors", tmp_path / "sub.onnx", tmp_path / "pareto.png"
     argv = ["--budget", "3ms", "--device", "fakecpu-96x192", "--recalibrate", "0", "--supernet", "super.safetensors"]
-    out = _search_json(capsys, [*argv, "--weights", str(weights), "--export", str(onnx_path), "--plot", str(png)])
+    out = _search_json(capsys, [*argv, "--save-weights", str(weights), "--export", str(onnx_path), "--plot", str(png)])
     assert seen == ["super.safetensors"]
     arch = Arch.from_json(out["arch"])
     sub = load_subnet(weights)

@@ -6,7 +6,7 @@ import json
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
@@ -17,14 +17,10 @@ from fastapi.testclient import TestClient
 
 from easnet_search.arch import DEPTH_CHOICES, EXPAND_CHOICES, KERNEL_CHOICES, SCALE_CHOICES, Arch
 from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.catalog import TableCatalog
+from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service import Settings, create_app
-from easnet_search.service.services import (
-    ONNX_FILE,
-    WEIGHTS_FILE,
-    BudgetTooTight,
-    Services,
-    TableRegistry,
-)
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, Services
 
 FAKE_FORMAT = "fake-latency-table/1"
 RES = (96, 192)
@@ -126,12 +122,12 @@ class FakeSearch:
         self.counter = Counter()
 
     def __call__(self, table: FakeTable, budget_ms: float) -> FakeChoice:
-        """Search; ``BudgetTooTight`` when nothing fits."""
+        """Search; ``NoFeasibleArch`` when nothing fits."""
         self.counter.add((table.name, budget_ms))
         time.sleep(self.delay)
         feasible = [a for a in UNIFORM if table.predict(a) <= budget_ms]
         if not feasible:
-            raise BudgetTooTight(f"nothing within {budget_ms} ms", table.fastest()[1])
+            raise NoFeasibleArch(budget_ms, table.fastest()[1], table.name)
         arch = max(feasible, key=lambda a: (table.predict(a), a.id))
         ms = table.predict(arch)
         return FakeChoice(arch, 100.0 / ms, ms, 1000 + int(ms), 10_000 + int(ms), table.name, table.resolution)
@@ -155,20 +151,6 @@ class FakeBuild:
         if self.fail:
             raise RuntimeError("build failed half-way")
         atomic_write_bytes(folder / ONNX_FILE, (b"O" + seed) * (self.size // (len(seed) + 1) + 1))
-
-
-def fake_list_tables(shipped: Sequence[FakeTable]) -> Callable[[Sequence[Path]], list[FakeTable]]:
-    """``list_tables``: the shipped fakes, then every ``*.json`` in the folders (named by stem; later ones win)."""
-
-    def list_tables(extra_dirs: Sequence[Path] = ()) -> list[FakeTable]:
-        found = {t.name: t for t in shipped}
-        for d in extra_dirs:
-            if Path(d).is_dir():
-                for p in sorted(Path(d).glob("*.json")):
-                    found[p.stem] = parse_fake_table(json.loads(p.read_text()), str(p), p.stem)
-        return [found[n] for n in sorted(found)]
-
-    return list_tables
 
 
 @dataclass
@@ -202,7 +184,10 @@ def make_app(
     """An app with fake services, state under ``tmp_path``; ``gate`` holds loading back until set."""
     settings = Settings(**{"data_dir": tmp_path / "data", "worker_threads": 4, "recalibrate": 0, **overrides})
     fakes = Fakes(search or FakeSearch(), build or FakeBuild(), Counter())
-    shipped = list(default_tables() if tables is None else tables)
+    shipped_dir = tmp_path / "shipped-tables"
+    shipped_dir.mkdir(parents=True, exist_ok=True)
+    for table in default_tables() if tables is None else tables:
+        table.save(shipped_dir / f"{table.name}.json")
 
     def loader(s: Settings) -> Services:
         fakes.loads.add(s)
@@ -210,13 +195,12 @@ def make_app(
             gate.wait(10)
         if fail_loading:
             raise OSError("supernet file is unreadable")
-        registry = TableRegistry(fake_list_tables(shipped), s.resolved_upload_dir, s.extra_tables_dirs)
-        registry.load()
+        catalog = TableCatalog([shipped_dir], s.extra_tables_dirs, s.resolved_upload_dir, parse=parse_fake_table)
+        catalog.load()
         return Services(
-            tables=registry,
+            catalog=catalog,
             search=fakes.search,
             build=fakes.build,
-            parse_table=parse_fake_table,
             supernet_id="f" * 64,
             recalibrate=s.recalibrate,
         )

@@ -7,10 +7,13 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import pytest
 import schemathesis
 from conftest import TOKEN
 from hypothesis import HealthCheck, settings
 from service_fakes import make_app
+
+pytestmark = pytest.mark.slow  # MAX_EXAMPLES generated requests per operation
 
 MAX_EXAMPLES = 30
 # schemathesis builds its test cases at collection time, from a schema loaded at import (its fixture-based

@@ -3,14 +3,28 @@
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 from service_fakes import make_app, wait_ready
 
 from easnet_search.service import Settings
+
+
+def wait_settled(client: TestClient, timeout: float = 10.0) -> httpx.Response:
+    """Poll ``/readyz`` (briefly sleeping between tries) until loading has ended either way; its last answer."""
+    deadline = time.monotonic() + timeout
+    while True:
+        r = client.get("/readyz")
+        if r.json()["status"] != "loading":
+            return r
+        if time.monotonic() > deadline:
+            raise AssertionError(f"still loading after {timeout} s: {r.status_code} {r.text}")
+        time.sleep(0.01)
 
 
 def test_healthz_answers_while_loading_and_readyz_waits(tmp_path: Path) -> None:
@@ -33,10 +47,7 @@ def test_healthz_answers_while_loading_and_readyz_waits(tmp_path: Path) -> None:
 def test_a_failed_load_is_reported_not_hidden(tmp_path: Path) -> None:
     app, _ = make_app(tmp_path, fail_loading=True)
     with TestClient(app) as client:
-        for _ in range(200):
-            r = client.get("/readyz")
-            if r.json()["status"] != "loading":
-                break
+        r = wait_settled(client)
         assert r.status_code == 503 and r.json()["status"] == "failed" and "unreadable" in r.json()["detail"]
         r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         assert r.status_code == 503 and "failed to load" in r.json()["detail"]
@@ -46,10 +57,7 @@ def test_a_failed_load_is_reported_not_hidden(tmp_path: Path) -> None:
 def test_no_tables_is_not_ready(tmp_path: Path) -> None:
     app, _ = make_app(tmp_path, tables=[])
     with TestClient(app) as client:
-        for _ in range(200):
-            r = client.get("/readyz")
-            if r.json()["status"] != "loading":
-                break
+        r = wait_settled(client)
         assert r.status_code == 503 and r.json()["status"] == "no-tables"
         r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         assert r.status_code == 404 and "none" in r.json()["detail"]

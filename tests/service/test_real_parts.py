@@ -13,15 +13,9 @@ from fastapi.testclient import TestClient
 from service_fakes import FakeChoice, leftovers, real_table_json, wait_ready
 
 from easnet_search import Arch, EASNet, load_subnet, normalize_image
-from easnet_search.latency import LatencyTable, list_tables
+from easnet_search.latency import LatencyTable, TableCatalog
 from easnet_search.service import Settings, create_app
-from easnet_search.service.services import (
-    Services,
-    SubnetBuilder,
-    TableRegistry,
-    _parse_latency_table,
-    state_dict_sha256,
-)
+from easnet_search.service.services import SearchAdapter, SearchFn, Services, SubnetBuilder, state_dict_sha256
 
 ort = pytest.importorskip("onnxruntime")
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
@@ -36,18 +30,30 @@ class SmallestSearch:
         return FakeChoice(arch, 2.0, table.predict(arch), 1, 1, table.name, table.resolution)
 
 
-def real_app(tmp_path: Path, net: EASNet | None = None) -> tuple[object, Settings]:
+class CountingPredictor:
+    """Predicted EPE falling with FLOPs (bigger is better), counting the archs it scored."""
+
+    def __init__(self) -> None:
+        self.scored = 0
+
+    def predict(self, archs: list[Arch]) -> np.ndarray:
+        from easnet_search.search.encoding import arch_flops
+
+        self.scored += len(archs)
+        return np.array([1e12 / arch_flops(a, (96, 192)) for a in archs])
+
+
+def real_app(tmp_path: Path, net: EASNet | None = None, search: SearchFn | None = None) -> tuple[object, Settings]:
     settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2)
     net = net if net is not None else EASNet().eval()
 
     def loader(s: Settings) -> Services:
-        registry = TableRegistry(list_tables, s.resolved_upload_dir, s.extra_tables_dirs)
-        registry.load()
+        catalog = TableCatalog([], s.extra_tables_dirs, s.resolved_upload_dir)
+        catalog.load()
         return Services(
-            tables=registry,
-            search=SmallestSearch(),
+            catalog=catalog,
+            search=search if search is not None else SmallestSearch(),
             build=SubnetBuilder(net, s.recalibrate),
-            parse_table=_parse_latency_table,
             supernet_id=state_dict_sha256(net),
             recalibrate=s.recalibrate,
         )
@@ -55,9 +61,9 @@ def real_app(tmp_path: Path, net: EASNet | None = None) -> tuple[object, Setting
     return create_app(settings, loader=loader), settings
 
 
-def test_real_latency_tables_upload_and_validate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
-    app, settings = real_app(tmp_path)
+def test_real_latency_tables_upload_and_validate(tmp_path: Path) -> None:
+    predictor = CountingPredictor()
+    app, settings = real_app(tmp_path, search=SearchAdapter(predictor, seed=0))
     with TestClient(app) as client:
         wait_ready(client, allow_no_tables=True)
         doc = real_table_json()
@@ -76,11 +82,22 @@ def test_real_latency_tables_upload_and_validate(tmp_path: Path, monkeypatch: py
         fastest = table.fastest()[1]
         r = client.post("/subnet", json={"device": "test-cpu-96x192", "latency_ms": fastest * 0.9})
         assert r.status_code == 422 and r.json()["fastest_ms"] == pytest.approx(fastest)
+        assert r.json()["device"] == "test-cpu-96x192" and f"{fastest:.3f}" in r.json()["detail"]
+        assert predictor.scored == 0  # the real search checks the budget before scoring anything
     assert leftovers(tmp_path / "data") == []
 
 
-def test_real_build_downloads_load_and_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
+def test_the_real_search_adapter_answers_within_the_budget(tmp_path: Path) -> None:
+    table = LatencyTable.from_json(real_table_json(), name="tiny")
+    predictor = CountingPredictor()
+    budget = (table.fastest()[1] + table.slowest()[1]) / 2
+    choice = SearchAdapter(predictor, seed=0)(table, budget)
+    assert choice.predicted_latency_ms <= budget and choice.table_name == "tiny" and predictor.scored > 0
+    assert choice.predicted_latency_ms == pytest.approx(table.predict(choice.arch))
+
+
+@pytest.mark.slow
+def test_real_build_downloads_load_and_run(tmp_path: Path) -> None:
     torch.manual_seed(0)
     net = EASNet().eval()
     app, settings = real_app(tmp_path, net)

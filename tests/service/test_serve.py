@@ -21,6 +21,8 @@ from service_fakes import real_table_json
 from easnet_search import load_subnet, normalize_image
 from easnet_search.latency import LatencyTable
 
+pytestmark = pytest.mark.slow  # a real server process
+
 pytest.importorskip("easnet_search.search.find", reason="the search (find_subnet) is not in this checkout yet")
 ort = pytest.importorskip("onnxruntime")
 

@@ -127,15 +127,15 @@ def test_a_budget_nothing_meets_is_422_with_the_fastest_latency(served: Served) 
     r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": fastest / 2})
     assert r.status_code == 422
     assert r.json()["fastest_ms"] == pytest.approx(fastest) and f"{fastest:.3f}" in r.json()["detail"]
-    assert len(fakes.search.counter) == 0  # answered from the table, without searching
+    assert r.json()["device"] == "cpu-fake" and len(fakes.build.counter) == 0
 
 
 def test_the_search_saying_infeasible_is_422_too(tmp_path: Path) -> None:
     class Refusing(FakeSearch):
         def __call__(self, table, budget_ms):  # type: ignore[no-untyped-def]
-            from easnet_search.service.services import BudgetTooTight
+            from easnet_search.search.budget import NoFeasibleArch
 
-            raise BudgetTooTight("no", 42.5)
+            raise NoFeasibleArch(budget_ms, 42.5, table.name)
 
     app, _ = make_app(tmp_path, search=Refusing())
     with TestClient(app) as client:

@@ -25,6 +25,7 @@ def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_stages_run_and_write_their_outputs(tmp_path):
     stages = [StageConfig("large", 2, 1e-3, 10), StageConfig("width", 1, 5e-4, 10, subnets_per_step=2)]
     result = train(_config(tmp_path, stages), progress=False)
@@ -39,6 +40,7 @@ def test_stages_run_and_write_their_outputs(tmp_path):
     assert ckpt["stage_index"] == 1 and ckpt["step"] == 1
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_uninterrupted_run(tmp_path):
     full = [StageConfig("kernel", 4, 1e-3, 2)]
     straight = train(_config(tmp_path / "a", full, bf16=False), progress=False).net.state_dict()
@@ -67,6 +69,7 @@ def _ddp_worker(rank: int, world: int, store: str, out: str) -> None:
         dist.destroy_process_group()
 
 
+@pytest.mark.slow
 def test_ddp_replicas_stay_identical(tmp_path):
     mp.spawn(_ddp_worker, args=(2, str(tmp_path / "store"), str(tmp_path)), nprocs=2, join=True)
     a = torch.load(tmp_path / "rank0.pt", weights_only=True)

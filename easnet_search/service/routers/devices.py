@@ -10,9 +10,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
 
-from easnet_search.service.deps import OffloadDep, ServicesDep, require_upload_token
+from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.service.deps import CatalogDep, OffloadDep, require_upload_token
 from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
-from easnet_search.service.services import TABLE_NAME_RE, TABLE_NAME_RULE, TableEntry, format_resolution
+from easnet_search.service.services import TABLE_NAME_RE, TABLE_NAME_RULE
 
 log = logging.getLogger(__name__)
 
@@ -52,11 +53,9 @@ def device_info(entry: TableEntry) -> DeviceInfo:
 
 
 @router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
-async def list_devices(services: ServicesDep, offload: OffloadDep) -> DeviceList:
+async def list_devices(catalog: CatalogDep) -> DeviceList:
     """Every latency table: device, backend, resolution, latency range and validation figures."""
-    if services.tables.changed():
-        await offload.io(services.tables.refresh_if_changed)
-    return DeviceList(devices=[device_info(e) for e in services.tables.entries()])
+    return DeviceList(devices=[device_info(e) for e in catalog.entries()])
 
 
 def _error(code: int, detail: str) -> JSONResponse:
@@ -83,7 +82,7 @@ async def upload_table(
     name: str,
     request: Request,
     response: Response,
-    services: ServicesDep,
+    catalog: CatalogDep,
     offload: OffloadDep,
     replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
 ) -> TableUploaded | JSONResponse:
@@ -98,20 +97,20 @@ async def upload_table(
     if not isinstance(doc, dict):
         return _error(UNPROCESSABLE, f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
     try:
-        table = await offload.io(services.parse_table, doc, f"upload {name!r}", name)
+        table = await offload.io(catalog.parse, doc, f"upload {name!r}", name)
     except ValueError as exc:
         return _error(UNPROCESSABLE, f"not a valid latency table: {exc}")
     except (TypeError, KeyError, IndexError, AttributeError) as exc:  # the parser should have said TableError
         log.warning("LatencyTable.from_json raised %s instead of TableError", type(exc).__name__, exc_info=True)
         return _error(UNPROCESSABLE, f"not a valid latency table: {type(exc).__name__}: {exc}")
 
-    registry = services.tables
+    if catalog.upload_dir is None:
+        return _error(status.HTTP_403_FORBIDDEN, "this server has no upload folder for latency tables")
     lock: asyncio.Lock = request.app.state.upload_lock
     async with lock:
-        if registry.changed():
-            await offload.io(registry.refresh_if_changed)
-        path = registry.writable_dir / f"{name}.json"
-        current = registry.get(name)
+        await offload.io(catalog.refresh)
+        path = catalog.upload_dir / f"{name}.json"
+        current = catalog.get(name)
         exists = current is not None or path.exists()
         if exists and not replace:
             kind = current.source if current is not None else "local"
@@ -122,13 +121,11 @@ async def upload_table(
             )
         await offload.io(path.parent.mkdir, 0o777, True, True)
         await offload.io(table.save, path)
-        await offload.io(registry.load)
+        await offload.io(catalog.load)
     log.info("%s latency table %s (%s)", "replaced" if exists else "added", name, path)
-    entry = registry.get(name)
+    entry = catalog.get(name)
     if entry is None:  # the folder scan did not pick it up under this name: describe the upload itself
-        _, fastest = table.fastest()
-        _, slowest = table.slowest()
-        entry = TableEntry(table, "", "local", float(fastest), float(slowest))
+        entry = TableEntry.of(table, "local", path)
     if exists:
         response.status_code = status.HTTP_200_OK
     return TableUploaded(name=name, replaced=exists, device=device_info(entry))

@@ -31,7 +31,7 @@ async def readyz(request: Request) -> Readiness | JSONResponse:
         else:
             body = Readiness(status="loading", detail="loading the supernet, predictor and latency tables")
         return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE, headers={"Retry-After": "5"})
-    tables = len(services.tables.names())
+    tables = len(services.catalog.names())
     if tables == 0:
         body = Readiness(
             status="no-tables",

@@ -3,34 +3,30 @@
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Iterator
-from functools import partial
 from typing import IO, Any
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, StreamingResponse
+from fastapi.responses import StreamingResponse
 
 from easnet_search.export import parse_resolution
 from easnet_search.service.cache import CHUNK, ArtifactCache
-from easnet_search.service.deps import CacheDep, Offload, OffloadDep, SearchMemoDep, ServicesDep, SettingsDep
-from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
-from easnet_search.service.services import (
-    ONNX_FILE,
-    WEIGHTS_FILE,
-    BudgetTooTight,
-    DeviceNotFound,
-    ResolutionMismatch,
-    artifact_key,
-    format_resolution,
+from easnet_search.service.deps import (
+    CacheDep,
+    CatalogDep,
+    Offload,
+    OffloadDep,
+    SearchMemoDep,
+    ServicesDep,
+    SettingsDep,
 )
+from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, check_request_limit, choose_subnet
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/subnet", tags=["subnets"])
-
-UNPROCESSABLE = 422  # (Starlette renamed its constant for it; the number is what counts)
 
 DOWNLOADS: dict[str, tuple[str, str, str]] = {  # kind -> (cached file, media type, download suffix)
     "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors"),
@@ -45,20 +41,6 @@ def _unknown_id(subnet_id: str) -> HTTPException:
         status.HTTP_404_NOT_FOUND,
         detail=f"no sub-network with id {subnet_id!r} (ids come from POST /subnet, look like "
         "'<24 hex digits>-<12 hex digits>', and expire when the cache evicts them: POST /subnet again)",
-    )
-
-
-def _too_large(value: float, limit: float) -> RequestValidationError:
-    return RequestValidationError(
-        [
-            {
-                "type": "less_than_equal",
-                "loc": ("body", "latency_ms"),
-                "msg": f"Input should be less than or equal to {limit:g} (the server's EASNET_MAX_LATENCY_MS)",
-                "input": value,
-                "ctx": {"le": limit},
-            }
-        ]
     )
 
 
@@ -87,82 +69,28 @@ async def create_subnet(
     request: Request,
     settings: SettingsDep,
     services: ServicesDep,
+    catalog: CatalogDep,
     cache: CacheDep,
     memo: SearchMemoDep,
     offload: OffloadDep,
-) -> SubnetResponse | JSONResponse:
+) -> SubnetResponse:
     """Choose the most accurate sub-network within ``latency_ms`` on ``device``; build and cache its files."""
-    if body.latency_ms > settings.max_latency_ms:
-        raise _too_large(body.latency_ms, settings.max_latency_ms)
-    resolution = None
-    if body.resolution is not None:
-        try:
-            resolution = parse_resolution(body.resolution)
-        except ValueError as exc:
-            raise RequestValidationError(
-                [{"type": "value_error", "loc": ("body", "resolution"), "msg": str(exc), "input": body.resolution}]
-            ) from exc
-    tables = services.tables
-    if tables.changed():
-        await offload.io(tables.refresh_if_changed)
-    try:
-        entry = tables.resolve(body.device, resolution)
-    except DeviceNotFound as exc:
-        return JSONResponse({"detail": str(exc), "known": exc.known}, status.HTTP_404_NOT_FOUND)
-    except ResolutionMismatch as exc:
-        return JSONResponse({"detail": str(exc), "device": body.device}, UNPROCESSABLE)
-    if body.latency_ms < entry.fastest_ms:
-        return _infeasible(entry.name, body.latency_ms, entry.fastest_ms)
-
-    try:
-        choice = await memo.get(
-            (entry.name, entry.fingerprint, body.latency_ms),
-            partial(offload.cpu, services.search, entry.table, body.latency_ms),
-        )
-    except BudgetTooTight as exc:
-        return _infeasible(entry.name, body.latency_ms, exc.fastest_ms)
-    res = entry.resolution
-    key = artifact_key(choice.arch, services.supernet_id, res, services.recalibrate)
-    record = {
-        "arch": choice.arch.to_json(),
-        "predicted_epe": float(choice.predicted_epe),
-        "predicted_latency_ms": float(choice.predicted_latency_ms),
-        "params": int(choice.params),
-        "flops": int(choice.flops),
-        "device": entry.name,
-        "resolution": format_resolution(res),
-    }
-    record["subnet_id"] = ArtifactCache.record_id(key, {**record, "table": entry.fingerprint})
-    for attempt in (1, 2):
-        built = await cache.ensure(
-            key, partial(services.build, choice.arch, res), _entry_meta(choice, res), offload.executor
-        )
-        record["sha256"] = {"weights": built.sha256(WEIGHTS_FILE), "onnx": built.sha256(ONNX_FILE)}
-        try:
-            await offload.io(cache.put_record, record["subnet_id"], record)
-            break
-        except FileNotFoundError:  # evicted by a concurrent build in between: build again, once
-            if attempt == 2:
-                raise
-            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+    check_request_limit(body.latency_ms, settings)
+    entry = catalog.resolve(body.device, _resolution(body.resolution), allow_paths=False)
+    record = await choose_subnet(services, cache, memo, offload, entry, body.latency_ms)
     return _response(request, record)
 
 
-def _entry_meta(choice: Any, resolution: tuple[int, int]) -> dict[str, Any]:
-    return {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(resolution)}
-
-
-def _infeasible(device: str, budget: float, fastest_ms: float) -> JSONResponse:
-    fastest = fastest_ms if math.isfinite(fastest_ms) else None
-    shown = f"{fastest_ms:.3f} ms" if fastest is not None else "unknown"
-    return JSONResponse(
-        {
-            "detail": f"no sub-network meets {budget:g} ms on {device!r}: the fastest achievable is {shown}",
-            "fastest_ms": fastest,
-            "device": device,
-        },
-        UNPROCESSABLE,
-    )
+def _resolution(text: str | None) -> tuple[int, int] | None:
+    """``(H, W)`` of the request's ``resolution``; a 422 naming the field when it is not one."""
+    if text is None:
+        return None
+    try:
+        return parse_resolution(text)
+    except ValueError as exc:
+        raise RequestValidationError(
+            [{"type": "value_error", "loc": ("body", "resolution"), "msg": str(exc), "input": text}]
+        ) from exc
 
 
 @router.get("/{subnet_id}", response_model=SubnetResponse, responses={**NOT_FOUND})

@@ -1,0 +1,118 @@
+"""Latency commands: ``easnet profile`` (a table of this device) and ``easnet latency`` (one sub-network's)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from easnet_search.cli.core import EXIT_OK, register
+from easnet_search.cli.options import (
+    add_arch_option,
+    add_resolution_option,
+    add_supernet_option,
+    load_supernet,
+    parse_arch,
+    parse_resolution_option,
+    tqdm_phases,
+)
+
+
+def _profile_arguments(parser: argparse.ArgumentParser) -> None:
+    add_supernet_option(parser)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
+    parser.add_argument("--backend", default="torch", help="torch or onnxruntime (default: torch)")
+    parser.add_argument("--dtype", default="float32", help="float32 or bfloat16 (torch only; default: float32)")
+    add_resolution_option(parser)
+    parser.add_argument("-o", "--output", required=True, help="table file to write, e.g. latency_tables/NAME.json")
+    parser.add_argument("--repetitions", type=int, default=10, help="timed runs per operation (default: 10)")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed runs per operation first (default: 2)")
+    parser.add_argument("--calibrate", type=int, default=8, help="sub-networks measured to fit the calibration")
+    parser.add_argument("--validate", type=int, default=0, help="held-out sub-networks measured to validate")
+    parser.add_argument("--e2e-repetitions", type=int, default=3, help="timed runs per whole sub-network")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+@register("profile", "profile a latency table of this device", _profile_arguments)
+def _profile(args: argparse.Namespace) -> int:
+    import torch
+
+    from easnet_search.latency import profile_table
+
+    resolution = parse_resolution_option(args.resolution)
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
+    if Path(args.output).suffix != ".json":
+        raise ValueError(f"--output {args.output!r} must be a .json file (the table's name is its stem)")
+    table = profile_table(
+        load_supernet(args.supernet),
+        resolution,
+        backend=args.backend,
+        device=args.device,
+        dtype=args.dtype,
+        repetitions=args.repetitions,
+        warmup=args.warmup,
+        calibrate=args.calibrate,
+        validate=args.validate,
+        e2e_repetitions=args.e2e_repetitions,
+        seed=args.seed,
+        progress=None if args.no_progress else tqdm_phases(),
+    )
+    table.save(args.output)
+    line = f"wrote {args.output} ({table.meta['profile_seconds']:.0f} s)"
+    if table.validation:
+        v = table.validation
+        line += (
+            f"; validation on {v['n']} sub-networks: {100 * v['within_10pct']:.0f} % within +/-10 %, "
+            f"MAPE {v['mape']:.1f} %, Kendall tau {v['kendall_tau']:.3f}"
+        )
+    print(line)
+    return EXIT_OK
+
+
+def _latency_arguments(parser: argparse.ArgumentParser) -> None:
+    add_arch_option(parser)
+    parser.add_argument(
+        "--table",
+        default=None,
+        metavar="DEVICE",
+        help="a latency table name, family (name without -HxW), device (cpu, cuda) or file; default: this CPU's",
+    )
+    add_resolution_option(parser, None, "with --table a family or device: its table at HxW")
+    parser.add_argument("--measure", action="store_true", help="also measure the sub-network end to end here")
+    parser.add_argument("--repetitions", type=int, default=3, help="timed runs with --measure (default: 3)")
+    add_supernet_option(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+@register("latency", "predicted (and optionally measured) latency of a sub-network", _latency_arguments)
+def _latency(args: argparse.Namespace) -> int:
+    from easnet_search.latency import TableCatalog, make_backend, measure_arch
+
+    arch = parse_arch(args.arch)
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    table = TableCatalog().resolve(args.table, resolution).table
+    out: dict[str, Any] = {
+        "arch": arch.to_json(),
+        "table": table.name,
+        "resolution": "x".join(map(str, table.resolution)),
+        "predicted_ms": table.predict(arch),
+    }
+    if args.measure:
+        meta = table.meta
+        backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
+        timing = measure_arch(load_supernet(args.supernet), arch, backend, table.resolution, args.repetitions)
+        out["measured_ms"] = timing.median_ms
+        out["error_pct"] = 100 * (out["predicted_ms"] - timing.median_ms) / timing.median_ms
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{arch.summary()} on {table.name} ({out['resolution']}): predicted {out['predicted_ms']:.1f} ms")
+        if args.measure:
+            print(f"measured {out['measured_ms']:.1f} ms here (prediction off by {out['error_pct']:+.1f} %)")
+    return EXIT_OK

@@ -1,0 +1,171 @@
+"""Options and helpers shared by several commands: ``--arch``, ``--resolution``, ``--supernet``, export writing."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from easnet_search import Arch, EASNet, EASNetSubnet
+from easnet_search.cli.core import CommandError
+from easnet_search.export import export_onnx, parse_resolution
+
+FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors"}  # output suffix -> export format
+
+
+class DeprecatedAlias(argparse.Action):
+    """An old option spelling: stores into the new option's destination and says so on stderr."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, replacement: str, **kwargs: Any) -> None:
+        self.replacement = replacement
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None):
+        print(f"{parser.prog}: {option} is deprecated; use {self.replacement}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def parse_arch(text: str) -> Arch:
+    """An ``Arch`` from ``--arch`` text; the ``ValueError`` names the option."""
+    try:
+        return Arch.parse(text)
+    except ValueError as exc:
+        raise ValueError(f"--arch: {exc}") from exc
+
+
+def parse_resolution_option(text: str, option: str = "--resolution") -> tuple[int, int]:
+    """``(H, W)`` from ``HxW`` text; the ``ValueError`` names the option."""
+    try:
+        return parse_resolution(text)
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from exc
+
+
+def non_negative(option: str, value: int) -> int:
+    """``value``, or a ``ValueError`` naming ``option`` when it is negative."""
+    if value < 0:
+        raise ValueError(f"{option} must be >= 0, got {value}")
+    return value
+
+
+def check_suffix(option: str, path: str | None, suffix: str) -> None:
+    """``ValueError`` unless ``path`` (when given) ends in ``suffix``."""
+    if path is not None and Path(path).suffix.lower() != suffix:
+        raise ValueError(f"{option} writes a {suffix} file; give a path ending in {suffix}, got {path!r}")
+
+
+def resolve_format(output: str, fmt: str | None) -> str:
+    """The export format: ``fmt`` if given (checked against a known suffix), else inferred from ``output``."""
+    suffix = Path(output).suffix.lower()
+    accepted = ", ".join(FORMATS)
+    inferred = FORMATS.get(suffix)
+    if fmt is None:
+        if inferred is None:
+            raise ValueError(
+                f"cannot infer the export format from {output!r}: the suffix must be one of {accepted} "
+                f"(or pass --format {{{','.join(FORMATS.values())}}})"
+            )
+        return inferred
+    if fmt not in FORMATS.values():
+        raise ValueError(f"unknown export format {fmt!r}; accepted formats: {sorted(FORMATS.values())}")
+    if inferred is not None and inferred != fmt:
+        raise ValueError(f"--format {fmt} disagrees with the output suffix {suffix!r} (which means {inferred})")
+    if fmt == "safetensors" and suffix == ".json":
+        raise ValueError(f"output {output!r} would be overwritten by its own .json sidecar; use a .safetensors name")
+    return fmt
+
+
+def load_supernet(path: str | None) -> EASNet:
+    """The supernet in ``path``, else the shipped one; ``CommandError`` saying why when it cannot be loaded.
+
+    There is no fallback to random weights: a sub-network of an untrained supernet is garbage.
+    """
+    try:
+        return EASNet.load(path) if path is not None else EASNet.from_pretrained()
+    except FileNotFoundError:
+        raise CommandError(f"--supernet: no such file {path!r}") from None
+    except (OSError, ValueError, RuntimeError) as exc:
+        what = f"the supernet {path!r}" if path is not None else "the shipped supernet"
+        raise CommandError(f"cannot load {what}: {exc}") from exc
+
+
+def export_subnet(
+    sub: EASNetSubnet, output: str, fmt: str, resolution: tuple[int, int], show_warnings: bool = False
+) -> list[Path]:
+    """Write ``sub`` as ONNX at ``resolution`` or as safetensors (+ .json sidecar); the paths written."""
+    path = Path(output)
+    if fmt == "onnx":
+        with warnings.catch_warnings():
+            if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
+                warnings.simplefilter("ignore")
+            export_onnx(sub, path, resolution)
+        return [path]
+    sub.save(path)
+    return [path, path.with_suffix(".json")]
+
+
+def add_arch_option(parser: argparse.ArgumentParser, default: str | None = None) -> None:
+    """``--arch``: a preset, a JSON object or a JSON file."""
+    parser.add_argument(
+        "--arch",
+        required=default is None,
+        default=default,
+        help='sub-network: a preset (L, M, S), a JSON object {"ks": [16], "e": [16], "d": [4], "s": int} '
+        "or the path of such a JSON file" + (f" (default: {default})" if default else ""),
+    )
+
+
+def add_resolution_option(parser: argparse.ArgumentParser, default: str | None = "540x960", help: str = "") -> None:
+    """``--resolution HxW``."""
+    shown = help or f"input resolution HxW (default: {default})"
+    parser.add_argument("--resolution", default=default, help=shown)
+
+
+def add_supernet_option(parser: argparse.ArgumentParser, old_spelling: bool = True) -> None:
+    """``--supernet PATH``, the input supernet (``--weights``, its old spelling, still works with a warning)."""
+    parser.add_argument(
+        "--supernet",
+        default=None,
+        metavar="PATH",
+        help="supernet weights (EASNet.save safetensors file); default: the shipped supernet",
+    )
+    if old_spelling:
+        parser.add_argument(
+            "--weights", dest="supernet", action=DeprecatedAlias, replacement="--supernet", help=argparse.SUPPRESS
+        )
+
+
+def add_recalibrate_option(parser: argparse.ArgumentParser, default: int = 8) -> None:
+    """``--recalibrate N``: BN recalibration batches of the deployment recipe."""
+    parser.add_argument(
+        "--recalibrate", type=int, default=default, help=f"BN recalibration batches (0: off; default {default})"
+    )
+
+
+def tqdm_phases() -> Callable[[str, float, float], None]:
+    """A progress callback ``(phase, done, total)`` drawing one tqdm bar per phase."""
+    from tqdm import tqdm
+
+    bars: dict[str, Any] = {}
+
+    def progress(phase: str, done: float, total: float) -> None:
+        bar = bars.get(phase)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[phase] = tqdm(total=total, desc=phase, unit="job")
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+    return progress
+
+
+def print_rows(rows: Sequence[tuple[str, str]]) -> None:
+    """Print ``key  value`` rows with the keys aligned."""
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")

@@ -1,0 +1,248 @@
+"""The search side: ``easnet-search`` (its own program), ``easnet accuracy-dataset`` and ``accuracy-predictor``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from easnet_search import __version__
+from easnet_search.cli.core import EXIT_OK, add_verbose_option, configure_logging, parse, register, run_command
+from easnet_search.cli.options import (
+    DeprecatedAlias,
+    add_recalibrate_option,
+    add_supernet_option,
+    check_suffix,
+    export_subnet,
+    load_supernet,
+    non_negative,
+    parse_resolution_option,
+    print_rows,
+)
+
+SEARCH_PROG = "easnet-search"
+
+
+# easnet accuracy-dataset ---------------------------------------------------------------------------
+def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
+    add_supernet_option(parser)
+    parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400)")
+    parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
+    parser.add_argument("--val-pairs", type=int, default=4, help="validation scenes per sub-network (default: 4)")
+    parser.add_argument(
+        "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
+    )
+    add_recalibrate_option(parser, default=2)
+    parser.add_argument("--no-progress", action="store_true")
+
+
+@register(
+    "accuracy-dataset",
+    "measure the EPE of sampled sub-networks (the accuracy predictor's data)",
+    _accuracy_dataset_arguments,
+)
+def _accuracy_dataset(args: argparse.Namespace) -> int:
+    from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
+
+    config = AccuracyConfig(
+        val_pairs=args.val_pairs,
+        resolution=parse_resolution_option(args.resolution),
+        recalibrate=args.recalibrate,
+        threads=args.threads,
+    )
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
+            return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
+
+    rows = build_accuracy_dataset(args.output, args.n, args.supernet, args.seed, config, args.workers, progress)
+    print(f"{args.output}: {len(rows)} sub-networks")
+    return EXIT_OK
+
+
+# easnet accuracy-predictor fit ---------------------------------------------------------------------
+def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
+    from easnet_search.search.predictor import CANDIDATE_NAMES, DEFAULT_DATA, DEFAULT_PATH
+
+    actions = parser.add_subparsers(dest="predictor_action", metavar="ACTION", required=True)
+    fit = actions.add_parser(
+        "fit", help="fit the predictor on an accuracy CSV", description="fit the predictor on an accuracy CSV"
+    )
+    add_verbose_option(fit, default=argparse.SUPPRESS)
+    fit.add_argument("--data", default=str(DEFAULT_DATA), help=f"accuracy CSV (default: {DEFAULT_DATA})")
+    fit.add_argument(
+        "-o", "--output", default=str(DEFAULT_PATH), help=f"predictor JSON to write (default: {DEFAULT_PATH})"
+    )
+    fit.add_argument("--seed", type=int, default=0, help="held-out split, CV folds and model seeds (default 0)")
+    fit.add_argument(
+        "--models",
+        default=None,
+        help=f"comma-separated candidates to compare (default: all of {','.join(CANDIDATE_NAMES)})",
+    )
+    fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+@register("accuracy-predictor", "fit the accuracy predictor the search uses", _accuracy_predictor_arguments)
+def _accuracy_predictor(args: argparse.Namespace) -> int:
+    from easnet_search.search.predictor import fit
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
+    predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models)
+    predictor.save(args.output)
+    if args.json:
+        print(json.dumps({**report.to_json(), "output": args.output}))
+    else:
+        print(report.summary())
+        print(f"wrote {args.output}")
+    return EXIT_OK
+
+
+# easnet-search -------------------------------------------------------------------------------------
+def _budget_option(text: str) -> float:
+    """``--budget`` in ms; a bad value is an argparse usage error naming the accepted forms."""
+    from easnet_search.search.budget import parse_budget
+
+    try:
+        return parse_budget(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_search_parser() -> argparse.ArgumentParser:
+    """The ``easnet-search`` parser."""
+    parser = argparse.ArgumentParser(
+        prog=SEARCH_PROG,
+        description="the EASNet sub-network of lowest predicted error whose predicted latency on a device fits a budget",
+    )
+    parser.add_argument("--version", action="version", version=f"{SEARCH_PROG} {__version__}")
+    add_verbose_option(parser)
+    parser.add_argument(
+        "--budget",
+        type=_budget_option,
+        default=None,
+        metavar="LATENCY",
+        help="latency budget: 100ms, 12.5ms, 0.1s or 100 (ms)",
+    )
+    parser.add_argument(
+        "--device",
+        default=None,
+        metavar="NAME|PATH",
+        help="latency table: a name from --list-devices, a family (a name without -HxW), a device (cpu, cuda) "
+        "or a table file; default: the table for this machine's CPU",
+    )
+    parser.add_argument(
+        "--resolution",
+        default=None,
+        help="input resolution HxW; a table of the device must exist at it (default: the table's)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--export", default=None, metavar="SUB.onnx", help="write the chosen sub-network as ONNX")
+    parser.add_argument(
+        "--save-weights",
+        default=None,
+        metavar="SUB.safetensors",
+        help="write the chosen sub-network's weights (+ .json)",
+    )
+    parser.add_argument(
+        "--weights", dest="save_weights", action=DeprecatedAlias, replacement="--save-weights", help=argparse.SUPPRESS
+    )
+    parser.add_argument("--plot", default=None, metavar="PARETO.png", help="write the Pareto front as a PNG")
+    parser.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
+    add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
+    add_recalibrate_option(parser)
+    return parser
+
+
+def _list_devices(as_json: bool) -> int:
+    """Print every latency table with its resolution, latency range and validation figures."""
+    from easnet_search.latency import list_tables
+
+    tables = [t.describe() for t in list_tables()]
+    if as_json:
+        print(json.dumps({"devices": tables}))
+        return EXIT_OK
+    if not tables:
+        print("no latency tables found (profile one with `easnet profile`)")
+        return EXIT_OK
+    for d in tables:
+        lo, hi = d["latency_range_ms"]
+        v = d["validation"]
+        valid = (
+            "not validated"
+            if v is None
+            else f"validation n={v['n']:g}: {100 * v['within_10pct']:.0f}% within 10%, MAPE {v['mape']:.1f}%, "
+            f"Kendall tau {v['kendall_tau']:.2f}"
+        )
+        print(f"{d['name']}  {d['device_model']} {d['backend']} {d['dtype']} {d['resolution']}  ")
+        print(f"    latency {lo:.2f} .. {hi:.2f} ms; {valid}")
+    return EXIT_OK
+
+
+def _search(args: argparse.Namespace) -> int:
+    """Run ``easnet-search``."""
+    from easnet_search.latency import TableCatalog
+    from easnet_search.search.find import find_subnet
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    if args.list_devices:
+        return _list_devices(args.json)
+    if args.budget is None:
+        raise ValueError("--budget is required (e.g. --budget 100ms), unless --list-devices is given")
+    non_negative("--seed", args.seed)
+    non_negative("--recalibrate", args.recalibrate)
+    check_suffix("--export", args.export, ".onnx")
+    check_suffix("--save-weights", args.save_weights, ".safetensors")
+    check_suffix("--plot", args.plot, ".png")
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    table = TableCatalog().resolve(args.device, resolution).table
+    net = load_supernet(args.supernet) if args.export or args.save_weights else None  # fail before searching
+    predictor = AccuracyPredictor.default()
+    choice, result = find_subnet(table, args.budget, predictor, seed=args.seed)
+    note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
+    if args.json:
+        print(json.dumps(choice.to_json()))
+    else:
+        h, w = choice.resolution
+        print_rows(
+            [
+                ("device", f"{choice.table_name} ({h}x{w})"),
+                ("budget", f"{args.budget:g} ms"),
+                ("arch", choice.arch.summary()),
+                ("arch JSON", json.dumps(choice.arch.to_json())),
+                ("predicted EPE", f"{choice.predicted_epe:.3f} px"),
+                ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
+                ("params", f"{choice.params / 1e6:.3f} M"),
+                ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
+                ("searched", f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"),
+            ]
+        )
+    if net is not None:
+        from easnet_search.deploy import prepare_subnet
+
+        sub = prepare_subnet(net, choice.arch, args.recalibrate)
+        for path, fmt in ((args.export, "onnx"), (args.save_weights, "safetensors")):
+            if path:
+                written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
+                print(f"wrote {' and '.join(str(p) for p in written)}", file=note)
+    if args.plot:
+        from easnet_search.search.plot import plot_pareto
+
+        plot_pareto(result, args.plot, table, predictor, title=f"{choice.table_name}: budget {args.budget:g} ms")
+        print(f"wrote {args.plot}", file=note)
+    return EXIT_OK
+
+
+def search_main(argv: Sequence[str] | None = None) -> int:
+    """``easnet-search``: parse ``argv``, search, print the chosen sub-network; 2 on bad input or no fit."""
+    args = parse(build_search_parser(), argv)
+    if isinstance(args, int):
+        return args
+    configure_logging(args.verbose)
+    return run_command(SEARCH_PROG, _search, args)

@@ -1,0 +1,40 @@
+"""``easnet serve``: the HTTP service (settings from ``EASNET_*`` variables, see service/README.md)."""
+
+from __future__ import annotations
+
+import argparse
+
+from easnet_search.cli.core import EXIT_OK, register
+
+
+def _serve_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default: 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="TCP port (default: 8000)")
+    parser.add_argument("--workers", type=int, default=1, help="server processes (default: 1)")
+
+
+@register("serve", "run the HTTP service (POST /subnet, GET /devices, ...)", _serve_arguments)
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from easnet_search.service import Settings
+
+    if not 1 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 1..65535, got {args.port}")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        Settings()  # fail here, with the variable named, rather than in every worker
+    except ValidationError as exc:
+        problems = "; ".join(f"EASNET_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors())
+        raise ValueError(f"invalid service settings: {problems}") from None
+    uvicorn.run(
+        "easnet_search.service.app:create_app",
+        factory=True,
+        host=args.host,
+        port=args.port,
+        workers=args.workers,
+        log_level="debug" if args.verbose > 1 else "info",
+    )
+    return EXIT_OK

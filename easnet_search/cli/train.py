@@ -1,0 +1,106 @@
+"""``easnet train``: the supernet with progressive shrinking."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from easnet_search.cli.core import EXIT_OK, register
+from easnet_search.cli.options import parse_resolution_option
+from easnet_search.train.stages import STAGE_ORDER
+
+
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, help="run folder (checkpoints, stage weights, metrics.jsonl)")
+    parser.add_argument(
+        "--data", default="synthetic", help="synthetic (default) or <name>:<root>, e.g. sceneflow:/d/sf"
+    )
+    parser.add_argument("--crop", default="144x288", help="training crop HxW, multiples of 48 (default 144x288)")
+    parser.add_argument("--batch-size", type=int, default=4)
+    parser.add_argument(
+        "--recipe",
+        choices=("scaled", "paper"),
+        default="scaled",
+        help="scaled: --large-steps / --stage-steps with the paper's ratios; paper: the paper's epochs "
+        "(64 at 1e-3, then 4 x 25 at 5e-4 halved every 10) with --steps-per-epoch",
+    )
+    parser.add_argument("--large-steps", type=int, default=1000, help="steps of the full-network stage (scaled)")
+    parser.add_argument("--stage-steps", type=int, default=250, help="steps of each shrinking stage (scaled)")
+    parser.add_argument("--steps-per-epoch", type=int, default=2216, help="paper recipe: steps per epoch")
+    parser.add_argument("--lr-large", type=float, default=1e-3)
+    parser.add_argument("--lr-stage", type=float, default=5e-4)
+    parser.add_argument(
+        "--stages", default=",".join(STAGE_ORDER), help="comma-separated subset of the stages, in order"
+    )
+    parser.add_argument("--synthetic-max-disp", type=float, default=192.0, help="largest generated disparity (px)")
+    parser.add_argument(
+        "--synthetic-size",
+        default=None,
+        help="render synthetic scenes at HxW and take random --crop windows of them (default: render at the crop)",
+    )
+    parser.add_argument(
+        "--synthetic-layers", default="4-12", help="foreground layers per synthetic scene, MIN-MAX (default 4-12)"
+    )
+    parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    parser.add_argument("--fp32", action="store_true", help="train in fp32 (default: bf16 autocast)")
+    parser.add_argument("--no-channels-last", action="store_true")
+    parser.add_argument("--init", default=None, help="start from these supernet weights (EASNet.save file)")
+    parser.add_argument("--checkpoint-every", type=int, default=25)
+    parser.add_argument("--log-every", type=int, default=10)
+    parser.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def _parse_range(text: str, option: str) -> tuple[int, int]:
+    """``"4-12"`` -> (4, 12); a clear error otherwise."""
+    parts = text.split("-")
+    try:
+        lo, hi = (int(parts[0]), int(parts[1])) if len(parts) == 2 else (int(text), int(text))
+    except ValueError:
+        raise ValueError(f"{option}: {text!r} is not MIN-MAX with integers (e.g. 4-12)") from None
+    if not 0 <= lo <= hi <= 250:
+        raise ValueError(f"{option}: {text!r} needs 0 <= MIN <= MAX <= 250")
+    return lo, hi
+
+
+@register("train", "train the supernet with progressive shrinking", _train_arguments)
+def _train(args: argparse.Namespace) -> int:
+    from easnet_search.train import TrainConfig, paper_stages, scaled_stages, train
+
+    crop = parse_resolution_option(args.crop, "--crop")
+    if crop[0] % 48 or crop[1] % 48:
+        raise ValueError(f"--crop: {args.crop} must be a multiple of 48 in both dimensions (e.g. 144x288)")
+    synthetic_size = parse_resolution_option(args.synthetic_size, "--synthetic-size") if args.synthetic_size else None
+    layers = _parse_range(args.synthetic_layers, "--synthetic-layers")
+    names = [s.strip() for s in args.stages.split(",") if s.strip()]
+    bad = [n for n in names if n not in STAGE_ORDER]
+    if bad or not names:
+        raise ValueError(f"--stages: unknown stage(s) {bad}; choose from {list(STAGE_ORDER)}")
+    if args.recipe == "paper":
+        stages = paper_stages(args.steps_per_epoch)
+    else:
+        stages = scaled_stages(args.large_steps, args.stage_steps, args.lr_large, args.lr_stage)
+    stages = [s for s in stages if s.name in names]
+    cfg = TrainConfig(
+        out_dir=Path(args.out),
+        stages=stages,
+        data=args.data,
+        crop=crop,
+        batch_size=args.batch_size,
+        synthetic_max_disp=args.synthetic_max_disp,
+        synthetic_size=synthetic_size,
+        synthetic_layers=layers,
+        num_workers=args.workers,
+        seed=args.seed,
+        device=args.device,
+        bf16=not args.fp32,
+        channels_last=not args.no_channels_last,
+        log_every=args.log_every,
+        checkpoint_every=args.checkpoint_every,
+        init_weights=args.init,
+    )
+    result = train(cfg, resume=args.resume, progress=not args.no_progress)
+    print(f"wrote {result.weights}")
+    return EXIT_OK

@@ -1,0 +1,362 @@
+"""The one way from a device name to a latency table: ``TableCatalog.resolve(device, resolution)``.
+
+The catalog reads every ``*.json`` table of its folders, later folders shadowing earlier ones of the same name:
+the shipped folder (``latency_tables/`` at the top of the repository, installed inside the package), the
+folders of ``EASNET_TABLES_DIR`` (``os.pathsep``-separated), the service's upload folder, and extra folders.
+A file that is not a valid table is skipped with a logged reason; it never hides the others.
+
+``resolve`` accepts exactly: a table name (``cpu-xeon-2c-torch-bf16-540x960``), a table family, i.e. a name
+without its ``-HxW`` (``cpu-xeon-2c-torch-bf16``), a ``meta.device`` value (``cpu``, ``cuda``, ``cuda:0``), or,
+where the caller allows it, the path of a table file. The CLI, the HTTP service and the Python API all use it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import platform
+import re
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any, Protocol
+
+from easnet_search.arch import Arch
+from easnet_search.latency.table import LatencyTable, TableError
+
+log = logging.getLogger(__name__)
+
+TABLES_ENV = "EASNET_TABLES_DIR"
+#: the resolution chosen when a device has tables at several and none is asked for
+DEFAULT_RESOLUTION = (540, 960)
+#: tie-breaks after "profiled on this very CPU/GPU model": PyTorch, then bf16
+PREFERENCE: tuple[tuple[str, str], ...] = (("backend", "torch"), ("dtype", "bfloat16"))
+_FAMILY_SUFFIX = re.compile(r"-\d+x\d+$")
+_DEVICE_KIND = re.compile(r"^(cpu|cuda)(:\d+)?$")
+
+
+class Table(Protocol):
+    """What the catalog, the search and the service need of a latency table (``LatencyTable`` has it)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def resolution(self) -> tuple[int, int]: ...
+    @property
+    def meta(self) -> dict[str, Any]: ...
+    @property
+    def validation(self) -> dict[str, Any] | None: ...
+    def predict(self, arch: Arch) -> float: ...
+    def fastest(self) -> tuple[Arch, float]: ...
+    def slowest(self) -> tuple[Arch, float]: ...
+    def to_json(self) -> dict[str, Any]: ...
+    def save(self, path: str | os.PathLike[str]) -> None: ...
+
+
+#: ``(JSON object, source for messages, table name) -> table``; raises ``ValueError`` for an invalid table
+ParseTable = Callable[[Any, str, str], Table]
+
+
+class UnknownDevice(TableError, LookupError):
+    """No table, family or device of that name; ``known`` lists the table names."""
+
+    def __init__(self, device: str, known: Sequence[str], families: Sequence[str], devices: Sequence[str]) -> None:
+        self.device = device
+        self.known = list(known)
+        shown = ", ".join(self.known) if self.known else "none (profile one with `easnet profile`)"
+        extra = ""
+        if families:
+            extra += f"; families: {', '.join(families)}"
+        if devices:
+            extra += f"; devices: {', '.join(devices)}"
+        super().__init__(f"unknown device {device!r}; known latency tables: {shown}{extra}")
+
+
+class ResolutionNotProfiled(TableError):
+    """The device has tables, but none at the resolution asked for, or several equally good ones."""
+
+    def __init__(self, device: str, message: str) -> None:
+        self.device = device
+        super().__init__(message)
+
+
+def format_resolution(resolution: Sequence[int]) -> str:
+    """``(540, 960)`` -> ``"540x960"``."""
+    return f"{int(resolution[0])}x{int(resolution[1])}"
+
+
+def table_family(name: str) -> str:
+    """A table's name without a trailing ``-HxW``."""
+    return _FAMILY_SUFFIX.sub("", name)
+
+
+def table_fingerprint(table: Table) -> str:
+    """SHA-256 of the table's canonical JSON (changes whenever its content does)."""
+    return hashlib.sha256(json.dumps(table.to_json(), sort_keys=True, default=str).encode()).hexdigest()
+
+
+def shipped_dir() -> Path:
+    """The folder of the tables shipped with the project."""
+    return Path(__file__).resolve().parents[1] / "latency_tables"
+
+
+def env_dirs() -> list[Path]:
+    """The folders named by ``EASNET_TABLES_DIR``."""
+    return [Path(p) for p in os.environ.get(TABLES_ENV, "").split(os.pathsep) if p]
+
+
+def _device_kind(device: Any) -> str:
+    return str(device).split(":")[0]
+
+
+@cache
+def machine_model(kind: str) -> str:
+    """This machine's CPU model (from /proc/cpuinfo) or CUDA device name, as tables record it in ``device_model``."""
+    if kind == "cuda":
+        try:
+            import torch
+
+            return torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA device"
+        except Exception:  # no usable CUDA: no table is "profiled here"
+            return "no CUDA device"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+@dataclass(frozen=True)
+class TableEntry:
+    """A loaded latency table with what the catalog derives from it once."""
+
+    table: Table
+    fingerprint: str
+    #: "shipped" (the package's folder or EASNET_TABLES_DIR), "local" (upload and extra folders) or "file"
+    source: str
+    fastest_ms: float
+    slowest_ms: float
+    path: Path | None = None
+
+    @classmethod
+    def of(cls, table: Table, source: str, path: Path | None = None) -> TableEntry:
+        """The entry of ``table``, computing its fingerprint and latency range."""
+        fastest, slowest = table.fastest()[1], table.slowest()[1]
+        return cls(table, table_fingerprint(table), source, float(fastest), float(slowest), path)
+
+    @property
+    def name(self) -> str:
+        """The table's name."""
+        return self.table.name
+
+    @property
+    def family(self) -> str:
+        """The table's name without ``-HxW``."""
+        return table_family(self.table.name)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        """``(H, W)`` the table was profiled at."""
+        h, w = self.table.resolution
+        return int(h), int(w)
+
+
+def _parse_latency_table(doc: Any, source: str, name: str) -> Table:
+    return LatencyTable.from_json(doc, source, name=name)
+
+
+class TableCatalog:
+    """The latency tables of a list of folders, reloaded when a folder changes; thread-safe."""
+
+    def __init__(
+        self,
+        shipped_dirs: Sequence[str | os.PathLike[str]] | None = None,
+        local_dirs: Sequence[str | os.PathLike[str]] = (),
+        upload_dir: str | os.PathLike[str] | None = None,
+        parse: ParseTable = _parse_latency_table,
+    ) -> None:
+        self.shipped_dirs = (
+            [Path(d) for d in shipped_dirs] if shipped_dirs is not None else [shipped_dir(), *env_dirs()]
+        )
+        self.upload_dir = Path(upload_dir) if upload_dir is not None else None
+        uploads = [self.upload_dir] if self.upload_dir is not None else []
+        self.local_dirs = [*uploads, *(Path(d) for d in local_dirs)]
+        self.parse = parse
+        self._entries: dict[str, TableEntry] = {}
+        self._signature: tuple[tuple[str, int], ...] | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def dirs(self) -> list[Path]:
+        """Every folder searched, later ones shadowing earlier ones."""
+        return [*self.shipped_dirs, *self.local_dirs]
+
+    # loading -------------------------------------------------------------------------------------
+    def load(self) -> None:
+        """(Re)read every folder now."""
+        with self._lock:
+            self._signature = self._dir_signature()
+            entries: dict[str, TableEntry] = {}
+            for source, folders in (("shipped", self.shipped_dirs), ("local", self.local_dirs)):
+                for folder in folders:
+                    for path in sorted(folder.glob("*.json")) if folder.is_dir() else ():
+                        table = self._read(path)
+                        if table is not None:
+                            entries[path.stem] = TableEntry.of(table, source, path)
+            self._entries = entries
+        log.info("latency tables: %s", ", ".join(sorted(entries)) or "none")
+
+    def _read(self, path: Path) -> Table | None:
+        """The table in ``path``, or None (logged) when the file is not a valid table."""
+        try:
+            return self.parse(json.loads(path.read_text()), str(path), path.stem)
+        except (OSError, UnicodeDecodeError, RecursionError, json.JSONDecodeError) as exc:
+            log.warning("skipping %s: not readable as JSON (%s)", path, exc)
+        except ValueError as exc:
+            log.warning("skipping %s", exc)
+        return None
+
+    def changed(self) -> bool:
+        """Whether a folder changed since the last load (or nothing was loaded yet)."""
+        return self._signature is None or self._dir_signature() != self._signature
+
+    def refresh(self) -> None:
+        """Reload if a folder changed (e.g. an upload by another worker process)."""
+        if self.changed():
+            self.load()
+
+    def _dir_signature(self) -> tuple[tuple[str, int], ...]:
+        sig = []
+        for d in self.dirs:
+            try:
+                sig.append((str(d), os.stat(d).st_mtime_ns))
+            except OSError:
+                sig.append((str(d), -1))
+        return tuple(sig)
+
+    # listing -------------------------------------------------------------------------------------
+    def _loaded(self) -> None:
+        # the first use loads; later reloads are explicit (``refresh``), so a server decides where file I/O runs
+        if self._signature is None:
+            self.load()
+
+    def entries(self) -> list[TableEntry]:
+        """Every table, by name."""
+        self._loaded()
+        entries = self._entries
+        return [entries[n] for n in sorted(entries)]
+
+    def tables(self) -> list[Table]:
+        """Every table, by name."""
+        return [e.table for e in self.entries()]
+
+    def names(self) -> list[str]:
+        """The table names, sorted."""
+        return [e.name for e in self.entries()]
+
+    def get(self, name: str) -> TableEntry | None:
+        """The table called ``name``, or None."""
+        self._loaded()
+        return self._entries.get(name)
+
+    # resolving -----------------------------------------------------------------------------------
+    def resolve(
+        self, device: str | None = None, resolution: Sequence[int] | None = None, allow_paths: bool = True
+    ) -> TableEntry:
+        """The table for ``device`` (default: this machine's CPU) at ``resolution`` (default: the device's).
+
+        ``device`` is a table name, a table family, a ``meta.device`` value or (with ``allow_paths``) a table
+        file. Among several candidates, the one profiled on this machine's CPU/GPU model wins, then PyTorch,
+        then bf16, then 540x960; two equally suitable ones are an error for a named device, and decided by name
+        for the default (which must always answer). Raises ``UnknownDevice`` or ``ResolutionNotProfiled``
+        (both ``TableError``).
+        """
+        strict = device is not None
+        device = "cpu" if device is None else str(device)
+        res = None if resolution is None else (int(resolution[0]), int(resolution[1]))
+        if allow_paths and _looks_like_path(device):
+            table = LatencyTable.load(device)
+            entry = TableEntry.of(table, "file", Path(device))
+            if res is not None and entry.resolution != res:
+                raise ResolutionNotProfiled(
+                    device, f"table file {device} is profiled at {format_resolution(entry.resolution)}, not "
+                    f"{format_resolution(res)}",
+                )  # fmt: skip
+            return entry
+        entries = self.entries()
+        exact = self._entries.get(device)
+        if exact is not None and (res is None or exact.resolution == res):
+            return exact
+        candidates = _candidates(entries, device, exact)
+        if not candidates:
+            raise UnknownDevice(
+                device,
+                [e.name for e in entries],
+                sorted({e.family for e in entries} - {e.name for e in entries}),
+                sorted({str(e.table.meta.get("device")) for e in entries if e.table.meta.get("device") is not None}),
+            )
+        return _pick(device, candidates, res, strict)
+
+
+def _looks_like_path(text: str) -> bool:
+    return text.endswith(".json") or os.sep in text or (os.altsep is not None and os.altsep in text)
+
+
+def _candidates(entries: Iterable[TableEntry], device: str, exact: TableEntry | None) -> list[TableEntry]:
+    """The tables ``device`` can mean: its name's family, the family it names, or the tables of a device."""
+    entries = list(entries)
+    family = table_family(exact.name) if exact is not None else device
+    found = [e for e in entries if e.family == family]
+    if found:
+        return found
+    found = [e for e in entries if str(e.table.meta.get("device")) == device]
+    if found or not _DEVICE_KIND.match(device):
+        return found
+    return [e for e in entries if _device_kind(e.table.meta.get("device")) == _device_kind(device)]
+
+
+def _rank(entry: TableEntry) -> tuple[bool, ...]:
+    meta = entry.table.meta
+    here = machine_model(_device_kind(meta.get("device")))
+    prefs = tuple(meta.get(k) != v for k, v in PREFERENCE)
+    return (meta.get("device_model") != here, *prefs, entry.resolution != DEFAULT_RESOLUTION)
+
+
+def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:
+    """The best candidate at ``res``; ``ResolutionNotProfiled`` when none is at it or (``strict``) two tie."""
+    offered = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in candidates)
+    matching = candidates if res is None else [e for e in candidates if e.resolution == res]
+    if not matching:
+        raise ResolutionNotProfiled(
+            device,
+            f"no latency table of {device!r} is profiled at {format_resolution(res or (0, 0))} (available: "
+            f"{offered}); latencies hold only at the resolution a table was measured at: choose one of those, or "
+            f"profile the device at {format_resolution(res or (0, 0))} with `easnet profile`",
+        )
+    ranked = sorted(matching, key=lambda e: (_rank(e), e.name))
+    if strict and len(ranked) > 1 and _rank(ranked[0]) == _rank(ranked[1]):
+        tied = ", ".join(
+            f"{e.name} ({format_resolution(e.resolution)})" for e in ranked if _rank(e) == _rank(ranked[0])
+        )
+        where = "" if res is None else f" at {format_resolution(res)}"
+        raise ResolutionNotProfiled(
+            device, f"device {device!r} has several equally suitable latency tables{where} ({tied}); "
+            "give a resolution, or name one table as the device",
+        )  # fmt: skip
+    return ranked[0]
+
+
+def resolve_table(device: str | None = None, resolution: Sequence[int] | None = None) -> LatencyTable:
+    """The table ``TableCatalog().resolve`` picks for ``device`` at ``resolution`` (the Python API's lookup)."""
+    return TableCatalog().resolve(device, resolution).table  # type: ignore[return-value]
+
+
+def list_tables() -> list[LatencyTable]:
+    """Every table of the default folders (shipped and ``EASNET_TABLES_DIR``), by name."""
+    return TableCatalog().tables()  # type: ignore[return-value]

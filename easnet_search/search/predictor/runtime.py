@@ -1,0 +1,164 @@
+"""The runtime predictor: predicted EPE of sub-networks with numpy alone, and its JSON file (never pickled).
+
+This is what the search and the HTTP service import, so it must not import scikit-learn.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from easnet_search.arch import Arch
+from easnet_search.io import atomic_write_bytes
+from easnet_search.search.encoding import (
+    FEATURE_NAMES,
+    FEATURE_VERSION,
+    REFERENCE_RESOLUTION,
+    features,
+    features_genes,
+)
+from easnet_search.search.predictor.fields import array, number
+from easnet_search.search.predictor.registry import PredictorModel, model_from_dict, model_from_json
+from easnet_search.search.predictor.report import PredictorReport
+
+PREDICTOR_FORMAT = "easnet-accuracy-predictor/1"
+DEFAULT_PATH = Path(__file__).resolve().parents[2] / "assets" / "accuracy_predictor.json"
+
+
+@dataclass(frozen=True, eq=False)
+class AccuracyPredictor:
+    """Predicted EPE (px, lower is better) of sub-networks; ``predict`` uses numpy only."""
+
+    #: a registered model kind (a dict in ``to_json`` form, arrays allowed, is converted to one)
+    model: PredictorModel
+    x_mean: np.ndarray
+    x_scale: np.ndarray
+    y_mean: float
+    y_scale: float
+    data_sha256: str = ""
+    report: PredictorReport | None = None
+
+    def __post_init__(self) -> None:
+        n = len(FEATURE_NAMES)
+        if self.x_mean.shape != (n,) or self.x_scale.shape != (n,):
+            raise ValueError(f"scaler must have {n} entries (one per feature), got {self.x_mean.shape}")
+        if not (np.all(np.isfinite(self.x_mean)) and np.all(np.isfinite(self.x_scale)) and np.all(self.x_scale > 0)):
+            raise ValueError("scaler means must be finite and scales finite and > 0")
+        if not (math.isfinite(self.y_mean) and math.isfinite(self.y_scale) and self.y_scale > 0):
+            raise ValueError(f"target scaling must be finite with scale > 0, got {self.y_mean}, {self.y_scale}")
+        if isinstance(self.model, dict):
+            # models used to be plain dicts; callers that build one by hand keep working
+            object.__setattr__(self, "model", model_from_dict(self.model))
+        self.model.check(n)
+
+    def predict(self, archs: Sequence[Arch]) -> np.ndarray:
+        """``[N]`` predicted EPE (px) of ``archs``."""
+        if len(archs) == 0:
+            return np.zeros(0)
+        return self._predict_features(features(archs))
+
+    def predict_genes(self, g: np.ndarray) -> np.ndarray:
+        """``[N]`` predicted EPE (px) of gene rows ``[N, 37]`` (``easnet_search.search.encoding``), the search's path."""
+        return self._predict_features(features_genes(g))
+
+    def _predict_features(self, x: np.ndarray) -> np.ndarray:
+        return self.model.predict((x - self.x_mean) / self.x_scale) * self.y_scale + self.y_mean
+
+    def __call__(self, archs: Sequence[Arch]) -> np.ndarray:
+        """Same as ``predict``."""
+        return self.predict(archs)
+
+    # persistence ------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The JSON document ``save`` writes."""
+        return {
+            "format": PREDICTOR_FORMAT,
+            "feature_spec": {
+                "version": FEATURE_VERSION,
+                "names": list(FEATURE_NAMES),
+                "reference_resolution": list(REFERENCE_RESOLUTION),
+            },
+            "scaler": {"mean": self.x_mean.tolist(), "scale": self.x_scale.tolist()},
+            "target": {"mean": self.y_mean, "scale": self.y_scale},
+            "model": self.model.to_json(),
+            "training_data": {"sha256": self.data_sha256},
+            "report": self.report.to_json() if self.report is not None else None,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the predictor as JSON, atomically."""
+        data = json.dumps(self.to_json(), allow_nan=False, separators=(",", ":")).encode()
+        atomic_write_bytes(path, data)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> AccuracyPredictor:
+        """Read a predictor written by ``save``; ``ValueError`` naming the file if it is not a valid one."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"{path}: no such accuracy predictor file")
+        try:
+            doc = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+        try:
+            return cls.from_json(doc)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from exc
+
+    @classmethod
+    def from_json(cls, doc: Any) -> AccuracyPredictor:
+        """Parse the ``to_json`` document, checking format, feature spec and array shapes."""
+        if not isinstance(doc, dict):
+            raise ValueError(f"an accuracy predictor is a JSON object, got {type(doc).__name__}")
+        if doc.get("format") != PREDICTOR_FORMAT:
+            raise ValueError(f"format is {doc.get('format')!r}, expected {PREDICTOR_FORMAT!r}")
+        missing = [k for k in ("feature_spec", "scaler", "target", "model") if k not in doc]
+        if missing:
+            raise ValueError(f"missing key(s) {missing}")
+        spec = doc["feature_spec"]
+        if (
+            not isinstance(spec, dict)
+            or spec.get("version") != FEATURE_VERSION
+            or spec.get("names") != list(FEATURE_NAMES)
+        ):
+            raise ValueError(
+                f"its feature spec differs from this version's (feature version {FEATURE_VERSION}, "
+                f"{len(FEATURE_NAMES)} features); refit it with `easnet accuracy-predictor fit`"
+            )
+        scaler, target = doc["scaler"], doc["target"]
+        if not isinstance(scaler, dict) or not isinstance(target, dict):
+            raise ValueError("scaler and target must be objects")
+        model = model_from_json(doc["model"])
+        report = doc.get("report")
+        training = doc.get("training_data") or {}
+        return cls(
+            model=model,
+            x_mean=array(scaler.get("mean"), "scaler.mean", 1),
+            x_scale=array(scaler.get("scale"), "scaler.scale", 1),
+            y_mean=number(target.get("mean"), "target.mean"),
+            y_scale=number(target.get("scale"), "target.scale"),
+            data_sha256=str(training.get("sha256", "")) if isinstance(training, dict) else "",
+            report=PredictorReport.from_json(report) if report is not None else None,
+        )
+
+    @classmethod
+    def default(cls) -> AccuracyPredictor:
+        """The predictor shipped in ``easnet_search/assets/accuracy_predictor.json``."""
+        # looked up on the package at call time: ``easnet_search.search.predictor.DEFAULT_PATH`` is the public
+        # name, and setting it there (as tests and callers do) must redirect this
+        from easnet_search.search import predictor
+
+        path = predictor.DEFAULT_PATH
+        if not path.is_file():
+            raise ValueError(
+                f"no accuracy predictor shipped at {path}; fit one with `easnet accuracy-predictor fit` "
+                "(it reads easnet_search/data/accuracy.csv, written by `easnet accuracy-dataset`)"
+            )
+        return cls.load(path)
