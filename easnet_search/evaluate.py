@@ -86,6 +86,3 @@ def evaluate(
     if metrics.pairs == 0:
         raise ValueError("the dataset gave no samples to evaluate")
     return EvalResult(sub.arch, resolution, metrics.summary(), seconds / metrics.pairs)
-
-
-from easnet_search.deploy import calibration_batches, prepare_subnet  # noqa: F401, E402  TEMPORARY re-export

@@ -436,7 +436,9 @@ def test_sort_channels_is_idempotent(net: EASNet) -> None:
 # -------------------------------------------------------------------- (g) fuse ----------------------------------------
 
 
-@pytest.mark.parametrize("arch", [PRESETS["L"], PRESETS["S"], SAMPLED[3]], ids=["L", "S", "sampled3"])
+@pytest.mark.parametrize(
+    "arch", [pytest.param(PRESETS["L"], marks=pytest.mark.slow), PRESETS["S"], SAMPLED[3]], ids=["L", "S", "sampled3"]
+)
 def test_fuse_equals_unfused(net: EASNet, arch: Arch) -> None:
     sub = net.extract(arch)
     fused = sub.fuse()
@@ -541,7 +543,10 @@ def test_extraction_does_not_share_storage_with_supernet(net: EASNet) -> None:
 # --------------------------------------------------------------------- (i) FLOPs --------------------------------------
 
 
-@pytest.mark.parametrize(("name", "expected"), [("L", 249e9), ("M", 231e9), ("S", 202e9)])
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [pytest.param("L", 249e9, marks=pytest.mark.slow), pytest.param("M", 231e9, marks=pytest.mark.slow), ("S", 202e9)],
+)
 def test_flops_at_540x960(net: EASNet, name: str, expected: float) -> None:
     flops = count_flops(net.extract(PRESETS[name]), (540, 960))
     assert abs(flops - expected) / expected < 0.01, flops / 1e9

@@ -139,10 +139,16 @@ def run_command(prog: str, run: RunFn, args: argparse.Namespace) -> int:
         return EXIT_FAILURE
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``easnet``: parse ``argv`` (default ``sys.argv[1:]``), run the command, return its exit code."""
-    args = parse(build_parser(), argv)
+def run_program(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse ``argv`` (default ``sys.argv[1:]``), set up logging, run the parsed ``_run``; its exit code."""
+    args = parse(parser, argv)
     if isinstance(args, int):
         return args
     configure_logging(args.verbose)
-    return run_command(f"{PROG} {args.command}", args._run, args)
+    command = getattr(args, "command", None)
+    return run_command(f"{parser.prog} {command}" if command else parser.prog, args._run, args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``easnet``: parse ``argv`` (default ``sys.argv[1:]``), run the command, return its exit code."""
+    return run_program(build_parser(), argv)

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from easnet_search import __version__
-from easnet_search.cli.core import EXIT_OK, add_verbose_option, configure_logging, parse, register, run_command
+from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
 from easnet_search.cli.options import (
     DeprecatedAlias,
     add_recalibrate_option,
@@ -157,6 +157,7 @@ def build_search_parser() -> argparse.ArgumentParser:
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
     add_recalibrate_option(parser)
+    parser.set_defaults(_run=_search)
     return parser
 
 
@@ -241,8 +242,4 @@ def _search(args: argparse.Namespace) -> int:
 
 def search_main(argv: Sequence[str] | None = None) -> int:
     """``easnet-search``: parse ``argv``, search, print the chosen sub-network; 2 on bad input or no fit."""
-    args = parse(build_search_parser(), argv)
-    if isinstance(args, int):
-        return args
-    configure_logging(args.verbose)
-    return run_command(SEARCH_PROG, _search, args)
+    return run_program(build_search_parser(), argv)

@@ -2,7 +2,6 @@
 
 from easnet_search.data.augment import EvalTransform, TrainAugment, denormalize, normalize
 from easnet_search.data.datasets import (
-    DATASETS,
     KITTI2012,
     KITTI2015,
     SceneFlow,
@@ -11,7 +10,6 @@ from easnet_search.data.datasets import (
     StereoDataset,
     StereoFolder,
     default_sample_path,
-    make_dataset,
 )
 from easnet_search.data.readers import (
     read_disparity,
@@ -21,6 +19,7 @@ from easnet_search.data.readers import (
     read_sintel_disparity,
     write_pfm,
 )
+from easnet_search.data.specs import DATASETS, make_dataset
 from easnet_search.data.synthetic import MIN_DISP, SyntheticSample, SyntheticStereo, load_photo_textures
 
 __all__ = [

@@ -17,10 +17,8 @@ import torch
 from torch.utils.data import Dataset
 
 from easnet_search.data.readers import read_disparity, read_image, read_kitti_disparity, read_sintel_disparity
-from easnet_search.data.synthetic import SyntheticStereo
 
 __all__ = [
-    "DATASETS",
     "KITTI2012",
     "KITTI2015",
     "SceneFlow",
@@ -29,7 +27,6 @@ __all__ = [
     "StereoDataset",
     "StereoFolder",
     "default_sample_path",
-    "make_dataset",
 ]
 
 logger = logging.getLogger(__name__)
@@ -366,51 +363,3 @@ class SceneFlowSample(StereoDataset):
         left, right, disp = (_require(folder / f, "SceneFlowSample", "file") for f in self.FILES)
         super().__init__([(left, right, disp)], read_disparity)
         self.root = folder
-
-
-# --------------------------------------------------------------------------------------------------------------
-# specs
-# --------------------------------------------------------------------------------------------------------------
-SYNTHETIC_LENGTH = 1000
-SYNTHETIC_SIZE = (288, 576)
-
-
-def _synthetic(arg: str | None) -> Dataset:
-    if arg is None:
-        return SyntheticStereo(SYNTHETIC_LENGTH, size=SYNTHETIC_SIZE)
-    try:
-        length = int(arg)
-    except ValueError:
-        raise ValueError(f"dataset spec 'synthetic:{arg}': expected 'synthetic' or 'synthetic:<length>'") from None
-    return SyntheticStereo(length, size=SYNTHETIC_SIZE)
-
-
-def _rooted(name: str, cls: Callable[[str], Dataset]) -> Callable[[str | None], Dataset]:
-    def make(arg: str | None) -> Dataset:
-        if not arg:
-            raise ValueError(f"dataset spec {name!r} needs a root folder: '{name}:<root>'")
-        return cls(arg)
-
-    return make
-
-
-#: spec name -> factory taking the part after the first ':' (None when absent)
-DATASETS: dict[str, Callable[[str | None], Dataset]] = {
-    "sceneflow-sample": lambda arg: SceneFlowSample(arg or None),
-    "synthetic": _synthetic,
-    "sceneflow": _rooted("sceneflow", SceneFlow),
-    "kitti2012": _rooted("kitti2012", KITTI2012),
-    "kitti2015": _rooted("kitti2015", KITTI2015),
-    "sintel": _rooted("sintel", Sintel),
-    "folder": _rooted("folder", StereoFolder),
-}
-
-
-def make_dataset(spec: str) -> Dataset:
-    """A dataset from a spec: ``sceneflow-sample[:<path>]``, ``synthetic[:<length>]`` or ``<name>:<root>``
-    with name in sceneflow, kitti2012, kitti2015, sintel, folder (defaults for the other options)."""
-    name, sep, arg = spec.partition(":")
-    factory = DATASETS.get(name.strip().lower())
-    if factory is None:
-        raise ValueError(f"unknown dataset {name!r} in spec {spec!r}; known: {', '.join(sorted(DATASETS))}")
-    return factory(arg if sep else None)

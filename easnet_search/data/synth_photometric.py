@@ -59,4 +59,3 @@ def degrade_view(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         img = _blur3(img, rng.uniform(0.08, 0.25))
     img += _gaussian_noise(rng, img.shape) * np.float32(rng.uniform(0.0, 0.02))
     return np.clip(img, 0.0, 1.0, out=img)
-

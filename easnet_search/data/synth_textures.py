@@ -80,6 +80,7 @@ def load_photo_textures() -> dict[str, np.ndarray]:
     """
     return dict(_photo_cache())
 
+
 @dataclass(frozen=True)
 class _ColourPhoto:
     photo: np.ndarray
@@ -263,4 +264,3 @@ def random_texture(
         # Pure stripes are hopelessly ambiguous for matching; a share of noise keeps them informative.
         field = _MixField(_random_pattern(rng, centre, radius), _NoiseField(rng, box), rng.uniform(0.3, 0.6))
     return _Ramp(field, c0, c1)
-

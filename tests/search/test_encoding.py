@@ -103,6 +103,7 @@ def test_params_are_exact() -> None:
     assert enc.arch_params(arch) == EASNet().extract(arch).num_params()
 
 
+@pytest.mark.slow
 def test_flops_are_exact() -> None:
     """Analytic FLOPs equal count_flops at a resolution that needs padding (head measured at 48x48)."""
     rng = np.random.default_rng(5)

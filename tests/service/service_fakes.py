@@ -136,15 +136,22 @@ class FakeSearch:
 class FakeBuild:
     """Writes placeholder files of ``size`` bytes (arch-dependent content) instead of extracting and exporting."""
 
-    def __init__(self, size: int = 1000, delay: float = 0.0, fail: bool = False) -> None:
+    def __init__(
+        self, size: int = 1000, delay: float = 0.0, fail: bool = False, gate: threading.Event | None = None
+    ) -> None:
         self.size = size
         self.delay = delay
         self.fail = fail
+        self.gate = gate  # when given, every build waits for it (after setting ``started``)
+        self.started = threading.Event()
         self.counter = Counter()
 
     def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
         """Write ``weights.safetensors`` and ``model.onnx`` into ``folder``."""
         self.counter.add(arch.id)
+        self.started.set()
+        if self.gate is not None and not self.gate.wait(30):
+            raise TimeoutError("the test never opened the build gate")
         time.sleep(self.delay)
         seed = f"{arch.id}{resolution}".encode()
         atomic_write_bytes(folder / WEIGHTS_FILE, (b"W" + seed) * (self.size // (len(seed) + 1) + 1))

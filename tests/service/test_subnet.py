@@ -210,13 +210,17 @@ def test_concurrent_requests_for_one_arch_build_it_once(tmp_path: Path) -> None:
     assert len(fakes.search.counter) == 2
 
 
-def test_health_and_cached_answers_stay_fast_while_builds_fill_the_pool(tmp_path: Path) -> None:
-    build = FakeBuild(delay=1.0)
+def test_health_and_cached_answers_are_served_while_builds_fill_the_pool(tmp_path: Path) -> None:
+    gate = threading.Event()
+    build = FakeBuild(gate=gate)
+    gate.set()
     app, _ = make_app(tmp_path, build=build, worker_threads=1)  # one heavy thread: a build occupies all of it
     with TestClient(app) as client:
         wait_ready(client)
-        cached = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 60})  # builds (1 s)
+        cached = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 60})
         assert cached.status_code == 200
+        gate.clear()
+        build.started.clear()
         busy = [
             threading.Thread(
                 target=client.post, args=("/subnet",), kwargs={"json": {"device": "cpu-fake", "latency_ms": b}}
@@ -225,15 +229,17 @@ def test_health_and_cached_answers_stay_fast_while_builds_fill_the_pool(tmp_path
         ]
         for t in busy:
             t.start()
-        time.sleep(0.2)
-        # answered while both builds still hold the only heavy thread: nothing waited for them
+        assert build.started.wait(10), "no build started"
+        # answered while a build holds the only heavy thread (it waits on the gate): nothing waited for it
         assert client.get("/healthz").status_code == 200
         assert client.get(f"/subnet/{cached.json()['subnet_id']}").status_code == 200
         assert client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 60}).json() == cached.json()
         assert client.get(cached.json()["weights_url"]).status_code == 200
-        assert all(t.is_alive() for t in busy), "the cached answers waited for the builds"
+        assert all(t.is_alive() for t in busy) and not gate.is_set()
+        gate.set()
         for t in busy:
-            t.join()
+            t.join(30)
+        assert len(build.counter) == 3
 
 
 def test_least_recently_used_entries_are_evicted(tmp_path: Path) -> None:

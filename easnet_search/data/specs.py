@@ -1,0 +1,57 @@
+"""Dataset specs (``sceneflow-sample[:<path>]``, ``synthetic[:<length>]``, ``<name>:<root>``) and their registry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from torch.utils.data import Dataset
+
+from easnet_search.data.datasets import KITTI2012, KITTI2015, SceneFlow, SceneFlowSample, Sintel, StereoFolder
+from easnet_search.data.synthetic import SyntheticStereo
+
+__all__ = ["DATASETS", "make_dataset"]
+
+#: scenes and (H, W) of the spec ``synthetic`` (``synthetic:<length>`` overrides the length)
+SYNTHETIC_LENGTH = 1000
+SYNTHETIC_SIZE = (288, 576)
+
+
+def _synthetic(arg: str | None) -> Dataset:
+    if arg is None:
+        return SyntheticStereo(SYNTHETIC_LENGTH, size=SYNTHETIC_SIZE)
+    try:
+        length = int(arg)
+    except ValueError:
+        raise ValueError(f"dataset spec 'synthetic:{arg}': expected 'synthetic' or 'synthetic:<length>'") from None
+    return SyntheticStereo(length, size=SYNTHETIC_SIZE)
+
+
+def _rooted(name: str, cls: Callable[[str], Dataset]) -> Callable[[str | None], Dataset]:
+    def make(arg: str | None) -> Dataset:
+        if not arg:
+            raise ValueError(f"dataset spec {name!r} needs a root folder: '{name}:<root>'")
+        return cls(arg)
+
+    return make
+
+
+#: spec name -> factory taking the part after the first ':' (None when absent)
+DATASETS: dict[str, Callable[[str | None], Dataset]] = {
+    "sceneflow-sample": lambda arg: SceneFlowSample(arg or None),
+    "synthetic": _synthetic,
+    "sceneflow": _rooted("sceneflow", SceneFlow),
+    "kitti2012": _rooted("kitti2012", KITTI2012),
+    "kitti2015": _rooted("kitti2015", KITTI2015),
+    "sintel": _rooted("sintel", Sintel),
+    "folder": _rooted("folder", StereoFolder),
+}
+
+
+def make_dataset(spec: str) -> Dataset:
+    """A dataset from a spec: ``sceneflow-sample[:<path>]``, ``synthetic[:<length>]`` or ``<name>:<root>``
+    with name in sceneflow, kitti2012, kitti2015, sintel, folder (defaults for the other options)."""
+    name, sep, arg = spec.partition(":")
+    factory = DATASETS.get(name.strip().lower())
+    if factory is None:
+        raise ValueError(f"unknown dataset {name!r} in spec {spec!r}; known: {', '.join(sorted(DATASETS))}")
+    return factory(arg if sep else None)
