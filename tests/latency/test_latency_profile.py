@@ -100,6 +100,7 @@ def test_torch_backend_runs_a_block(net, dtype):
     assert torch.allclose(out.float(), expected, atol=tol, rtol=tol)
 
 
+@pytest.mark.slow
 def test_onnxruntime_backend_matches_torch(net):
     pieces = {p.key: p for p in iter_pieces(net, TINY)}
     for key in ("block/u1/first/k7/e6", "aggregation/S2", "refine/half"):

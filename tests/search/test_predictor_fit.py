@@ -23,6 +23,7 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> tuple[P.AccuracyPredicto
     return predictor, report, csv
 
 
+@pytest.mark.slow  # the module's fitted predictor takes seconds to fit
 def test_fit_report(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
     """The report holds the held-out 20 %, the CV comparison and the FLOPs baseline; the synthetic EPE is learnable."""
     predictor, report, csv = fitted
@@ -42,6 +43,7 @@ def test_fit_report(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path])
     assert "Kendall tau" in report.summary()
 
 
+@pytest.mark.slow  # the module's fitted predictor takes seconds to fit
 def test_fit_is_deterministic(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
     """Same data and seed, same predictor."""
     predictor, report, csv = fitted
@@ -52,6 +54,7 @@ def test_fit_is_deterministic(fitted: tuple[P.AccuracyPredictor, P.PredictorRepo
     assert np.array_equal(again.predict(archs), predictor.predict(archs))
 
 
+@pytest.mark.slow  # the module's fitted predictor takes seconds to fit
 def test_predictions_track_the_target(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
     """Predictions of unseen archs rank like the synthetic EPE, and predict_genes agrees with predict."""
     from scipy.stats import kendalltau
@@ -68,6 +71,7 @@ def test_predictions_track_the_target(fitted: tuple[P.AccuracyPredictor, P.Predi
     assert predictor.predict([]).shape == (0,)
 
 
+@pytest.mark.slow  # the module's fitted predictor takes seconds to fit
 def test_fitted_file_round_trip(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path], tmp_path: Path) -> None:
     """The fitted predictor's file reproduces its predictions and carries format, feature spec, data hash, report."""
     predictor = fitted[0]
@@ -98,6 +102,7 @@ def test_fit_arguments_are_checked(tmp_path: Path) -> None:
         P.fit(csv, models=["gradient_boosting"])
 
 
+@pytest.mark.slow  # the module's fitted predictor takes seconds to fit
 def test_report_json_round_trip(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path]) -> None:
     """The report parses back from its JSON text; malformed reports are ValueErrors naming where they are."""
     report = fitted[1]
