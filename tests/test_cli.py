@@ -77,6 +77,7 @@ def test_resolve_format() -> None:
         resolve_format("s.json", "safetensors")
 
 
+@pytest.mark.slow
 def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """ONNX export writes a graph with inputs left/right that onnxruntime runs at the given resolution."""
     ort = pytest.importorskip("onnxruntime")
@@ -302,6 +303,7 @@ def _console_script(name: str) -> str | None:
     return shutil.which(name, path=str(Path(sys.executable).parent)) or shutil.which(name)
 
 
+@pytest.mark.slow
 def test_python_m_matches_console_script() -> None:
     """``python -m easnet_search`` and the ``easnet`` console script print identical output."""
     script = _console_script("easnet")
