@@ -91,6 +91,18 @@ def check_pair(left: object, right: object) -> None:
         raise ValueError(f"left and right must have the same shape, got {list(left.shape)} and {list(right.shape)}")
 
 
+def trace_inputs(left: torch.Tensor, right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Checked float32 inputs of a traced pass, which runs at the input's own size: a multiple of ``PAD_MULTIPLE``."""
+    check_pair(left, right)
+    h, w = left.shape[-2:]
+    if padded_size((h, w)) != (h, w):
+        raise ValueError(
+            f"trace runs at the input's own size, which must be a multiple of {PAD_MULTIPLE} (got {h}x{w}); "
+            "call the network itself for other sizes (it pads), or crop"
+        )
+    return as_input(left), as_input(right)
+
+
 def as_input(x: torch.Tensor) -> torch.Tensor:
     """Images as float32 (float64 from ``numpy / 255`` and half inputs alike); autocast lowers them where it pays."""
     return x if x.dtype == torch.float32 else x.float()

@@ -14,7 +14,7 @@ from easnet_search.io import atomic_write_bytes, read_config, save_weights
 from easnet_search.layers.conv_bn import fuse_bn_
 from easnet_search.layers.mbconv import MBBlock, middle_channels, se_channels
 from easnet_search.modules.features import Features, block_io
-from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
+from easnet_search.stereo import StereoNet, StereoTrace, trace_inputs
 
 SUBNET_FORMAT = "easnet-subnet/1"
 
@@ -34,8 +34,7 @@ class EASNetSubnet(StereoNet):
 
     def trace(self, left: torch.Tensor, right: torch.Tensor) -> StereoTrace:
         """Every intermediate of one pass (input size must be a multiple of 48)."""
-        check_pair(left, right)
-        left, right = as_input(left), as_input(right)
+        left, right = trace_inputs(left, right)
         return self._trace(left, right, self.features)
 
     def fuse(self) -> EASNetSubnet:

@@ -13,7 +13,7 @@ from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes, load_tensors, read_config, save_weights
 from easnet_search.modules.calibration import recalibrate_bn
 from easnet_search.modules.features import ElasticFeatures
-from easnet_search.stereo import StereoNet, StereoTrace, as_input, check_pair
+from easnet_search.stereo import StereoNet, StereoTrace, trace_inputs
 from easnet_search.subnet import EASNetSubnet
 
 SUPERNET_FORMAT = "easnet-supernet/1"
@@ -37,8 +37,7 @@ class EASNet(StereoNet):
     def trace(self, left: torch.Tensor, right: torch.Tensor, arch: Arch | None = None) -> StereoTrace:
         """Every intermediate of one pass of ``arch`` (input size must be a multiple of 48)."""
         arch = _resolve(arch)
-        check_pair(left, right)
-        left, right = as_input(left), as_input(right)
+        left, right = trace_inputs(left, right)
         return self._trace(left, right, lambda x: self.features(x, arch))
 
     @torch.no_grad()

@@ -196,14 +196,17 @@ def test_train_mode_requires_multiple_of_48(train_net: EASNet) -> None:
             model.extract(PRESETS["S"])(left, right)
 
 
-def test_trace_requires_multiple_of_48_or_explains(net: EASNet) -> None:
+def test_trace_requires_a_multiple_of_48_and_says_so(net: EASNet) -> None:
+    """``trace`` runs unpadded, so another size is a ValueError naming the rule (``forward`` pads instead)."""
     left, right = images(*ODD)
-    try:
-        with torch.no_grad():
-            t = net.trace(left, right, PRESETS["S"])
-    except ValueError:
-        return
-    assert t.disparity.shape == (1, *ODD)
+    with torch.no_grad():
+        for call in (
+            lambda: net.trace(left, right, PRESETS["S"]),
+            lambda: net.extract(PRESETS["S"]).trace(left, right),
+        ):
+            with pytest.raises(ValueError, match="multiple of 48"):
+                call()
+        assert net.eval()(left, right, arch=PRESETS["S"]).shape == (1, *ODD)
 
 
 # ---------------------------------------------------------------- (d) input errors ------------------------------------

@@ -330,14 +330,14 @@ def _rank(entry: TableEntry) -> tuple[bool, ...]:
 
 def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:
     """The best candidate at ``res``; ``ResolutionNotProfiled`` when none is at it or (``strict``) two tie."""
-    offered = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in candidates)
     matching = candidates if res is None else [e for e in candidates if e.resolution == res]
-    if not matching:
+    if res is not None and not matching:
+        offered = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in candidates)
         raise ResolutionNotProfiled(
             device,
-            f"no latency table of {device!r} is profiled at {format_resolution(res or (0, 0))} (available: "
-            f"{offered}); latencies hold only at the resolution a table was measured at: choose one of those, or "
-            f"profile the device at {format_resolution(res or (0, 0))} with `easnet profile`",
+            f"no latency table of {device!r} is profiled at {format_resolution(res)} (available: {offered}); "
+            "latencies hold only at the resolution a table was measured at: choose one of those, or profile the "
+            f"device at {format_resolution(res)} with `easnet profile`",
         )
     ranked = sorted(matching, key=lambda e: (_rank(e), e.name))
     if strict and len(ranked) > 1 and _rank(ranked[0]) == _rank(ranked[1]):

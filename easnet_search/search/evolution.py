@@ -120,7 +120,9 @@ def _initial_population(
         if ms <= budget_ms:
             population.setdefault(key, row)
     if not population:
-        raise NoFeasibleArch(budget_ms, fastest[1] if fastest is not None else ev.min_latency, latency_name(ev.latency_model))
+        raise NoFeasibleArch(
+            budget_ms, fastest[1] if fastest is not None else ev.min_latency, latency_name(ev.latency_model)
+        )
     if len(population) < config.population:
         log.debug("%d random feasible archs in %d tries; topping up by mutation", len(population), tries)
         seeds = list(population.values())
