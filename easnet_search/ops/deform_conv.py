@@ -4,6 +4,18 @@ There is no compiled extension here on purpose: the op has to run on CPU and
 CUDA, differentiate through autograd and export to ONNX (opset >= 16, where
 ``GridSample`` exists) without custom kernels or torchvision.
 
+Two ways to sample, one result (tests hold both to a loop reference):
+
+* inference (``_columns_gather``): the four bilinear corners of every tap are rows
+  of a zero-bordered channels-last table of the input, summed by one
+  ``F.embedding_bag`` whose per-row weights are the bilinear weights with the
+  mask folded in. No ``[B, 9C, H, W]`` fp32 intermediate, no separate
+  modulation pass, and the columns come out in the layout the matmul wants.
+* export and training (``_columns_grid_sample``): one ``grid_sample`` over all
+  taps, then the mask; ``embedding_bag`` has no ONNX form, ``GridSample`` does,
+  and its backward is the faster one on CPU. Used while tracing or exporting,
+  when a gradient is needed, and on the ``meta`` device (FLOP counting).
+
 Layout and sampling semantics follow DCNv2 / mmcv, so weights trained with
 those implementations can be loaded as is:
 
@@ -94,10 +106,9 @@ def modulated_deform_conv2d(
     """
     if x.dim() != 4 or weight.dim() != 4:
         raise ValueError(f"x and weight must be 4-D, got {tuple(x.shape)} and {tuple(weight.shape)}")
-    b, c, h, w = x.shape
-    out_ch, _, kh, kw = weight.shape
+    h, w = x.shape[-2:]
+    kh, kw = weight.shape[-2:]
     g = deform_groups
-    k = kh * kw
     h_out = h + 2 * padding - dilation * (kh - 1)
     w_out = w + 2 * padding - dilation * (kw - 1)
     # Under the TorchScript ONNX tracer, sizes are traced values and every
@@ -105,35 +116,104 @@ def modulated_deform_conv2d(
     if not torch.jit.is_tracing():
         _check_shapes(x, offset, mask, weight, g, h_out, w_out)
 
-    # Sampling coordinates stay in >= fp32 even for half/bf16 activations:
-    # normalised to [-1, 1], bf16 would be off by up to a pixel on a 256-wide
-    # map. grid_sample needs input and grid of one dtype, so the input is
+    exporting = torch.jit.is_tracing() or torch.onnx.is_in_onnx_export() or x.device.type == "meta"
+    # training stays on grid_sample: the gather's backward (a scatter into the table) is slower on CPU
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, offset, mask, weight))
+    columns = _columns_grid_sample if exporting or grad else _columns_gather
+    return columns(x, offset, mask, weight, bias, padding, dilation, g, kh, kw, h_out, w_out)
+
+
+def _base_coords(
+    kh: int, kw: int, h_out: int, w_out: int, padding: int, dilation: int, device: torch.device, dtype: torch.dtype
+) -> tuple[Tensor, Tensor]:
+    """Undeformed sampling rows ``[K, Hout, 1]`` and columns ``[K, 1, Wout]`` of every tap (row-major taps)."""
+    k = kh * kw
+    taps_i = torch.arange(kh, device=device, dtype=dtype).repeat_interleave(kw)
+    taps_j = torch.arange(kw, device=device, dtype=dtype).repeat(kh)
+    rows = torch.arange(h_out, device=device, dtype=dtype)
+    cols = torch.arange(w_out, device=device, dtype=dtype)
+    base_y = rows.view(1, h_out, 1) + (taps_i * dilation - padding).view(k, 1, 1)
+    base_x = cols.view(1, 1, w_out) + (taps_j * dilation - padding).view(k, 1, 1)
+    return base_y, base_x
+
+
+def _add_bias(out: Tensor, bias: Tensor | None, shape: tuple[int, ...]) -> Tensor:
+    # cast so an autocast bf16 matmul result is not promoted back to fp32, as F.conv2d returns under autocast
+    return out if bias is None else out + bias.to(out.dtype).view(shape)
+
+
+def _columns_gather(
+    x: Tensor, offset: Tensor, mask: Tensor, weight: Tensor, bias: Tensor | None,
+    padding: int, dilation: int, g: int, kh: int, kw: int, h_out: int, w_out: int,
+) -> Tensor:  # fmt: skip
+    """The eager path: bilinear corners gathered and weighted by ``embedding_bag``, then one matmul.
+
+    Everything is laid out channels-last, (pixel, group, tap, corner) innermost last, so that with channels-last
+    inputs (as the network runs) the offsets, the table and the output are views, not copies.
+    """
+    b, c, h, w = x.shape
+    out_ch = weight.shape[0]
+    k, cg = kh * kw, c // g
+    # Coordinates and bilinear weights in >= fp32: in bf16 a coordinate of 300 is off by up to a pixel.
+    work = torch.promote_types(offset.dtype, torch.float32)
+    base_y, base_x = _base_coords(kh, kw, h_out, w_out, padding, dilation, x.device, work)
+    off = offset.permute(0, 2, 3, 1).reshape(b, h_out, w_out, g, k, 2).to(work)  # [B, Hout, Wout, G, K, (dy, dx)]
+    py = base_y.permute(1, 2, 0).unsqueeze(2) + off[..., 0]  # [Hout, 1, 1, K] + [B, Hout, Wout, G, K]
+    px = base_x.permute(1, 2, 0).unsqueeze(2) + off[..., 1]
+    y0, x0 = torch.floor(py), torch.floor(px)
+    ly, lx = py - y0, px - x0
+    # A corner outside the image gets weight 0; the top-left corner is clamped so that all four rows exist in the
+    # table, whose one-pixel zero border keeps the (-1, 0) corners of edge pixels exact without a weight fix.
+    modulation = mask.permute(0, 2, 3, 1).reshape(b, h_out, w_out, g, k).to(work)
+    wy0 = (1 - ly) * ((y0 >= 0) & (y0 < h)) * modulation  # the mask folded into the bilinear weights
+    wy1 = ly * ((y0 >= -1) & (y0 < h - 1)) * modulation
+    wx0 = (1 - lx) * ((x0 >= 0) & (x0 < w))
+    wx1 = lx * ((x0 >= -1) & (x0 < w - 1))
+    # four products of [B, Hout, Wout, G, K] stacked last (an inner broadcast to [..., 2, 2] is several times slower)
+    # the columns feed the matmul: gather them in the dtype it runs in (bf16 under autocast), never 9x in fp32
+    device_type = x.device.type
+    dtype = torch.get_autocast_dtype(device_type) if torch.is_autocast_enabled(device_type) else x.dtype
+    weights = torch.stack((wy0 * wx0, wy0 * wx1, wy1 * wx0, wy1 * wx1), dim=-1).to(dtype)
+    hp, wp = h + 2, w + 2
+    # row of (b, y, x, group) in the channels-last table [B*(H+2)*(W+2)*G, C/G]; int32 while it fits
+    itype = torch.int32 if b * hp * wp * g < 2**31 else torch.int64
+    rows = y0.clamp_(-1, h - 1).to(itype) + 1 + torch.arange(b, device=x.device, dtype=itype).view(b, 1, 1, 1, 1) * hp
+    first = (rows * wp + x0.clamp_(-1, w - 1).to(itype) + 1) * g + torch.arange(g, device=x.device, dtype=itype).view(
+        g, 1
+    )
+    below = first + wp * g
+    index = torch.stack((first, first + g, below, below + g), dim=-1)  # (y0, x0), (y0, x1), (y1, x0), (y1, x1)
+    table = F.pad(x.permute(0, 2, 3, 1).to(dtype), (0, 0, 1, 1, 1, 1)).reshape(-1, cg)
+    with torch.autocast(device_type, enabled=False):  # autocast would run it in fp32
+        columns = F.embedding_bag(index.reshape(-1, 4), table, mode="sum", per_sample_weights=weights.reshape(-1, 4))
+    # weight [O, C, kh, kw] -> [O, (g, tap, c)], the columns' order
+    flat = weight.reshape(out_ch, g, cg, k).permute(0, 1, 3, 2).reshape(out_ch, g * k * cg)
+    out = torch.matmul(columns.reshape(b * h_out * w_out, g * k * cg), flat.t())
+    out = _add_bias(out, bias, (1, out_ch))
+    return out.reshape(b, h_out, w_out, out_ch).permute(0, 3, 1, 2)  # channels_last memory, NCHW view
+
+
+def _columns_grid_sample(
+    x: Tensor, offset: Tensor, mask: Tensor, weight: Tensor, bias: Tensor | None,
+    padding: int, dilation: int, g: int, kh: int, kw: int, h_out: int, w_out: int,
+) -> Tensor:  # fmt: skip
+    """The export path: one ``grid_sample`` for every tap, the mask, then one matmul (all ONNX ops)."""
+    b, c, h, w = x.shape
+    out_ch = weight.shape[0]
+    k, cg = kh * kw, c // g
+    # Sampling coordinates stay in >= fp32 even for half/bf16 activations: normalised to [-1, 1], bf16 would be
+    # off by up to a pixel on a 256-wide map. grid_sample needs input and grid of one dtype, so the input is
     # sampled in that precision too (autocast also keeps grid_sampler in fp32).
     work_dtype = torch.promote_types(x.dtype, torch.float32)
     off = offset.to(work_dtype).reshape(b, g, k, 2, h_out, w_out)
-
-    device = x.device
-    taps_i = torch.arange(kh, device=device, dtype=work_dtype).repeat_interleave(kw)
-    taps_j = torch.arange(kw, device=device, dtype=work_dtype).repeat(kh)
-    rows = torch.arange(h_out, device=device, dtype=work_dtype)
-    cols = torch.arange(w_out, device=device, dtype=work_dtype)
-    base_y = rows.view(1, h_out, 1) + (taps_i * dilation - padding).view(k, 1, 1)
-    base_x = cols.view(1, 1, w_out) + (taps_j * dilation - padding).view(k, 1, 1)
-
+    base_y, base_x = _base_coords(kh, kw, h_out, w_out, padding, dilation, x.device, work_dtype)
     # [B, G, K, Hout, Wout] each; grid_sample wants (x, y) in the last dim.
     grid_y = _normalise(base_y + off[:, :, :, 0], h)
     grid_x = _normalise(base_x + off[:, :, :, 1], w)
-    # Folding the K taps into the grid's height lets one grid_sample call
-    # gather every tap, instead of K calls plus a concat.
+    # Folding the K taps into the grid's height lets one grid_sample call gather every tap.
     grid = torch.stack((grid_x, grid_y), dim=-1).reshape(b * g, k * h_out, w_out, 2)
-
-    cg = c // g
     sampled = F.grid_sample(
-        x.to(work_dtype).reshape(b * g, cg, h, w),
-        grid,
-        mode="bilinear",
-        padding_mode="zeros",
-        align_corners=False,
+        x.to(work_dtype).reshape(b * g, cg, h, w), grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )  # [B*G, C/G, K*Hout, Wout]
     # The modulation runs in the activations' dtype: under bf16 that halves the traffic of the largest tensor,
     # and its product feeds a bf16 matmul anyway.
@@ -141,12 +221,7 @@ def modulated_deform_conv2d(
     sampled = sampled * mask.to(x.dtype).reshape(b, g, 1, k, h_out, w_out)
     # Row index (g*C/G + c)*K + k equals weight.reshape(O, C*K)'s column index.
     columns = sampled.reshape(b, c * k, h_out * w_out)
-
-    out = torch.matmul(weight.reshape(out_ch, c * k), columns)
-    if bias is not None:
-        # Cast so an autocast bf16 matmul result is not promoted back to fp32,
-        # mirroring what F.conv2d returns under autocast.
-        out = out + bias.to(out.dtype).view(1, out_ch, 1)
+    out = _add_bias(torch.matmul(weight.reshape(out_ch, c * k), columns), bias, (1, out_ch, 1))
     return out.reshape(b, out_ch, h_out, w_out)
 
 

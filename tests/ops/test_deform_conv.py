@@ -15,6 +15,16 @@ from easnet_search.ops.deform_conv import ModulatedDeformConv2d, modulated_defor
 B, C, OC, H, W, K = 2, 4, 3, 5, 6, 3
 
 
+@pytest.fixture(autouse=True, params=["gather", "grid_sample"])
+def sampling_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Every test runs on both ways of sampling: the eager gather and the exportable grid_sample."""
+    from easnet_search.ops import deform_conv
+
+    if request.param == "grid_sample":
+        monkeypatch.setattr(deform_conv, "_columns_gather", deform_conv._columns_grid_sample)
+    return request.param
+
+
 # --------------------------------------------------------------------------
 # Reference: direct transcription of the DCNv2 definition, loops everywhere.
 # --------------------------------------------------------------------------
@@ -145,6 +155,21 @@ def test_backward_matches_reference(dilation: int, groups: int) -> None:
 
     for name, a, r in zip(("x", "offset", "mask", "weight", "bias"), ours, refs, strict=True):
         assert a.grad is not None, name
+        torch.testing.assert_close(a.grad, r.grad.float(), atol=1e-4, rtol=1e-4, msg=name)
+
+
+@pytest.mark.parametrize("groups", [1, 2])
+def test_the_gather_path_differentiates_like_the_reference(groups: int) -> None:
+    """Inference takes the gather path; its gradients are right too, should training ever use it."""
+    from easnet_search.ops.deform_conv import _columns_gather
+
+    base = _inputs(2, groups, with_bias=True, seed=3)
+    ours = [t.clone().requires_grad_() for t in base]
+    refs = [t.detach().double().requires_grad_() for t in base]
+    grad_out = torch.randn(B, OC, H, W, generator=torch.Generator().manual_seed(4))
+    _columns_gather(*ours, 2, 2, groups, K, K, H, W).backward(grad_out)
+    reference_mdcn(*refs, padding=2, dilation=2, deform_groups=groups).backward(grad_out.double())
+    for name, a, r in zip(("x", "offset", "mask", "weight", "bias"), ours, refs, strict=True):
         torch.testing.assert_close(a.grad, r.grad.float(), atol=1e-4, rtol=1e-4, msg=name)
 
 
@@ -321,9 +346,26 @@ def test_bf16_inputs_without_autocast() -> None:
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_cuda_matches_cpu() -> None:
+def test_cuda_matches_cpu() -> None:  # (under either path)
     x, offset, mask, weight, bias = _inputs(2, 2, with_bias=True)
     kwargs = {"padding": 2, "dilation": 2, "deform_groups": 2}
     cpu = modulated_deform_conv2d(x, offset, mask, weight, bias, **kwargs)
     gpu = modulated_deform_conv2d(*(t.cuda() for t in (x, offset, mask, weight, bias)), **kwargs)
     torch.testing.assert_close(gpu.cpu(), cpu, atol=1e-5, rtol=1e-5)
+
+
+def test_eager_calls_gather_and_export_grid_sample(monkeypatch: pytest.MonkeyPatch, sampling_path: str) -> None:
+    """Inference takes the gather path; tracing (ONNX export) and training take grid_sample."""
+    from easnet_search.ops import deform_conv
+
+    seen: list[str] = []
+    gather, grid = deform_conv._columns_gather, deform_conv._columns_grid_sample
+    monkeypatch.setattr(deform_conv, "_columns_gather", lambda *a: seen.append("gather") or gather(*a))
+    monkeypatch.setattr(deform_conv, "_columns_grid_sample", lambda *a: seen.append("grid_sample") or grid(*a))
+    layer = _randomised_module()
+    x = torch.randn(1, 8, 12, 16)
+    with torch.no_grad():
+        layer(x)
+        torch.jit.trace(layer, x, check_trace=False)
+    layer(x)  # with gradients: grid_sample
+    assert seen == ["gather", "grid_sample", "grid_sample"]
