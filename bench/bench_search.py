@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from easnet_search.io import atomic_write_bytes
-from easnet_search.latency import default_table, resolve_table
+from easnet_search.latency import resolve_table
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search, random_search
 from easnet_search.search.find import find_subnet
@@ -72,7 +72,7 @@ def compare(table: object, predictor: AccuracyPredictor, budget: float, seed: in
 def main() -> None:
     """Run the benchmark and write the JSON report."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--device", default=None, help="latency table name or path (default: default_table())")
+    ap.add_argument("--device", default=None, help="device: a table name, family, device or path (default: this CPU's table)")
     ap.add_argument("--predictor", default=None, help="accuracy predictor JSON (default: the shipped one)")
     ap.add_argument("--budgets", type=int, default=12, help="number of budgets over [fastest, slowest] (>= 10)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per budget")
@@ -80,7 +80,7 @@ def main() -> None:
     ap.add_argument("--json", default="bench/results/search.json", help="report path")
     args = ap.parse_args()
 
-    table = resolve_table(args.device) if args.device else default_table()
+    table = resolve_table(args.device)
     predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
     config = EvolutionConfig()
     fastest, slowest = table.fastest()[1], table.slowest()[1]

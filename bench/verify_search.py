@@ -17,7 +17,7 @@ import json
 import numpy as np
 
 from easnet_search.io import atomic_write_bytes
-from easnet_search.latency import default_table, make_backend, measure_arch, resolve_table
+from easnet_search.latency import make_backend, measure_arch, resolve_table
 from easnet_search.latency.profile import device_model
 from easnet_search.search.accuracy_dataset import AccuracyConfig, measure_epe, validation_samples
 from easnet_search.search.find import find_subnet
@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
 
-    table = resolve_table(args.device) if args.device else default_table()
+    table = resolve_table(args.device)
     if args.budgets:
         budgets = [float(b) for b in args.budgets.split(",")]
     else:
