@@ -72,7 +72,9 @@ def compare(table: object, predictor: AccuracyPredictor, budget: float, seed: in
 def main() -> None:
     """Run the benchmark and write the JSON report."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--device", default=None, help="device: a table name, family, device or path (default: this CPU's table)")
+    ap.add_argument(
+        "--device", default=None, help="device: a table name, family, device or path (default: this CPU's table)"
+    )
     ap.add_argument("--predictor", default=None, help="accuracy predictor JSON (default: the shipped one)")
     ap.add_argument("--budgets", type=int, default=12, help="number of budgets over [fastest, slowest] (>= 10)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per budget")

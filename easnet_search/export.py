@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import logging
 import os
+from pathlib import Path
 
 import torch
 
@@ -12,7 +13,29 @@ from easnet_search.io import atomic_write_bytes
 from easnet_search.subnet import EASNetSubnet
 
 log = logging.getLogger(__name__)
-OPSET = 17  # GridSample (deformable conv, warp) needs opset 16 or newer
+OPSET = 19  # DeformConv needs opset 19 (GridSample, the warp, 16)
+
+
+def onnx_bytes(
+    module: torch.nn.Module,
+    inputs: tuple[torch.Tensor, ...],
+    input_names: list[str] | None = None,
+    output_names: list[str] | None = None,
+) -> bytes:
+    """ONNX bytes of ``module`` traced in fp32 at ``inputs``' shapes: the one exporter every backend and file uses."""
+    buf = io.BytesIO()
+    names = input_names or [f"input{i}" for i in range(len(inputs))]
+    with torch.no_grad():
+        torch.onnx.export(
+            module.eval().float(),
+            inputs,
+            buf,
+            input_names=names,
+            output_names=output_names,
+            opset_version=OPSET,
+            dynamo=False,
+        )
+    return buf.getvalue()
 
 
 def export_onnx(module: EASNetSubnet, path: str | os.PathLike[str], resolution: tuple[int, int] = (540, 960)) -> None:
@@ -22,21 +45,34 @@ def export_onnx(module: EASNetSubnet, path: str | os.PathLike[str], resolution: 
             f"export_onnx takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}"
         )
     h, w = _check_resolution(resolution)
-    fused = module.fuse().float().eval()
-    x = torch.zeros(1, 3, h, w)
-    buf = io.BytesIO()
-    with torch.no_grad():
-        torch.onnx.export(
-            fused,
-            (x, x),
-            buf,
-            input_names=["left", "right"],
-            output_names=["disparity"],
-            opset_version=OPSET,
-            dynamo=False,
-        )
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, subnet_onnx(module, (h, w)))
     log.info("exported %s at %dx%d to %s", module.arch.summary(), h, w, path)
+
+
+def export_openvino(
+    module: EASNetSubnet, path: str | os.PathLike[str], resolution: tuple[int, int] = (540, 960)
+) -> list[Path]:
+    """Write ``module`` as OpenVINO IR (``path`` ``.xml`` + its ``.bin``): the ONNX graph read into OpenVINO, fp32
+    weights (bf16 or f32 is chosen when the model is compiled); the paths written."""
+    from easnet_search import openvino_ir
+
+    if not isinstance(module, EASNetSubnet):
+        raise ValueError(
+            f"export_openvino takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}"
+        )
+    if Path(path).suffix != ".xml":
+        raise ValueError(f"an OpenVINO IR is written as NAME.xml (+ NAME.bin), got {str(path)!r}")
+    h, w = _check_resolution(resolution)
+    written = openvino_ir.save_ir(openvino_ir.read_onnx(subnet_onnx(module, (h, w))), path)
+    log.info("exported %s at %dx%d to %s (OpenVINO IR)", module.arch.summary(), h, w, path)
+    return list(written)
+
+
+def subnet_onnx(module: EASNetSubnet, resolution: tuple[int, int]) -> bytes:
+    """The deployed graph of ``module`` (BN folded) at ``resolution``: ``left``, ``right`` -> ``disparity``."""
+    h, w = _check_resolution(resolution)
+    x = torch.zeros(1, 3, h, w)
+    return onnx_bytes(module.fuse(), (x, x), ["left", "right"], ["disparity"])
 
 
 def _check_resolution(resolution: object) -> tuple[int, int]:

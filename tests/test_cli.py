@@ -71,7 +71,8 @@ def test_resolve_format() -> None:
     assert resolve_format("model", "safetensors") == "safetensors"  # no suffix: the explicit format wins
     with pytest.raises(ValueError, match="disagrees"):
         resolve_format("s.safetensors", "onnx")
-    with pytest.raises(ValueError, match=r"\.onnx, \.safetensors"):
+    assert resolve_format("a/s.xml", None) == "openvino"
+    with pytest.raises(ValueError, match=r"\.onnx, \.safetensors, \.xml"):
         resolve_format("s.pt", None)
     with pytest.raises(ValueError, match="sidecar"):
         resolve_format("s.json", "safetensors")

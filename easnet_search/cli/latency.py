@@ -22,8 +22,8 @@ from easnet_search.cli.options import (
 def _profile_arguments(parser: argparse.ArgumentParser) -> None:
     add_supernet_option(parser)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
-    parser.add_argument("--backend", default="torch", help="torch or onnxruntime (default: torch)")
-    parser.add_argument("--dtype", default="float32", help="float32 or bfloat16 (torch only; default: float32)")
+    parser.add_argument("--backend", default="torch", help="torch, onnxruntime or openvino (default: torch)")
+    parser.add_argument("--dtype", default="float32", help="float32 or bfloat16 (torch and openvino; default: float32)")
     add_resolution_option(parser)
     parser.add_argument("-o", "--output", required=True, help="table file to write, e.g. latency_tables/NAME.json")
     parser.add_argument("--repetitions", type=int, default=10, help="timed runs per operation (default: 10)")

@@ -57,7 +57,13 @@ def _info(args: argparse.Namespace) -> int:
 def _export_arguments(parser: argparse.ArgumentParser) -> None:
     add_arch_option(parser)
     add_resolution_option(parser)
-    parser.add_argument("-o", "--output", required=True, metavar="PATH", help="output file (.onnx or .safetensors)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="PATH",
+        help="output file (.onnx, .xml for OpenVINO IR, or .safetensors)",
+    )
     parser.add_argument(
         "--format",
         default=None,
@@ -67,7 +73,7 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
     add_supernet_option(parser)
 
 
-@register("export", "extract a sub-network and write it as ONNX or safetensors", _export_arguments)
+@register("export", "extract a sub-network and write it as ONNX, OpenVINO IR or safetensors", _export_arguments)
 def _export(args: argparse.Namespace) -> int:
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution)
@@ -75,7 +81,7 @@ def _export(args: argparse.Namespace) -> int:
     sub = load_supernet(args.supernet).extract(arch).eval()
     written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
     h, w = resolution
-    detail = f"{arch.summary()} at {h}x{w}" if fmt == "onnx" else arch.summary()
+    detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()} at {h}x{w}"
     print(f"wrote {' and '.join(str(p) for p in written)} ({fmt}, {detail})")
     return EXIT_OK
 

@@ -11,9 +11,9 @@ from typing import Any
 
 from easnet_search import Arch, EASNet, EASNetSubnet
 from easnet_search.cli.core import CommandError
-from easnet_search.export import export_onnx, parse_resolution
+from easnet_search.export import export_onnx, export_openvino, parse_resolution
 
-FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors"}  # output suffix -> export format
+FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors", ".xml": "openvino"}  # suffix -> format
 
 
 class DeprecatedAlias(argparse.Action):
@@ -95,16 +95,31 @@ def load_supernet(path: str | None) -> EASNet:
 def export_subnet(
     sub: EASNetSubnet, output: str, fmt: str, resolution: tuple[int, int], show_warnings: bool = False
 ) -> list[Path]:
-    """Write ``sub`` as ONNX at ``resolution`` or as safetensors (+ .json sidecar); the paths written."""
-    path = Path(output)
-    if fmt == "onnx":
-        with warnings.catch_warnings():
-            if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
-                warnings.simplefilter("ignore")
-            export_onnx(sub, path, resolution)
-        return [path]
+    """Write ``sub`` as ONNX or OpenVINO IR at ``resolution``, or as safetensors (+ .json sidecar); the paths written."""
+    if fmt not in WRITERS:
+        raise ValueError(f"unknown export format {fmt!r}; accepted formats: {sorted(WRITERS)}")
+    with warnings.catch_warnings():
+        if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
+            warnings.simplefilter("ignore")
+        return WRITERS[fmt](sub, Path(output), resolution)
+
+
+def _write_onnx(sub: EASNetSubnet, path: Path, resolution: tuple[int, int]) -> list[Path]:
+    export_onnx(sub, path, resolution)
+    return [path]
+
+
+def _write_safetensors(sub: EASNetSubnet, path: Path, resolution: tuple[int, int]) -> list[Path]:
     sub.save(path)
     return [path, path.with_suffix(".json")]
+
+
+#: export format -> writer(sub, path, resolution) -> paths written
+WRITERS: dict[str, Callable[[EASNetSubnet, Path, tuple[int, int]], list[Path]]] = {
+    "onnx": _write_onnx,
+    "safetensors": _write_safetensors,
+    "openvino": export_openvino,
+}
 
 
 def add_arch_option(parser: argparse.ArgumentParser, default: str | None = None) -> None:

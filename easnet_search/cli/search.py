@@ -144,6 +144,12 @@ def build_search_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--export", default=None, metavar="SUB.onnx", help="write the chosen sub-network as ONNX")
     parser.add_argument(
+        "--export-openvino",
+        default=None,
+        metavar="SUB.xml",
+        help="write the chosen sub-network as OpenVINO IR (SUB.xml + SUB.bin)",
+    )
+    parser.add_argument(
         "--save-weights",
         default=None,
         metavar="SUB.safetensors",
@@ -199,11 +205,13 @@ def _search(args: argparse.Namespace) -> int:
     non_negative("--seed", args.seed)
     non_negative("--recalibrate", args.recalibrate)
     check_suffix("--export", args.export, ".onnx")
+    check_suffix("--export-openvino", args.export_openvino, ".xml")
     check_suffix("--save-weights", args.save_weights, ".safetensors")
     check_suffix("--plot", args.plot, ".png")
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
-    net = load_supernet(args.supernet) if args.export or args.save_weights else None  # fail before searching
+    writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
+    net = load_supernet(args.supernet) if any(path for path, _ in writes) else None  # fail before searching
     predictor = AccuracyPredictor.default()
     choice, result = find_subnet(table, args.budget, predictor, seed=args.seed)
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
@@ -228,7 +236,7 @@ def _search(args: argparse.Namespace) -> int:
         from easnet_search.deploy import prepare_subnet
 
         sub = prepare_subnet(net, choice.arch, args.recalibrate)
-        for path, fmt in ((args.export, "onnx"), (args.save_weights, "safetensors")):
+        for path, fmt in writes:
             if path:
                 written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
                 print(f"wrote {' and '.join(str(p) for p in written)}", file=note)

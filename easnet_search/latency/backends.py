@@ -7,7 +7,6 @@ the network and a whole extracted sub-network, which is what lets the sum of pie
 
 from __future__ import annotations
 
-import io
 import logging
 import os
 from collections.abc import Callable
@@ -17,10 +16,11 @@ from typing import Protocol
 import torch
 from torch import nn
 
+from easnet_search.export import onnx_bytes
+
 log = logging.getLogger(__name__)
 
 DTYPES: dict[str, torch.dtype] = {"float32": torch.float32, "bfloat16": torch.bfloat16}
-ONNX_OPSET = 17
 
 RunOnce = Callable[[], object]
 
@@ -110,15 +110,6 @@ class TorchBackend:
         return torch.get_num_threads()
 
 
-def export_module_onnx(module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> bytes:
-    """ONNX bytes of ``module`` traced at ``inputs``' shapes (fp32, the opset the project exports with)."""
-    buf = io.BytesIO()
-    names = [f"input{i}" for i in range(len(inputs))]
-    with torch.no_grad():
-        torch.onnx.export(module.eval().float(), inputs, buf, input_names=names, opset_version=ONNX_OPSET, dynamo=False)
-    return buf.getvalue()
-
-
 @dataclass(frozen=True)
 class OnnxRuntimeBackend:
     """onnxruntime on the graph ``torch.onnx.export`` writes (as ``easnet export`` does), fp32 only."""
@@ -159,7 +150,7 @@ class OnnxRuntimeBackend:
 
     def prepare(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> RunOnce:
         """Export ``module`` at ``inputs``' shapes, open a session, return a single run."""
-        sess = self.session(export_module_onnx(module, inputs))
+        sess = self.session(onnx_bytes(module, inputs))
         feeds = {i.name: x.numpy() for i, x in zip(sess.get_inputs(), inputs)}
 
         def run() -> object:
@@ -172,7 +163,44 @@ class OnnxRuntimeBackend:
         return self.intra_op_threads or (os.cpu_count() or 1)
 
 
-BACKENDS: dict[str, type] = {"torch": TorchBackend, "onnxruntime": OnnxRuntimeBackend}
+@dataclass(frozen=True)
+class OpenVinoBackend:
+    """OpenVINO on the exported ONNX graph (``easnet_search.openvino_ir``), CPU, latency hint, f32 or bf16 precision.
+
+    One compiled model and infer request per prepared module, reused for every run, as a deployment keeps them.
+    """
+
+    device: str = "cpu"
+    dtype: str = "float32"
+    threads_hint: int = 0  # 0: OpenVINO's choice for the latency hint (the physical cores)
+    name: str = "openvino"
+
+    def __post_init__(self) -> None:
+        if self.device != "cpu":
+            raise ValueError(f"the openvino backend profiles the CPU only, got device {self.device!r}; accepted: cpu")
+        check_dtype(self.dtype)
+
+    def prepare(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> RunOnce:
+        """Export ``module`` at ``inputs``' shapes, compile it, return a single synchronous inference."""
+        from easnet_search import openvino_ir
+
+        compiled = openvino_ir.compile_model(
+            openvino_ir.read_onnx(onnx_bytes(module, inputs)), self.dtype, self.threads_hint
+        )
+        request = compiled.create_infer_request()
+        feeds = [x.numpy() for x in inputs]
+
+        def run() -> object:
+            return request.infer(feeds)
+
+        return run
+
+    def threads(self) -> int:
+        """Threads OpenVINO computes with."""
+        return self.threads_hint or (os.cpu_count() or 1)
+
+
+BACKENDS: dict[str, type] = {"torch": TorchBackend, "onnxruntime": OnnxRuntimeBackend, "openvino": OpenVinoBackend}
 
 
 def make_backend(name: str, device: str = "cpu", dtype: str = "float32") -> Backend:

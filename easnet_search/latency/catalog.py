@@ -33,8 +33,8 @@ log = logging.getLogger(__name__)
 TABLES_ENV = "EASNET_TABLES_DIR"
 #: the resolution chosen when a device has tables at several and none is asked for
 DEFAULT_RESOLUTION = (540, 960)
-#: tie-breaks after "profiled on this very CPU/GPU model": PyTorch, then bf16
-PREFERENCE: tuple[tuple[str, str], ...] = (("backend", "torch"), ("dtype", "bfloat16"))
+#: a table is "validated" when at least this share of its held-out sub-networks measured within +/-10 %
+VALIDATED_SHARE = 0.9
 _FAMILY_SUFFIX = re.compile(r"-\d+x\d+$")
 _DEVICE_KIND = re.compile(r"^(cpu|cuda)(:\d+)?$")
 
@@ -272,9 +272,9 @@ class TableCatalog:
         """The table for ``device`` (default: this machine's CPU) at ``resolution`` (default: the device's).
 
         ``device`` is a table name, a table family, a ``meta.device`` value or (with ``allow_paths``) a table
-        file. Among several candidates, the one profiled on this machine's CPU/GPU model wins, then PyTorch,
-        then bf16, then 540x960; two equally suitable ones are an error for a named device, and decided by name
-        for the default (which must always answer). Raises ``UnknownDevice`` or ``ResolutionNotProfiled``
+        file. Among several candidates, the one profiled on this machine's CPU/GPU model wins, then one at
+        540x960, then a validated one, then the fastest (its fastest sub-network); two equally suitable ones are
+        an error for a named device, and decided by name for the default (which must always answer). Raises ``UnknownDevice`` or ``ResolutionNotProfiled``
         (both ``TableError``).
         """
         strict = device is not None
@@ -322,14 +322,24 @@ def _candidates(entries: Iterable[TableEntry], device: str, exact: TableEntry | 
 
 
 def _rank(entry: TableEntry) -> tuple[bool, ...]:
+    """Smaller is better: profiled on this machine's CPU/GPU model, at the default resolution, validated."""
     meta = entry.table.meta
     here = machine_model(_device_kind(meta.get("device")))
-    prefs = tuple(meta.get(k) != v for k, v in PREFERENCE)
-    return (meta.get("device_model") != here, *prefs, entry.resolution != DEFAULT_RESOLUTION)
+    return (meta.get("device_model") != here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
+
+
+def is_validated(table: Table) -> bool:
+    """Whether ``table``'s end-to-end validation put at least ``VALIDATED_SHARE`` of its sub-networks within 10 %."""
+    share = (table.validation or {}).get("within_10pct")
+    return isinstance(share, (int, float)) and share >= VALIDATED_SHARE
 
 
 def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:
-    """The best candidate at ``res``; ``ResolutionNotProfiled`` when none is at it or (``strict``) two tie."""
+    """The best candidate at ``res``; ``ResolutionNotProfiled`` when none is at it or (``strict``) two tie.
+
+    Tables at one resolution compete on speed (their fastest sub-network): of several backends a deployment
+    takes the fastest. Tables at different resolutions never do, since a lower resolution is always faster.
+    """
     matching = candidates if res is None else [e for e in candidates if e.resolution == res]
     if res is not None and not matching:
         offered = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in candidates)
@@ -339,17 +349,17 @@ def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None
             "latencies hold only at the resolution a table was measured at: choose one of those, or profile the "
             f"device at {format_resolution(res)} with `easnet profile`",
         )
-    ranked = sorted(matching, key=lambda e: (_rank(e), e.name))
-    if strict and len(ranked) > 1 and _rank(ranked[0]) == _rank(ranked[1]):
-        tied = ", ".join(
-            f"{e.name} ({format_resolution(e.resolution)})" for e in ranked if _rank(e) == _rank(ranked[0])
-        )
+    best = min(_rank(e) for e in matching)
+    top = sorted((e for e in matching if _rank(e) == best), key=lambda e: e.name)
+    if strict and len({e.resolution for e in top}) > 1:
+        tied = ", ".join(f"{e.name} ({format_resolution(e.resolution)})" for e in top)
         where = "" if res is None else f" at {format_resolution(res)}"
         raise ResolutionNotProfiled(
             device, f"device {device!r} has several equally suitable latency tables{where} ({tied}); "
             "give a resolution, or name one table as the device",
         )  # fmt: skip
-    return ranked[0]
+    at = top[0].resolution  # the default device decides between resolutions by name, so that it always answers
+    return min((e for e in top if e.resolution == at), key=lambda e: (round(e.fastest_ms, 3), e.name))
 
 
 def resolve_table(device: str | None = None, resolution: Sequence[int] | None = None) -> LatencyTable:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import gc
+import importlib
 import logging
 import platform
 import statistics
@@ -84,11 +85,9 @@ def device_model(device: str) -> str:
     return machine_model("cpu")
 
 
-def _ort_version() -> str:
+def _version(package: str) -> str:
     try:
-        import onnxruntime
-
-        return str(onnxruntime.__version__)
+        return str(importlib.import_module(package).__version__)
     except ImportError:
         return "not installed"
 
@@ -246,7 +245,8 @@ def profile_table(
         "threads": runner.threads(),
         "backend_options": dataclasses.asdict(runner) if dataclasses.is_dataclass(runner) else {},
         "torch": torch.__version__,
-        "onnxruntime": _ort_version(),
+        "onnxruntime": _version("onnxruntime"),
+        "openvino": _version("openvino"),
         "python": platform.python_version(),
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "warmup": warmup,

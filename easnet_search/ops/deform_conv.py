@@ -1,20 +1,25 @@
 """Modulated deformable convolution (DCNv2) written with plain PyTorch ops.
 
 There is no compiled extension here on purpose: the op has to run on CPU and
-CUDA, differentiate through autograd and export to ONNX (opset >= 16, where
-``GridSample`` exists) without custom kernels or torchvision.
+CUDA, differentiate through autograd and export to ONNX without custom kernels
+or torchvision.
 
-Two ways to sample, one result (tests hold both to a loop reference):
+Two ways to sample, one result (tests hold both to a loop reference), and one
+exported form:
 
 * inference (``_columns_gather``): the four bilinear corners of every tap are rows
   of a zero-bordered channels-last table of the input, summed by one
   ``F.embedding_bag`` whose per-row weights are the bilinear weights with the
   mask folded in. No ``[B, 9C, H, W]`` fp32 intermediate, no separate
   modulation pass, and the columns come out in the layout the matmul wants.
-* export and training (``_columns_grid_sample``): one ``grid_sample`` over all
-  taps, then the mask; ``embedding_bag`` has no ONNX form, ``GridSample`` does,
-  and its backward is the faster one on CPU. Used while tracing or exporting,
-  when a gradient is needed, and on the ``meta`` device (FLOP counting).
+* training and tracing (``_columns_grid_sample``): one ``grid_sample`` over all
+  taps, then the mask; its backward is the faster one on CPU. Used when a
+  gradient is needed, under ``torch.jit.trace`` and on the ``meta`` device
+  (FLOP counting).
+* ONNX export: the op is ONNX's own ``DeformConv`` (opset 19, the same offset
+  and mask layout), so a runtime runs its native kernel (onnxruntime does;
+  OpenVINO through ``easnet_search.openvino_ir``) instead of a ``GridSample``
+  graph; the traced values come from ``_columns_grid_sample``.
 
 Layout and sampling semantics follow DCNv2 / mmcv, so weights trained with
 those implementations can be loaded as is:
@@ -116,11 +121,45 @@ def modulated_deform_conv2d(
     if not torch.jit.is_tracing():
         _check_shapes(x, offset, mask, weight, g, h_out, w_out)
 
-    exporting = torch.jit.is_tracing() or torch.onnx.is_in_onnx_export() or x.device.type == "meta"
+    if torch.onnx.is_in_onnx_export():
+        # a None input does not survive the tracer inside a custom Function: a zero bias is exported instead
+        bias = weight.new_zeros(weight.shape[0]) if bias is None else bias
+        with torch.no_grad():  # an exported graph has no gradients; with them the untraced forward trips the tracer
+            return _OnnxDeformConv.apply(x, offset, mask, weight, bias, padding, dilation, g)
+    tracing = torch.jit.is_tracing() or x.device.type == "meta"
     # training stays on grid_sample: the gather's backward (a scatter into the table) is slower on CPU
     grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, offset, mask, weight))
-    columns = _columns_grid_sample if exporting or grad else _columns_gather
+    columns = _columns_grid_sample if tracing or grad else _columns_gather
     return columns(x, offset, mask, weight, bias, padding, dilation, g, kh, kw, h_out, w_out)
+
+
+class _OnnxDeformConv(torch.autograd.Function):
+    """Exported as ONNX ``DeformConv`` (opset >= 19); computes like the grid_sample path while being traced."""
+
+    @staticmethod
+    def forward(ctx, x, offset, mask, weight, bias, padding, dilation, g):  # noqa: ANN001, ANN205
+        kh, kw = (int(v) for v in weight.shape[-2:])
+        h_out, w_out = (int(v) + 2 * padding - dilation * (k - 1) for v, k in zip(x.shape[-2:], (kh, kw)))
+        # the symbolic stands for these ops; left traced, they would become a subgraph of the custom op that the
+        # exporter's graph passes can break (seen with one deformable group: "Argument passed to at()")
+        state = torch._C._get_tracing_state()
+        torch._C._set_tracing_state(None)
+        try:
+            return _columns_grid_sample(x, offset, mask, weight, bias, padding, dilation, g, kh, kw, h_out, w_out)
+        finally:
+            torch._C._set_tracing_state(state)
+
+    @staticmethod
+    def symbolic(graph, x, offset, mask, weight, bias, padding, dilation, g):  # noqa: ANN001, ANN205
+        if graph.opset < 19:
+            raise ValueError(f"DeformConv needs ONNX opset 19 or newer, the export asked for {graph.opset}")
+        kh, kw = weight.type().sizes()[-2:]
+        # ONNX's input order is X, W, offset, B, mask; offsets are (dy, dx) pairs per tap per group, as here
+        return graph.op(
+            "DeformConv", x, weight, offset, bias, mask,
+            dilations_i=[dilation, dilation], group_i=1, kernel_shape_i=[kh, kw],
+            offset_group_i=g, pads_i=[padding] * 4, strides_i=[1, 1],
+        )  # fmt: skip
 
 
 def _base_coords(

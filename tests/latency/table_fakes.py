@@ -22,9 +22,14 @@ def fake_ms(key: str) -> float:
     return 7.0  # refinement
 
 
-def fake_table_json(resolution: tuple[int, int] = (96, 192), **meta: Any) -> dict[str, Any]:
-    """The JSON object of a complete, valid table."""
-    entries = {k: {"mean_ms": fake_ms(k), "std_ms": 0.1, "median_ms": fake_ms(k), "count": 5} for k in all_keys()}
+def fake_table_json(
+    resolution: tuple[int, int] = (96, 192), speed: float = 1.0, validated: bool = True, **meta: Any
+) -> dict[str, Any]:
+    """The JSON object of a complete, valid table; ``speed`` 2 makes every entry twice as fast."""
+    entries = {
+        k: {"mean_ms": fake_ms(k) / speed, "std_ms": 0.1, "median_ms": fake_ms(k) / speed, "count": 5}
+        for k in all_keys()
+    }
     base = {
         "device": "cpu",
         "device_model": "Test CPU",
@@ -46,12 +51,15 @@ def fake_table_json(resolution: tuple[int, int] = (96, 192), **meta: Any) -> dic
         "statistic": "median_ms",
         "entries": entries,
         "calibration": {"method": "linear", "slope": 1.5, "intercept": 2.0, "n": 4, "samples": []},
-        "validation": {"n": 4, "within_10pct": 1.0, "mape": 3.0, "kendall_tau": 0.9},
+        "validation": {"n": 4, "within_10pct": 1.0 if validated else 0.5, "mape": 3.0, "kendall_tau": 0.9},
     }
 
 
-def write_fake_table(folder: Path, name: str, resolution: tuple[int, int] = (96, 192), **meta: Any) -> Path:
+def write_fake_table(
+    folder: Path, name: str, resolution: tuple[int, int] = (96, 192), speed: float = 1.0, validated: bool = True,
+    **meta: Any,
+) -> Path:  # fmt: skip
     """Write a fake table ``folder/name.json`` and return its path."""
     path = folder / f"{name}.json"
-    LatencyTable.from_json(fake_table_json(resolution, **meta), str(path)).save(path)
+    LatencyTable.from_json(fake_table_json(resolution, speed, validated, **meta), str(path)).save(path)
     return path

@@ -59,8 +59,8 @@ def test_invalid_files_are_skipped_with_a_reason(tmp_path, caplog):
 
 
 def test_names_families_devices_and_paths(tmp_path, here):
-    write_fake_table(tmp_path, "x-bf16-96x192", dtype="bfloat16")
-    write_fake_table(tmp_path, "x-bf16-192x384", (192, 384), dtype="bfloat16")
+    write_fake_table(tmp_path, "x-bf16-96x192", dtype="bfloat16", speed=2.0)
+    write_fake_table(tmp_path, "x-bf16-192x384", (192, 384), dtype="bfloat16", speed=2.0)
     write_fake_table(tmp_path, "x-fp32-96x192")
     catalog = catalog_of(tmp_path)
     assert catalog.resolve("x-fp32-96x192").name == "x-fp32-96x192"  # a name pins its table
@@ -68,7 +68,7 @@ def test_names_families_devices_and_paths(tmp_path, here):
         catalog.resolve("x-bf16")  # a family at two resolutions, neither preferred
     assert catalog.resolve("x-bf16", (192, 384)).name == "x-bf16-192x384"
     assert catalog.resolve("x-bf16-96x192", (192, 384)).name == "x-bf16-192x384"  # a name's sibling
-    assert catalog.resolve("cpu", (96, 192)).name == "x-bf16-96x192"  # bf16 before fp32
+    assert catalog.resolve("cpu", (96, 192)).name == "x-bf16-96x192"  # the faster table
     assert catalog.resolve("cpu:0", (192, 384)).name == "x-bf16-192x384"
     path = str(tmp_path / "x-fp32-96x192.json")
     assert catalog.resolve(path).source == "file" and catalog.resolve(path).name == "x-fp32-96x192"
@@ -76,18 +76,19 @@ def test_names_families_devices_and_paths(tmp_path, here):
         catalog.resolve(path, allow_paths=False)
 
 
-def test_the_default_prefers_this_model_then_torch_then_bf16_then_540x960(tmp_path, here):
-    write_fake_table(tmp_path, "other-cpu", device_model="Some Other CPU", dtype="bfloat16")
-    write_fake_table(tmp_path, "here-ort", backend="onnxruntime")
+def test_the_default_prefers_this_model_then_540x960_then_validated_then_fastest(tmp_path, here):
+    write_fake_table(tmp_path, "other-cpu", device_model="Some Other CPU", speed=10.0)
+    write_fake_table(tmp_path, "here-unvalidated", speed=5.0, validated=False)
+    write_fake_table(tmp_path, "here-ort", backend="onnxruntime", speed=1.5)
     write_fake_table(tmp_path, "here-fp32")
-    write_fake_table(tmp_path, "here-bf16", dtype="bfloat16")
-    write_fake_table(tmp_path, "here-bf16-540x960", (540, 960), dtype="bfloat16")
+    write_fake_table(tmp_path, "here-ov-bf16", backend="openvino", dtype="bfloat16", speed=3.0)
+    write_fake_table(tmp_path, "here-bf16-540x960", (540, 960), dtype="bfloat16", speed=0.1)
     catalog = catalog_of(tmp_path)
     assert catalog.resolve().name == "here-bf16-540x960" == catalog.resolve("cpu").name
-    assert catalog.resolve(None, (96, 192)).name == "here-bf16"
+    assert catalog.resolve(None, (96, 192)).name == "here-ov-bf16"
     with pytest.raises(ResolutionNotProfiled, match="easnet profile") as info:
         catalog.resolve(None, (480, 640))
-    assert "here-bf16 (96x192)" in str(info.value)
+    assert "here-ov-bf16 (96x192)" in str(info.value)
     with pytest.raises(UnknownDevice, match="cuda"):
         catalog.resolve("cuda")
 

@@ -290,6 +290,14 @@ def test_module_offsets_reach_the_output() -> None:
     assert _rel_l2(layer(x), plain) > 0.05
 
 
+def test_onnx_export_below_opset_19_is_refused(tmp_path) -> None:
+    with warnings.catch_warnings(), pytest.raises(ValueError, match="opset 19"):
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            _randomised_module(), (torch.randn(1, 8, 12, 16),), str(tmp_path / "m.onnx"), opset_version=17, dynamo=False
+        )
+
+
 @pytest.mark.parametrize("dynamic", [False, True])
 def test_onnx_export_matches_pytorch(tmp_path, dynamic: bool) -> None:
     ort = pytest.importorskip("onnxruntime")
@@ -305,12 +313,15 @@ def test_onnx_export_matches_pytorch(tmp_path, dynamic: bool) -> None:
             layer,
             (x,),
             str(path),
-            opset_version=17,
+            opset_version=19,
             dynamo=False,
             input_names=["x"],
             output_names=["y"],
             dynamic_axes=axes if dynamic else None,
         )
+    import onnx
+
+    assert "DeformConv" in {n.op_type for n in onnx.load(str(path)).graph.node}  # the runtime's own kernel
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     # A dynamic graph must also be right at a shape it was not traced with.
     inputs = [x, torch.randn(1, 8, 9, 21)] if dynamic else [x]

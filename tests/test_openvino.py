@@ -1,0 +1,121 @@
+"""OpenVINO: the exported graph (with ONNX DeformConv) read into OpenVINO, IR round trips, the profiling backend."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from net_helpers import randomise_
+
+from easnet_search import Arch, EASNet
+from easnet_search.cli import main, search_main
+from easnet_search.export import export_openvino, onnx_bytes
+from easnet_search.ops.deform_conv import ModulatedDeformConv2d
+
+ov = pytest.importorskip("openvino")
+from easnet_search import openvino_ir  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")
+RES = (96, 96)
+
+
+def _rel_l2(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def _run(model, *inputs: torch.Tensor, dtype: str = "float32") -> np.ndarray:  # noqa: ANN001
+    compiled = openvino_ir.compile_model(model, dtype)
+    return np.asarray(compiled([x.numpy() for x in inputs])[compiled.output(0)])
+
+
+@pytest.mark.parametrize("groups,bias,size", [(2, True, (12, 16)), (1, False, (9, 21)), (4, True, (5, 7))])
+def test_deform_conv_matches_torch(groups: int, bias: bool, size: tuple[int, int]) -> None:
+    """ONNX DeformConv -> OpenVINO DeformableConvolution gives the torch layer's output, border taps included."""
+    torch.manual_seed(groups)
+    layer = ModulatedDeformConv2d(8, 6, kernel_size=3, dilation=2, deform_groups=groups, bias=bias).eval()
+    with torch.no_grad():
+        # offsets of several pixels send many taps outside the image, where corners must read as zero
+        layer.offset_conv.weight.normal_(0.0, 0.5)
+        layer.offset_conv.bias.copy_(2.0 * torch.randn_like(layer.offset_conv.bias))
+    x = torch.randn(2, 8, *size)
+    with torch.no_grad():
+        expected = layer(x).numpy()
+    got = _run(openvino_ir.read_onnx(onnx_bytes(layer, (x,))), x)
+    assert got.shape == expected.shape
+    assert _rel_l2(got, expected) < 1e-5
+
+
+@pytest.fixture(scope="module")
+def net() -> EASNet:
+    torch.manual_seed(0)
+    return randomise_(EASNet()).eval()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arch", [Arch.preset("S"), Arch.sample(np.random.default_rng(3))], ids=["S", "sampled"])
+def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) -> None:
+    """``export_openvino`` writes .xml + .bin that load back and compute the fused sub-network's disparity."""
+    sub = net.extract(arch).eval()
+    xml = tmp_path / "ir" / "sub.xml"
+    xml.parent.mkdir()
+    written = export_openvino(sub, xml, RES)
+    assert written == [xml, xml.with_suffix(".bin")] and all(p.stat().st_size > 0 for p in written)
+    assert sorted(p.name for p in xml.parent.iterdir()) == ["sub.bin", "sub.xml"]  # no temporary left behind
+    g = torch.Generator().manual_seed(1)
+    left, right = torch.randn(1, 3, *RES, generator=g), torch.randn(1, 3, *RES, generator=g)
+    with torch.no_grad():
+        expected = sub.fuse()(left, right).numpy()
+    model = openvino_ir.load_ir(xml)
+    got = _run(model, left, right)
+    assert got.shape == (1, *RES)
+    assert _rel_l2(got, expected) < 1e-4
+    if "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
+        assert _rel_l2(_run(model, left, right, dtype="bfloat16"), expected) < 0.05
+
+
+def test_export_openvino_refuses_other_suffixes_and_supernets(net: EASNet, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"NAME\.xml"):
+        export_openvino(net.extract(Arch.preset("S")), tmp_path / "sub.onnx", RES)
+    with pytest.raises(ValueError, match="extracted sub-network"):
+        export_openvino(net, tmp_path / "sub.xml", RES)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="accepted"):
+        openvino_ir.compile_model(None, "float16")
+    assert not list(tmp_path.iterdir())
+
+
+def test_backend_runs_a_module() -> None:
+    """The profiling backend compiles once and runs the same request again and again."""
+    from easnet_search.latency.backends import make_backend
+
+    backend = make_backend("openvino", "cpu", "float32")
+    layer = torch.nn.Conv2d(3, 4, 3, padding=1).eval()
+    x = torch.randn(1, 3, 16, 16)
+    run = backend.prepare(layer, (x,))
+    first = np.asarray(run()[0])
+    np.testing.assert_allclose(first, layer(x).detach().numpy(), rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(run()[0]), first)
+    with pytest.raises(ValueError, match="accepted: cpu"):
+        make_backend("openvino", "cuda", "float32")
+
+
+@pytest.mark.slow
+def test_cli_exports_openvino(net: EASNet, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``easnet export -o S.xml`` and ``easnet-search --export-openvino`` write IR that OpenVINO runs."""
+    weights = tmp_path / "supernet.safetensors"
+    net.save(weights)
+    out = tmp_path / "s.xml"
+    argv = ["export", "--arch", "S", "--resolution", "96x96", "-o", str(out), "--supernet", str(weights)]
+    assert main(argv) == 0
+    assert "openvino" in capsys.readouterr().out and out.with_suffix(".bin").is_file()
+    x = torch.zeros(1, 3, *RES)
+    assert _run(openvino_ir.load_ir(out), x, x).shape == (1, *RES)
+    found = tmp_path / "found.xml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = search_main(["--budget", "600s", "--supernet", str(weights), "--export-openvino", str(found)])
+    assert code == 0 and found.is_file() and found.with_suffix(".bin").is_file()
+    assert search_main(["--budget", "600s", "--export-openvino", str(tmp_path / "x.onnx")]) == 2
+    assert "--export-openvino writes a .xml file" in capsys.readouterr().err
