@@ -17,13 +17,14 @@ from easnet_search.service import Settings, create_app
 from easnet_search.service.services import Services
 
 BF16 = "cpu-xeon-2c-torch-bf16"
+OPENVINO = "cpu-xeon-2c-openvino-bf16"
 CASES = [  # (device, resolution, the table chosen or the error)
     (f"{BF16}-540x960", None, f"{BF16}-540x960"),
     (f"{BF16}-540x960", "270x480", f"{BF16}-270x480"),  # a name's sibling at another resolution
     (BF16, None, f"{BF16}-540x960"),  # a family: 540x960 first
     (BF16, "270x480", f"{BF16}-270x480"),
-    ("cpu", None, f"{BF16}-540x960"),  # a device: torch, then bf16, then 540x960
-    ("cpu", "270x480", f"{BF16}-270x480"),
+    ("cpu", None, f"{OPENVINO}-540x960"),  # a device: 540x960, validated, then the fastest backend
+    ("cpu", "270x480", f"{OPENVINO}-270x480"),
     ("cpu-xeon-2c-onnxruntime-fp32", None, "cpu-xeon-2c-onnxruntime-fp32-540x960"),
     ("toaster", None, UnknownDevice),
     ("cuda", None, UnknownDevice),  # no CUDA table is shipped
