@@ -12,7 +12,7 @@ from torch import nn
 from easnet_search.modules.aggregation import DISPARITIES, MAX_DISP, Aggregation
 from easnet_search.modules.refinement import Refinement
 from easnet_search.ops.cost_volume import correlation_volume
-from easnet_search.ops.disparity import resize, soft_argmax
+from easnet_search.ops.disparity import resize, soft_argmax, upsample_disparity
 
 #: inputs are padded up to a multiple of this (1/24 features, one more /2 inside fusion)
 PAD_MULTIPLE = 48
@@ -64,12 +64,12 @@ class StereoTrace:
     features: list[torch.Tensor]
     costs: list[torch.Tensor]
     aggregated: list[torch.Tensor]
-    #: the S regressed maps from coarsest to finest, then the 1/2 and the full-resolution refined maps
+    #: the S regressed maps from coarsest to finest, then the refined maps that ran (1/2, then full resolution)
     outputs: list[torch.Tensor]
 
     @property
     def disparity(self) -> torch.Tensor:
-        """The final full-resolution disparity ``[B, H, W]``."""
+        """The final disparity ``[B, h, w]``: full resolution with both refinements, else the last that ran."""
         return self.outputs[-1]
 
 
@@ -114,13 +114,18 @@ class StereoNet(nn.Module):
     aggregation: Aggregation
     refinement: nn.ModuleList
 
-    def _init_head(self, num_scales: int) -> None:
+    def _init_head(self, num_scales: int, num_refinements: int = 2) -> None:
         self.aggregation = Aggregation(num_scales)
-        self.refinement = nn.ModuleList([Refinement(), Refinement()])
+        self.refinement = nn.ModuleList([Refinement() for _ in range(num_refinements)])
 
     def _trace(
-        self, left: torch.Tensor, right: torch.Tensor, features: Callable[[torch.Tensor], list[torch.Tensor]]
+        self,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        features: Callable[[torch.Tensor], list[torch.Tensor]],
+        refine: int = 2,
     ) -> StereoTrace:
+        """One pass, running the first ``refine`` refinement stages (0: the outputs stop at the 1/3 regression)."""
         b = left.size(0)
         both = features(torch.cat((left, right), 0))
         fl = [f[:b] for f in both]
@@ -128,14 +133,21 @@ class StereoNet(nn.Module):
         costs = [correlation_volume(a, c, DISPARITIES[s]) for s, (a, c) in enumerate(zip(fl, fr))]
         aggregated = self.aggregation(costs)
         pyramid = [soft_argmax(a) for a in aggregated]
-        h, w = left.shape[-2:]
-        half = (h // 2, w // 2)
-        d_half = self.refinement[0](pyramid[0], resize(left, half), resize(right, half))
-        d_full = self.refinement[1](d_half, left, right)
-        return StereoTrace(fl, costs, aggregated, pyramid[::-1] + [d_half, d_full])
+        outputs = pyramid[::-1]
+        if refine >= 1:
+            h, w = left.shape[-2:]
+            half = (h // 2, w // 2)
+            outputs.append(self.refinement[0](pyramid[0], resize(left, half), resize(right, half)))
+        if refine >= 2:
+            outputs.append(self.refinement[1](outputs[-1], left, right))
+        return StereoTrace(fl, costs, aggregated, outputs)
 
     def _run(
-        self, left: torch.Tensor, right: torch.Tensor, features: Callable[[torch.Tensor], list[torch.Tensor]]
+        self,
+        left: torch.Tensor,
+        right: torch.Tensor,
+        features: Callable[[torch.Tensor], list[torch.Tensor]],
+        refine: int = 2,
     ) -> torch.Tensor | list[torch.Tensor]:
         check_pair(left, right)
         left, right = as_input(left), as_input(right)
@@ -148,10 +160,12 @@ class StereoNet(nn.Module):
                     f"in train mode the input size must be a multiple of {PAD_MULTIPLE} (got {h}x{w}); "
                     "crop training samples accordingly"
                 )
-            return self._trace(left, right, features).outputs
+            return self._trace(left, right, features, refine).outputs
         if ph or pw:
             # pad at the top and on the right, as the authors' evaluation does; disparity is unaffected
             left = F.pad(left, (0, pw, ph, 0))
             right = F.pad(right, (0, pw, ph, 0))
-        disp = self._trace(left, right, features).disparity
+        disp = self._trace(left, right, features, refine).disparity
+        # with fewer than two refinements the answer is at 1/3 or 1/2 scale: upsampled, values rescaled
+        disp = upsample_disparity(disp.unsqueeze(1), (full_h, full_w)).squeeze(1)
         return disp[:, ph:, : disp.size(-1) - pw]

@@ -26,16 +26,16 @@ class EASNetSubnet(StereoNet):
         super().__init__()
         self.arch = arch
         self.features = features if features is not None else _empty_features(arch)
-        self._init_head(arch.s)
+        self._init_head(arch.s, arch.r)  # only the refinement stages it runs
 
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor | list[torch.Tensor]:
-        """Eval: disparity ``[B, H, W]``; train: all outputs the loss needs."""
-        return self._run(left, right, self.features)
+        """Eval: disparity ``[B, H, W]``; train: its outputs (the pyramid, then the refinements it has)."""
+        return self._run(left, right, self.features, self.arch.r)
 
     def trace(self, left: torch.Tensor, right: torch.Tensor) -> StereoTrace:
         """Every intermediate of one pass (input size must be a multiple of 48)."""
         left, right = trace_inputs(left, right)
-        return self._trace(left, right, self.features)
+        return self._trace(left, right, self.features, self.arch.r)
 
     def fuse(self) -> EASNetSubnet:
         """A copy with every BatchNorm folded into its conv, for inference and export."""

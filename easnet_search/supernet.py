@@ -30,15 +30,20 @@ class EASNet(StereoNet):
     def forward(
         self, left: torch.Tensor, right: torch.Tensor, arch: Arch | None = None
     ) -> torch.Tensor | list[torch.Tensor]:
-        """Eval: disparity ``[B, H, W]`` at the input size; train: all outputs the loss needs."""
+        """Eval: disparity ``[B, H, W]`` at the input size; train: all outputs the loss needs.
+
+        In train mode both refinement stages always run whatever ``arch.r``: the answers of ``r = 0`` and ``1`` are
+        among the outputs the multi-scale loss supervises, and the shared refinement weights keep training.
+        """
         arch = _resolve(arch)
-        return self._run(left, right, lambda x: self.features(x, arch))
+        refine = 2 if self.training else arch.r
+        return self._run(left, right, lambda x: self.features(x, arch), refine)
 
     def trace(self, left: torch.Tensor, right: torch.Tensor, arch: Arch | None = None) -> StereoTrace:
         """Every intermediate of one pass of ``arch`` (input size must be a multiple of 48)."""
         arch = _resolve(arch)
         left, right = trace_inputs(left, right)
-        return self._trace(left, right, lambda x: self.features(x, arch))
+        return self._trace(left, right, lambda x: self.features(x, arch), arch.r)
 
     @torch.no_grad()
     def extract(
@@ -51,7 +56,8 @@ class EASNet(StereoNet):
         arch = _resolve(arch)
         sub = EASNetSubnet(arch, self.features.extract(arch))
         sub.aggregation = self.aggregation.extract(arch.s)
-        sub.refinement.load_state_dict(self.refinement.state_dict())
+        for mine, theirs in zip(sub.refinement, self.refinement):  # the first arch.r stages only
+            mine.load_state_dict(theirs.state_dict())
         sub.train(self.training)
         if calibration is not None:
             recalibrate_bn(sub, calibration, sub.trace)

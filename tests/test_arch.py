@@ -40,7 +40,7 @@ def _good() -> dict:
 @pytest.mark.parametrize("arch", PRESETS + SAMPLED, ids=_arch_ids(PRESETS + SAMPLED))
 def test_json_round_trip_dict_and_string(arch: Arch) -> None:
     data = arch.to_json()
-    assert set(data) == {"ks", "e", "d", "s"}
+    assert set(data) == {"ks", "e", "d", "s"} | ({"r"} if arch.r != 2 else set())  # r = 2 keeps the old form
     assert len(data["ks"]) == 16 and len(data["e"]) == 16 and len(data["d"]) == 4
     # plain Python types: json.dumps must work and the values must be exact ints
     text = json.dumps(data)
@@ -52,6 +52,30 @@ def test_json_round_trip_dict_and_string(arch: Arch) -> None:
     assert back_str.to_json() == data
     assert back_dict == arch and back_str == arch
     assert back_dict.id == arch.id
+
+
+def test_refinement_depth_is_optional_in_json_and_keeps_r2_ids() -> None:
+    """``r`` defaults to 2; the JSON form and id of every r = 2 arch are what they were before r existed."""
+    # ids computed with the code of commit a5d6e01 (before r): caches, tables and accuracy CSVs keep working
+    pinned = {"L": "87135493114e480e", "M": "e9f48bc953a54270", "S": "97204a45a6f7b5a6"}
+    assert {name: Arch.preset(name).id for name in "LMS"} == pinned
+    assert Arch.uniform(5, 4, 3, 3).id == "8c14620395801eee"
+    base = Arch.preset("S").to_json()
+    assert Arch.from_json(base).r == 2 and Arch.from_json({**base, "r": 2}) == Arch.preset("S")
+    for r in (0, 1):
+        arch = Arch.from_json({**base, "r": r})
+        assert arch.r == r and arch.to_json()["r"] == r and Arch.from_json(json.dumps(arch.to_json())) == arch
+        assert arch != Arch.preset("S") and arch.id != Arch.preset("S").id
+        assert arch.summary() == f"{Arch.preset('S').summary()} R{r}"
+        assert arch.canonical().r == r and arch.with_refinement(2) == Arch.preset("S")
+    for bad in (3, -1, "1", 1.0, True, None):
+        with pytest.raises(ValueError, match="r"):
+            Arch.from_json({**base, "r": bad})
+
+
+def test_sample_draws_every_refinement_depth() -> None:
+    rng = np.random.default_rng(0)
+    assert {Arch.sample(rng).r for _ in range(60)} == {0, 1, 2}
 
 
 @pytest.mark.parametrize("arch", PRESETS + SAMPLED[:3], ids=_arch_ids(PRESETS + SAMPLED[:3]))
@@ -370,7 +394,7 @@ def test_sample_rejects_non_generator(rng: object) -> None:
 
 # -------------------------------------------------------------- summary ---------------------------------------------
 
-SUMMARY_RE = re.compile(r"K\[(\d(?:,\d)*)\] W\[(\d(?:,\d)*)\] D\[(\d(?:,\d)*)\] S([234])")
+SUMMARY_RE = re.compile(r"K\[(\d(?:,\d)*)\] W\[(\d(?:,\d)*)\] D\[(\d(?:,\d)*)\] S([234])(?: R([01]))?")
 
 
 def test_summary_of_largest() -> None:
@@ -390,3 +414,4 @@ def test_summary_format(arch: Arch) -> None:
     assert es == [arch.e[i] for i in active]
     assert ds == list(arch.d[: arch.s])
     assert int(m.group(4)) == arch.s
+    assert int(m.group(5) or 2) == arch.r

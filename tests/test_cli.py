@@ -55,6 +55,18 @@ def test_info_json_arch_from_file_and_string(tmp_path: Path, capsys: pytest.Capt
     assert bigger["resolution"] == [96, 192]
 
 
+@pytest.mark.parametrize("r", [0, 1])
+def test_info_takes_the_refinement_depth(capsys: pytest.CaptureFixture[str], r: int) -> None:
+    """``--arch`` JSON with ``r``: fewer FLOPs and parameters than the same arch with both refinements."""
+    arch = Arch.preset("S").with_refinement(r)
+    got = _run_json(capsys, ["info", "--arch", json.dumps(arch.to_json()), "--resolution", RES, "--json"])
+    full = _run_json(capsys, ["info", "--arch", "S", "--resolution", RES, "--json"])
+    assert Arch.from_json(got["arch"]) == arch and got["arch"]["r"] == r
+    assert got["flops"] < full["flops"] and got["params"] < full["params"]
+    assert main(["info", "--arch", json.dumps(arch.to_json()), "--resolution", RES]) == 0
+    assert f"R{r}" in capsys.readouterr().out
+
+
 def test_info_human(capsys: pytest.CaptureFixture[str]) -> None:
     """Without ``--json``: a short table with the summary, params in M and GFLOPs."""
     assert main(["info", "--arch", "S", "--resolution", RES]) == 0

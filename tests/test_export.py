@@ -33,6 +33,8 @@ CASES = {
     "S-96x144": (Arch.preset("S"), (96, 144)),
     "sampled-96x144": (SAMPLED, (96, 144)),
     "S-100x150": (Arch.preset("S"), (100, 150)),
+    "S-R0-96x144": (Arch.preset("S").with_refinement(0), (96, 144)),
+    "S-R1-100x150": (Arch.preset("S").with_refinement(1), (100, 150)),
 }
 
 

@@ -55,7 +55,12 @@ def net() -> EASNet:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("arch", [Arch.preset("S"), Arch.sample(np.random.default_rng(3))], ids=["S", "sampled"])
+@pytest.mark.parametrize(
+    "arch",
+    [Arch.preset("S"), Arch.sample(np.random.default_rng(3)).with_refinement(2)]
+    + [Arch.preset("S").with_refinement(r) for r in (0, 1)],
+    ids=["S", "sampled", "S-R0", "S-R1"],
+)
 def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) -> None:
     """``export_openvino`` writes .xml + .bin that load back and compute the fused sub-network's disparity."""
     sub = net.extract(arch).eval()

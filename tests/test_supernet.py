@@ -92,7 +92,7 @@ def test_extracted_trace_equals_supernet_trace(net: EASNet) -> None:
         for x, y in zip(xs, ys, strict=True):
             assert rel_l2(y, x) < 1e-5, name
     assert len(a.features) == len(a.costs) == len(a.aggregated) == arch.s
-    assert len(a.outputs) == arch.s + 2
+    assert len(a.outputs) == arch.s + arch.r
     assert torch.equal(a.disparity, a.outputs[-1])
 
 
@@ -154,7 +154,7 @@ def test_supernet_parameter_count(net: EASNet) -> None:
 
 
 def test_sampled_parameter_counts_are_between_smallest_and_largest(net: EASNet) -> None:
-    smallest = net.extract(Arch.uniform(3, 2, 2, 2)).num_params()
+    smallest = net.extract(Arch.uniform(3, 2, 2, 2, r=0)).num_params()
     largest = net.extract(Arch.largest()).num_params()
     for arch in SAMPLED:
         assert smallest <= net.extract(arch).num_params() <= largest, arch.summary()
@@ -180,10 +180,43 @@ def test_train_mode_outputs(net: EASNet, arch: Arch) -> None:
     loss.backward()
     first = model.features.units[0][0].expand.conv.weight
     assert first.grad is not None and first.grad.abs().sum() > 0
-    # the extracted sub-network of a training supernet trains too
+    # the extracted sub-network of a training supernet trains too (it holds and runs its r refinements)
     sub = model.extract(arch)
     assert sub.training
-    assert len(sub(left, right)) == arch.s + 2
+    assert len(sub(left, right)) == arch.s + arch.r
+
+
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_refinement_depth_answers_with_the_stage_it_stops_at(net: EASNet, r: int) -> None:
+    """r = 0 / 1 answer with the 1/3-scale regression / the 1/2 refinement upsampled (values rescaled); the
+    extracted sub-network holds only the refinement stages it runs and equals the supernet."""
+    from easnet_search.ops.disparity import upsample_disparity
+
+    base = SAMPLED[3].with_refinement(2)
+    arch = base.with_refinement(r)
+    left, right = images(seed=11)
+    with torch.no_grad():
+        trace = net.trace(left, right, base)
+        expected = upsample_disparity(trace.outputs[base.s - 1 + r].unsqueeze(1), (H, W)).squeeze(1)
+        got = net(left, right, arch=arch)
+        sub = net.extract(arch)
+        assert len(sub.refinement) == r
+        assert not any(k.startswith(f"refinement.{r}.") for k in sub.state_dict())
+        out = sub(left, right)
+        fused = sub.fuse()(left, right)
+    assert got.shape == out.shape == (1, H, W)
+    assert rel_l2(got, expected) < 1e-5 and rel_l2(out, got) < 1e-5 and rel_l2(fused, got) < 1e-4
+    assert len(net.trace(left, right, arch).outputs) == base.s + r
+    if r < 2:
+        with torch.no_grad():
+            assert rel_l2(got, net(left, right, arch=base)) > 1e-3  # a different answer, not the full network
+    assert count_flops(sub, (H, W)) < count_flops(net.extract(base), (H, W)) or r == 2
+
+
+def test_supernet_train_mode_runs_both_refinements_for_any_r(net: EASNet) -> None:
+    model = fresh(net).train()
+    outs = model(*images(b=2, seed=3), arch=PRESETS["S"].with_refinement(0))
+    assert len(outs) == PRESETS["S"].s + 2  # the loss supervises every answer; r only matters in eval
 
 
 def test_train_mode_requires_multiple_of_48(train_net: EASNet) -> None:

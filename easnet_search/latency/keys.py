@@ -2,7 +2,8 @@
 
 A sub-network's latency is the sum of its operations: the feature blocks it runs (blocks after the first
 of a unit share their shapes, so one entry serves positions 1-3), a cost volume and a regression per scale,
-the aggregation for its scale count, and the two fixed refinement modules.
+the aggregation for its scale count, and the refinement stages it runs (``arch.r`` of the two; the final
+upsampling of an ``r < 2`` answer is a bilinear resize of one channel, left to the calibration's intercept).
 """
 
 from __future__ import annotations
@@ -38,8 +39,13 @@ def arch_keys(arch: Arch) -> list[str]:
     keys += [cost_key(s) for s in range(arch.s)]
     keys += [regress_key(s) for s in range(arch.s)]
     keys.append(aggregation_key(arch.s))
-    keys += REFINE_KEYS
+    keys += refine_keys(arch.r)
     return keys
+
+
+def refine_keys(r: int) -> tuple[str, ...]:
+    """The entries of the first ``r`` refinement stages (1/2 resolution, then full)."""
+    return REFINE_KEYS[:r]
 
 
 def all_keys() -> list[str]:

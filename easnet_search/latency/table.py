@@ -22,17 +22,18 @@ from easnet_search.arch import (
     KERNEL_CHOICES,
     NUM_BLOCKS,
     NUM_UNITS,
+    REFINE_CHOICES,
     SCALE_CHOICES,
     Arch,
 )
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency.keys import (
-    REFINE_KEYS,
     aggregation_key,
     all_keys,
     arch_keys,
     block_key,
     cost_key,
+    refine_keys,
     regress_key,
 )
 
@@ -142,7 +143,7 @@ class LatencyTable:
         best: tuple[Arch, float] | None = None
         for s in SCALE_CHOICES:
             ks, es, ds = [min(KERNEL_CHOICES)] * NUM_BLOCKS, [min(EXPAND_CHOICES)] * NUM_BLOCKS, []
-            raw = sum(self._ms(k) for k in (aggregation_key(s), *REFINE_KEYS))
+            raw = self._ms(aggregation_key(s))
             raw += sum(self._ms(cost_key(i)) + self._ms(regress_key(i)) for i in range(s))
             picks = []  # per unit: the (ms, kernel, expand) of its first block and of the others
             for u in range(s):
@@ -156,8 +157,10 @@ class LatencyTable:
             layout = Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s)  # the depths chosen, blocks still to fill
             for u, p, i in layout.blocks():
                 ks[i], es[i] = picks[u][0 if p == 0 else 1][1:]
-            candidate = (Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s), raw)
-            best = candidate if best is None else pick((best, candidate), key=lambda c: c[1])
+            for r in REFINE_CHOICES:
+                refined = raw + sum(self._ms(k) for k in refine_keys(r))
+                candidate = (Arch(ks=tuple(ks), e=tuple(es), d=tuple(ds), s=s, r=r), refined)
+                best = candidate if best is None else pick((best, candidate), key=lambda c: c[1])
         assert best is not None
         return best[0], self.calibration.apply(best[1])
 

@@ -57,11 +57,13 @@ class AccuracyConfig:
 
 
 def dataset_archs(n: int, seed: int = 0) -> list[tuple[str, Arch]]:
-    """``n`` distinct ``(source, arch)``: the presets L/M/S, the ten uniform settings, then uniform random samples."""
+    """``n`` distinct ``(source, arch)``: the presets L/M/S, the ten uniform settings, the presets with 0 and 1
+    refinement stages, then uniform random samples (every dimension, r included)."""
     if n < 1:
         raise ValueError(f"the dataset needs at least one sub-network, got n={n}")
     rows: list[tuple[str, Arch]] = [("preset", Arch.preset(p)) for p in ("L", "M", "S")]
     rows += [("uniform", Arch.uniform(*s)) for s in UNIFORM_SETTINGS]
+    rows += [("preset", Arch.preset(p).with_refinement(r)) for r in (0, 1) for p in ("L", "M", "S")]
     seen = {a.id for _, a in rows}
     rng = np.random.default_rng(seed)
     # the space holds ~10^13 archs, so a bounded number of draws always fills n

@@ -2,15 +2,15 @@
 
 Three views of a sub-network are used by the search:
 
-- *genes*: 37 choice indices (16 kernel, 16 expand, 4 depth, 1 scale), what evolution mutates;
+- *genes*: 38 choice indices (16 kernel, 16 expand, 4 depth, 1 scale, 1 refinement depth), what evolution mutates;
 - ``encode``: one-hot per block choice for the blocks the sub-network runs (skipped blocks are all zero), one-hot
-  depth per unit it runs (zero for units beyond S) and one-hot scale count, so canonical-equivalent archs encode
-  equally and distinct canonical archs differently;
+  depth per unit it runs (zero for units beyond S), one-hot scale count and one-hot refinement depth, so
+  canonical-equivalent archs encode equally and distinct canonical archs differently;
 - ``derived_features``: parameters and FLOPs of the feature pyramid, computed analytically per block.
 
 ``arch_params`` and ``arch_flops`` give the exact counts of the whole sub-network (what ``EASNetSubnet.num_params``
 and ``easnet_search.flops.count_flops`` report) in microseconds: the feature pyramid analytically, the head
-(aggregation, refinement, correlation) as a per-S constant measured once with ``count_flops``.
+(aggregation, refinement, correlation) as a per-(S, R) constant measured once with ``count_flops``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from easnet_search.arch import (
     KERNEL_CHOICES,
     NUM_BLOCKS,
     NUM_UNITS,
+    REFINE_CHOICES,
     SCALE_CHOICES,
     Arch,
 )
@@ -38,16 +39,17 @@ from easnet_search.stereo import MIN_SIZE, PAD_MULTIPLE, padded_size
 
 log = logging.getLogger(__name__)
 
-#: number of choices of each of the 37 genes: 16 kernels, 16 expand ratios, 4 depths, 1 scale count
+#: number of choices of each of the 38 genes: 16 kernels, 16 expand ratios, 4 depths, 1 scale count, 1 refinement
 GENE_SIZES: np.ndarray = np.array(
     [len(KERNEL_CHOICES)] * NUM_BLOCKS
     + [len(EXPAND_CHOICES)] * NUM_BLOCKS
     + [len(DEPTH_CHOICES)] * NUM_UNITS
-    + [len(SCALE_CHOICES)],
+    + [len(SCALE_CHOICES), len(REFINE_CHOICES)],
     dtype=np.int64,
 )
 NUM_GENES = int(GENE_SIZES.size)
 _K0, _E0, _D0, _S0 = 0, NUM_BLOCKS, 2 * NUM_BLOCKS, 2 * NUM_BLOCKS + NUM_UNITS
+_R0 = _S0 + 1
 _KERNELS = np.array(KERNEL_CHOICES)
 _EXPANDS = np.array(EXPAND_CHOICES)
 _DEPTHS = np.array(DEPTH_CHOICES)
@@ -59,14 +61,15 @@ _BLOCK_UNIT = np.arange(NUM_BLOCKS) // BLOCKS_PER_UNIT
 #: the resolution the derived FLOPs features refer to: that of the synthetic validation set the accuracy
 #: dataset is scored on (``easnet_search.evaluate.VALIDATION_SIZE``)
 REFERENCE_RESOLUTION: tuple[int, int] = (288, 576)
-#: bump when the meaning or order of the features changes (saved predictors check it)
-FEATURE_VERSION = 1
+#: bump when the meaning or order of the features changes (saved predictors check it); 2: refinement depth r
+FEATURE_VERSION = 2
 
 ONE_HOT_NAMES: tuple[str, ...] = (
     tuple(f"k{i}={k}" for i in range(NUM_BLOCKS) for k in KERNEL_CHOICES)
     + tuple(f"e{i}={e}" for i in range(NUM_BLOCKS) for e in EXPAND_CHOICES)
     + tuple(f"d{u}={d}" for u in range(NUM_UNITS) for d in DEPTH_CHOICES)
     + tuple(f"s={s}" for s in SCALE_CHOICES)
+    + tuple(f"r={r}" for r in REFINE_CHOICES)
 )
 DERIVED_NAMES: tuple[str, ...] = (
     "active_blocks",
@@ -81,7 +84,7 @@ ENCODING_SIZE = len(ONE_HOT_NAMES)
 
 # genes --------------------------------------------------------------------------------------------
 def genes(arch: Arch) -> np.ndarray:
-    """The 37 choice indices of ``arch`` (not canonicalised)."""
+    """The 38 choice indices of ``arch`` (not canonicalised)."""
     if not isinstance(arch, Arch):
         raise ValueError(f"expected an Arch, got {type(arch).__name__}")
     out = np.empty(NUM_GENES, dtype=np.int64)
@@ -89,11 +92,12 @@ def genes(arch: Arch) -> np.ndarray:
     out[_E0:_D0] = [EXPAND_CHOICES.index(e) for e in arch.e]
     out[_D0:_S0] = [DEPTH_CHOICES.index(d) for d in arch.d]
     out[_S0] = SCALE_CHOICES.index(arch.s)
+    out[_R0] = REFINE_CHOICES.index(arch.r)
     return out
 
 
 def genes_batch(archs: Sequence[Arch]) -> np.ndarray:
-    """``[N, 37]`` choice indices of ``archs``."""
+    """``[N, 38]`` choice indices of ``archs``."""
     if len(archs) == 0:
         return np.zeros((0, NUM_GENES), dtype=np.int64)
     return np.stack([genes(a) for a in archs])
@@ -141,15 +145,16 @@ _ARCH_FIELDS = tuple(f.name for f in dataclasses.fields(Arch))
 
 
 def _arch_unchecked(row: Sequence[int]) -> Arch:
-    """The ``Arch`` of a gene row known to be valid, without re-validating its 37 values (search hot path)."""
+    """The ``Arch`` of a gene row known to be valid, without re-validating its 38 values (search hot path)."""
     ks = tuple(KERNEL_CHOICES[i] for i in row[_K0:_E0])
     e = tuple(EXPAND_CHOICES[i] for i in row[_E0:_D0])
     d = tuple(DEPTH_CHOICES[i] for i in row[_D0:_S0])
     s = SCALE_CHOICES[row[_S0]]
-    if _ARCH_FIELDS != ("ks", "e", "d", "s"):  # Arch grew a field: take the validating constructor
-        return Arch(ks=ks, e=e, d=d, s=s)
+    r = REFINE_CHOICES[row[_R0]]
+    if _ARCH_FIELDS != ("ks", "e", "d", "s", "r"):  # Arch grew a field: take the validating constructor
+        return Arch(ks=ks, e=e, d=d, s=s, r=r)
     arch = object.__new__(Arch)
-    for name, value in zip(_ARCH_FIELDS, (ks, e, d, s)):
+    for name, value in zip(_ARCH_FIELDS, (ks, e, d, s, r)):
         object.__setattr__(arch, name, value)
     return arch
 
@@ -163,7 +168,7 @@ def arch_from_genes(row: np.ndarray, validate: bool = True) -> Arch:
 
 
 def random_genes(n: int, rng: np.random.Generator) -> np.ndarray:
-    """``[n, 37]`` uniformly random gene rows (the distribution of ``Arch.sample``) drawn with ``rng``."""
+    """``[n, 38]`` uniformly random gene rows (the distribution of ``Arch.sample``) drawn with ``rng``."""
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"random_genes needs a numpy.random.Generator, got {type(rng).__name__}")
     return rng.integers(0, GENE_SIZES, size=(n, NUM_GENES))
@@ -186,7 +191,10 @@ def encode_genes(g: np.ndarray) -> np.ndarray:
     d_hot[rows, units, g[rows, _D0 + units]] = 1.0
     s_hot = np.zeros((n, ns))
     s_hot[np.arange(n), g[:, _S0]] = 1.0
-    return np.concatenate([k_hot.reshape(n, -1), e_hot.reshape(n, -1), d_hot.reshape(n, -1), s_hot], axis=1)
+    r_hot = np.zeros((n, len(REFINE_CHOICES)))
+    r_hot[np.arange(n), g[:, _R0]] = 1.0
+    parts = [k_hot.reshape(n, -1), e_hot.reshape(n, -1), d_hot.reshape(n, -1), s_hot, r_hot]
+    return np.concatenate(parts, axis=1)
 
 
 def encode(arch: Arch) -> np.ndarray:
@@ -205,11 +213,14 @@ def decode(x: np.ndarray) -> Arch:
     k_hot = x[: NUM_BLOCKS * nk].reshape(NUM_BLOCKS, nk)
     e_hot = x[NUM_BLOCKS * nk : NUM_BLOCKS * (nk + ne)].reshape(NUM_BLOCKS, ne)
     d_hot = x[NUM_BLOCKS * (nk + ne) : NUM_BLOCKS * (nk + ne) + NUM_UNITS * nd].reshape(NUM_UNITS, nd)
-    s_hot = x[NUM_BLOCKS * (nk + ne) + NUM_UNITS * nd :]
-    if s_hot.sum() != 1:
-        raise ValueError("an arch encoding has exactly one scale-count bit set")
+    s_start = NUM_BLOCKS * (nk + ne) + NUM_UNITS * nd
+    s_hot = x[s_start : s_start + len(SCALE_CHOICES)]
+    r_hot = x[s_start + len(SCALE_CHOICES) :]
+    if s_hot.sum() != 1 or r_hot.sum() != 1:
+        raise ValueError("an arch encoding has exactly one scale-count bit and one refinement-depth bit set")
     row = np.zeros(NUM_GENES, dtype=np.int64)
     row[_S0] = int(np.argmax(s_hot))
+    row[_R0] = int(np.argmax(r_hot))
     for u in range(NUM_UNITS):
         if d_hot[u].sum() > 1:
             raise ValueError(f"unit {u} has more than one depth bit set")
@@ -335,16 +346,16 @@ def features(archs: Sequence[Arch]) -> np.ndarray:
     return features_genes(genes_batch(archs))
 
 
-def _smallest(s: int) -> Arch:
-    return Arch.uniform(min(KERNEL_CHOICES), min(EXPAND_CHOICES), min(DEPTH_CHOICES), s)
+def _smallest(s: int, r: int) -> Arch:
+    return Arch.uniform(min(KERNEL_CHOICES), min(EXPAND_CHOICES), min(DEPTH_CHOICES), s, r)
 
 
 @functools.cache
-def _head_params(s: int) -> int:
-    """Parameters outside the feature pyramid (aggregation, refinement) of a sub-network with ``s`` scales."""
+def _head_params(s: int, r: int) -> int:
+    """Parameters outside the feature pyramid (aggregation, refinement) with ``s`` scales and ``r`` refinements."""
     from easnet_search.subnet import EASNetSubnet
 
-    arch = _smallest(s)
+    arch = _smallest(s, r)
     return int(EASNetSubnet(arch).num_params()) - int(feature_params_genes(genes(arch)[None, :])[0])
 
 
@@ -354,20 +365,20 @@ _CELL = (PAD_MULTIPLE, PAD_MULTIPLE)
 
 
 @functools.cache
-def _head_flops_per_cell(s: int) -> int:
-    """FLOPs outside the feature pyramid per 48x48 cell of input, for ``s`` scales (measured with count_flops)."""
+def _head_flops_per_cell(s: int, r: int) -> int:
+    """FLOPs outside the feature pyramid per 48x48 cell of input, for ``s`` scales and ``r`` refinements."""
     from easnet_search.flops import count_flops
     from easnet_search.subnet import EASNetSubnet
 
-    arch = _smallest(s)
+    arch = _smallest(s, r)
     total = int(count_flops(EASNetSubnet(arch), _CELL))
-    log.debug("measured the head FLOPs of S=%d with count_flops", s)
+    log.debug("measured the head FLOPs of S=%d R=%d with count_flops", s, r)
     return total - 2 * int(feature_flops_genes(genes(arch)[None, :], _CELL)[0])
 
 
 def arch_params(arch: Arch) -> int:
     """Exact parameter count of the sub-network ``arch`` (equals ``EASNet().extract(arch).num_params()``)."""
-    return int(feature_params_genes(genes(arch)[None, :])[0]) + _head_params(arch.s)
+    return int(feature_params_genes(genes(arch)[None, :])[0]) + _head_params(arch.s, arch.r)
 
 
 def arch_flops(arch: Arch, resolution: tuple[int, int]) -> int:
@@ -376,4 +387,4 @@ def arch_flops(arch: Arch, resolution: tuple[int, int]) -> int:
     cells = (h // PAD_MULTIPLE) * (w // PAD_MULTIPLE)
     # both views run the feature pyramid: count_flops traces left and right as one batch of 2
     features = 2 * int(feature_flops_genes(genes(arch)[None, :], (h, w))[0])
-    return features + cells * _head_flops_per_cell(arch.s)
+    return features + cells * _head_flops_per_cell(arch.s, arch.r)

@@ -53,7 +53,7 @@ class EvolutionConfig:
     parent_ratio: float = 0.25
     #: fraction of the population made by mutation; the rest of the children come from crossover
     mutation_ratio: float = 0.5
-    #: probability that mutation resamples each of the 37 genes
+    #: probability that mutation resamples each of the 38 genes
     mutate_prob: float = 0.1
     #: random architectures drawn at most to find a feasible initial population
     max_init_tries: int = 2000
@@ -163,10 +163,10 @@ def _mutants(
     most ``max_child_tries`` times per child."""
     t = config.max_child_tries
     which = rng.integers(len(parents), size=n)
-    base = np.stack(parents)[which][:, None, :]  # [n, 1, 37]
+    base = np.stack(parents)[which][:, None, :]  # [n, 1, 38]
     mask = rng.random((n, t, NUM_GENES)) < config.mutate_prob
     fresh = rng.integers(0, GENE_SIZES, size=(n, t, NUM_GENES))
-    tries = np.where(mask, fresh, base)  # [n, t, 37]
+    tries = np.where(mask, fresh, base)  # [n, t, 38]
     return _first_feasible_children(ev, tries, mask, budget_ms, config, rng, taken)
 
 
@@ -189,7 +189,7 @@ def _crossovers(
     else:
         first = second = np.zeros((n, t), dtype=np.int64)
     pick = rng.random((n, t, NUM_GENES)) < 0.5
-    tries = np.where(pick, stack[first], stack[second])  # [n, t, 37]
+    tries = np.where(pick, stack[first], stack[second])  # [n, t, 38]
     return _first_feasible_children(ev, tries, None, budget_ms, config, rng, taken)
 
 

@@ -16,6 +16,10 @@ log = logging.getLogger(__name__)
 PRESETS: tuple[str, ...] = ("L", "M", "S")
 
 
+#: marker of the Pareto points of each refinement depth r
+REFINE_MARKERS: dict[int, str] = {0: "v", 1: "D", 2: "o"}
+
+
 def plot_pareto(
     result: SearchResult,
     path: str | os.PathLike[str],
@@ -38,7 +42,12 @@ def plot_pareto(
     xs = [c.predicted_latency_ms for c in result.pareto]
     ys = [c.predicted_epe for c in result.pareto]
     ax.step(xs, ys, where="post", color="tab:blue", alpha=0.6)
-    ax.scatter(xs, ys, s=14, color="tab:blue", label=f"Pareto front ({len(xs)} of {result.evaluations} evaluated)")
+    ax.plot([], [], color="tab:blue", alpha=0.6, label=f"Pareto front ({len(xs)} of {result.evaluations} evaluated)")
+    for r, marker in REFINE_MARKERS.items():  # each refinement depth its own marker
+        points = [(c.predicted_latency_ms, c.predicted_epe) for c in result.pareto if c.arch.r == r]
+        if points:
+            px, py = zip(*points)
+            ax.scatter(px, py, s=16, marker=marker, color="tab:blue", label=f"r = {r} ({len(points)})")
     best = result.best
     ax.scatter(
         [best.predicted_latency_ms], [best.predicted_epe], s=90, marker="*", color="tab:red", zorder=3, label="chosen"

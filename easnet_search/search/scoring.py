@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from easnet_search.arch import Arch
-from easnet_search.search.encoding import _D0, _E0, _K0, NUM_GENES, _canonical, arch_from_genes
+from easnet_search.search.encoding import _D0, _E0, _K0, _R0, NUM_GENES, _canonical, arch_from_genes
 
 
 @runtime_checkable
@@ -86,7 +86,7 @@ class Evaluator:
 
     @staticmethod
     def keys(rows: np.ndarray) -> tuple[list[bytes], np.ndarray]:
-        """Canonical keys and canonical rows of gene rows ``[N, 37]`` (valid by construction)."""
+        """Canonical keys and canonical rows of gene rows ``[N, 38]`` (valid by construction)."""
         canon = _canonical(rows)
         return [r.tobytes() for r in canon], canon
 
@@ -181,8 +181,8 @@ class Evaluator:
 
 def _shrinkable(row: list[int], frozen: list[bool]) -> list[int]:
     """Gene positions of a row whose choice can go one index down: kernels and expand ratios of active blocks,
-    depths of the units that run; never the scale count, never a ``frozen`` gene."""
-    out = []
+    depths of the units that run, the refinement depth; never the scale count, never a ``frozen`` gene."""
+    out = [_R0] if row[_R0] > 0 and not frozen[_R0] else []
     for u, p, i in arch_from_genes(row, validate=False).blocks():
         # every running unit has a block 0: its depth gene comes before its blocks' genes
         if p == 0 and row[_D0 + u] > 0 and not frozen[_D0 + u]:

@@ -31,12 +31,17 @@ class SubnetRequest(BaseModel):
 
 
 class ArchModel(BaseModel):
-    """A sub-network in the once-for-all encoding: kernel sizes, expand ratios, depths, scale count."""
+    """A sub-network in the once-for-all encoding: kernel sizes, expand ratios, depths, scale count, refinements."""
 
     ks: list[int] = Field(description="16 per-block kernel sizes from {3, 5, 7}")
     e: list[int] = Field(description="16 per-block expand ratios from {2, 4, 6, 8}")
     d: list[int] = Field(description="4 per-unit depths from {2, 3, 4}")
     s: int = Field(description="scale count from {2, 3, 4}")
+    r: int = Field(
+        2,
+        description="refinement stages run, from {0, 1, 2}: 0 answers with the 1/3-scale regression upsampled, "
+        "1 with the 1/2-resolution refinement upsampled, 2 is the paper's network",
+    )
 
 
 class Sha256(BaseModel):

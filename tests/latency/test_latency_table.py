@@ -24,8 +24,18 @@ def test_keys_cover_every_arch_and_are_distinct():
     for _ in range(50):
         a = Arch.sample(rng)
         assert set(arch_keys(a)) <= set(keys)
-        # blocks + S costs + S regressions + one aggregation + two refinements
-        assert len(arch_keys(a)) == sum(a.d[: a.s]) + 2 * a.s + 3
+        # blocks + S costs + S regressions + one aggregation + the r refinements it runs
+        assert len(arch_keys(a)) == sum(a.d[: a.s]) + 2 * a.s + 1 + a.r
+
+
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_each_refinement_stage_is_its_own_entry(table, r):
+    arch = Arch.preset("M").with_refinement(r)
+    refine = [k for k in arch_keys(arch) if k.startswith("refine/")]
+    assert refine == ["refine/half", "refine/full"][:r]
+    full = Arch.preset("M")
+    dropped = sum(fake_ms(k) for k in ["refine/half", "refine/full"][r:])
+    assert table.predict_raw(arch) == pytest.approx(table.predict_raw(full) - dropped)
 
 
 @pytest.mark.parametrize("name", ["L", "M", "S"])
@@ -50,8 +60,8 @@ def test_fastest_and_slowest_bound_every_sample(table):
     rng = np.random.default_rng(1)
     preds = [table.predict(Arch.sample(rng)) for _ in range(2000)]
     assert fast <= min(preds) and max(preds) <= slow
-    # with these fake costs the extremes are known: smallest/largest choices everywhere
-    assert fast_arch == Arch.uniform(3, 2, 2, 2)
+    # with these fake costs the extremes are known: smallest/largest choices everywhere, no / both refinements
+    assert fast_arch == Arch.uniform(3, 2, 2, 2, r=0)
     assert slow_arch == Arch.uniform(7, 8, 4, 4)
 
 

@@ -16,9 +16,14 @@ UNIT_WEIGHT = (0.004, 0.003, 0.002, 0.001)
 SCALE_MS = {2: 1.0, 3: 1.5, 4: 2.5}
 
 
+#: cost of one refinement stage
+REFINE_MS = 0.02
+
+
 def fake_latency_ms(arch: Arch) -> float:
-    """A latency-like function of the arch: a fixed per-S cost plus per-block costs growing with k and e."""
-    total = SCALE_MS[arch.s]
+    """A latency-like function of the arch: a fixed per-S cost, per-block costs growing with k and e, and a cost per
+    refinement stage."""
+    total = SCALE_MS[arch.s] + REFINE_MS * arch.r
     for i in arch.active_blocks():
         total += UNIT_WEIGHT[i // 4] * (arch.ks[i] ** 2 + 8) * arch.e[i]
     return total
@@ -44,7 +49,7 @@ class FakeTable:
 
     def fastest(self) -> tuple[Arch, float]:
         """The smallest sub-network (all costs grow with every choice)."""
-        arch = Arch.uniform(3, 2, 2, 2)
+        arch = Arch.uniform(3, 2, 2, 2, r=0)
         return arch, self.predict(arch)
 
     def slowest(self) -> tuple[Arch, float]:
@@ -62,12 +67,13 @@ class PlainLatency:
 
 
 def synthetic_epe(arch: Arch) -> float:
-    """An EPE-like function: lower with more scales, depth and wider / larger blocks, with diminishing returns."""
+    """An EPE-like function: lower with more scales, depth, refinement stages and wider / larger blocks, with
+    diminishing returns."""
     cap = 0.0
     for i in arch.active_blocks():
         unit = i // 4
         cap += (1.0 + 0.5 * unit) * (0.6 + 0.1 * arch.ks[i]) * np.sqrt(arch.e[i])
-    return float(2.0 + 6.0 * np.exp(-cap / 12.0) + 0.4 * (4 - arch.s) + 0.05 * (arch.ks[0] == 5))
+    return float(2.0 + 6.0 * np.exp(-cap / 12.0) + 0.4 * (4 - arch.s) + 0.3 * (2 - arch.r) + 0.05 * (arch.ks[0] == 5))
 
 
 class FakeAccuracy:

@@ -19,7 +19,7 @@ def _with_inactive_changed(arch: Arch, rng: np.random.Generator) -> Arch:
     ks = tuple(k if i in active else other.ks[i] for i, k in enumerate(arch.ks))
     e = tuple(w if i in active else other.e[i] for i, w in enumerate(arch.e))
     d = tuple(dd if u < arch.s else other.d[u] for u, dd in enumerate(arch.d))
-    return Arch(ks=ks, e=e, d=d, s=arch.s)
+    return Arch(ks=ks, e=e, d=d, s=arch.s, r=arch.r)
 
 
 def test_equivalent_archs_encode_equally() -> None:
@@ -45,13 +45,15 @@ def test_encode_is_injective_on_canonical_archs() -> None:
 
 
 def test_encoding_layout() -> None:
-    """One bit per active block choice, one depth bit per run unit, one scale bit."""
+    """One bit per active block choice, one depth bit per run unit, one scale bit, one refinement bit."""
     arch = Arch.preset("S")  # K3 W2 D2 S2: 4 active blocks in 2 units
     x = enc.encode(arch)
     assert x.shape == (enc.ENCODING_SIZE,) and set(np.unique(x)) == {0.0, 1.0}
-    assert x.sum() == 4 + 4 + 2 + 1
+    assert x.sum() == 4 + 4 + 2 + 1 + 1
     names = [n for n, v in zip(enc.ONE_HOT_NAMES, x) if v]
     assert "k0=3" in names and "e5=2" in names and "d1=2" in names and "s=2" in names and "d2=2" not in names
+    assert "r=2" in names and "r=0" not in names
+    assert "r=0" in [n for n, v in zip(enc.ONE_HOT_NAMES, enc.encode(arch.with_refinement(0))) if v]
 
 
 @pytest.mark.parametrize("bad", [np.zeros(enc.ENCODING_SIZE), np.full(enc.ENCODING_SIZE, 0.5), np.zeros(5)])

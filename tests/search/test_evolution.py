@@ -140,7 +140,8 @@ def test_config_is_validated(field: str, value: object) -> None:
 
 
 def test_repair_shrinks_until_feasible() -> None:
-    """Repair lowers unfrozen kernel / expand / depth choices of run blocks, never S or frozen genes, until it fits."""
+    """Repair lowers unfrozen kernel / expand / depth choices of run blocks and the refinement depth, never S or
+    frozen genes, until it fits."""
     from easnet_search.search.encoding import genes
     from easnet_search.search.scoring import Evaluator as _Evaluator
     from easnet_search.search.scoring import _shrinkable
@@ -149,8 +150,8 @@ def test_repair_shrinks_until_feasible() -> None:
     frozen = np.zeros_like(big, dtype=bool)
     frozen[:4] = True  # the kernels of unit 0
     options = _shrinkable(big.tolist(), frozen.tolist())
-    assert 36 not in options and not set(range(4)) & set(options)
-    assert all(g < 12 or 16 <= g < 28 or 32 <= g < 35 for g in options)  # units 0-2 of S=3 only
+    assert 36 not in options and 37 in options and not set(range(4)) & set(options)
+    assert all(g < 12 or 16 <= g < 28 or 32 <= g < 35 or g == 37 for g in options)  # units 0-2 of S=3, and r
     ev = _Evaluator(FakeTable(), FakeAccuracy())
     budget = 0.8 * fake_latency_ms(Arch.uniform(7, 8, 4, 3))
     key, row = ev.repair(big, frozen, budget, 40, np.random.default_rng(0))

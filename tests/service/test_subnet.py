@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import threading
 import time
@@ -298,3 +299,28 @@ def test_leftovers_of_a_crash_are_cleaned_at_startup(tmp_path: Path) -> None:
     with TestClient(app) as client:
         wait_ready(client)
     assert sorted(p.name for p in cache.iterdir()) == [".locks"]
+
+
+class _RefinementSearch(FakeSearch):
+    """Answers every budget with the fake's choice, made to run ``r`` refinement stages."""
+
+    def __init__(self, r: int) -> None:
+        super().__init__()
+        self.r = r
+
+    def __call__(self, table, budget_ms):  # noqa: ANN001, ANN204
+        choice = super().__call__(table, budget_ms)
+        return dataclasses.replace(choice, arch=choice.arch.with_refinement(self.r))
+
+
+@pytest.mark.parametrize("r", [0, 1])
+def test_a_sub_network_without_full_refinement_is_answered_and_built(tmp_path: Path, r: int) -> None:
+    """``POST /subnet`` may answer an ``r < 2`` sub-network: its arch carries ``r``, its build gets that arch."""
+    app, fakes = make_app(tmp_path, search=_RefinementSearch(r))
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100}).json()
+        assert out["arch"]["r"] == r and Arch.from_json(out["arch"]).r == r
+        again = client.get(f"/subnet/{out['subnet_id']}").json()
+        assert again["arch"] == out["arch"]
+    assert fakes.build.counter.calls == [Arch.from_json(out["arch"]).id]  # built once, for the r-arch

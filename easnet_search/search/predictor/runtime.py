@@ -65,7 +65,7 @@ class AccuracyPredictor:
         return self._predict_features(features(archs))
 
     def predict_genes(self, g: np.ndarray) -> np.ndarray:
-        """``[N]`` predicted EPE (px) of gene rows ``[N, 37]`` (``easnet_search.search.encoding``), the search's path."""
+        """``[N]`` predicted EPE (px) of gene rows ``[N, 38]`` (``easnet_search.search.encoding``), the search's path."""
         return self._predict_features(features_genes(g))
 
     def _predict_features(self, x: np.ndarray) -> np.ndarray:
