@@ -160,6 +160,13 @@ def build_search_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--plot", default=None, metavar="PARETO.png", help="write the Pareto front as a PNG")
     parser.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
+    parser.add_argument(
+        "--min-refinement",
+        type=int,
+        default=0,
+        choices=(0, 1, 2),
+        help="run at least this many refinement stages (2: always the full-resolution refinement; default 0)",
+    )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
     add_recalibrate_option(parser)
@@ -213,7 +220,7 @@ def _search(args: argparse.Namespace) -> int:
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     net = load_supernet(args.supernet) if any(path for path, _ in writes) else None  # fail before searching
     predictor = AccuracyPredictor.default()
-    choice, result = find_subnet(table, args.budget, predictor, seed=args.seed)
+    choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
     if args.json:
         print(json.dumps(choice.to_json()))

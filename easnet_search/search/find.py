@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from easnet_search.arch import Arch
+from easnet_search.arch import REFINE_CHOICES, Arch
 from easnet_search.search.encoding import arch_flops, arch_params
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
 from easnet_search.search.scoring import AccuracyModel, SearchResult
@@ -44,18 +44,31 @@ class SubnetChoice:
         }
 
 
-class _TableLatency:
-    """A table as a ``LatencyModel``: ``predict`` as the call, ``fastest`` and ``name`` for the budget check."""
+#: the latency given to a sub-network the caller ruled out (fewer refinement stages than asked): no budget meets it
+EXCLUDED_MS = 1e12
 
-    def __init__(self, table: Table) -> None:
+
+class _TableLatency:
+    """A table as a ``LatencyModel``: ``predict`` as the call, ``fastest`` and ``name`` for the budget check.
+
+    Sub-networks with fewer than ``min_refinement`` refinement stages are ruled out by a latency no budget meets.
+    """
+
+    def __init__(self, table: Table, min_refinement: int = 0) -> None:
         self.table = table
         self.name = table.name
+        self.min_refinement = min_refinement
 
     def __call__(self, arch: Arch) -> float:
-        return self.table.predict(arch)
+        return self.table.predict(arch) if arch.r >= self.min_refinement else EXCLUDED_MS
 
     def fastest(self) -> tuple[Arch, float]:
-        return self.table.fastest()
+        arch, ms = self.table.fastest()
+        if arch.r >= self.min_refinement:
+            return arch, ms
+        # a stage's cost adds to the rest: the fastest allowed arch is the fastest one with the fewest stages allowed
+        arch = arch.with_refinement(self.min_refinement)
+        return arch, self.table.predict(arch)
 
 
 def subnet_cost(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
@@ -69,19 +82,23 @@ def find_subnet(
     predictor: AccuracyModel | None = None,
     seed: int = 0,
     config: EvolutionConfig | None = None,
+    min_refinement: int = 0,
 ) -> tuple[SubnetChoice, SearchResult]:
     """The sub-network of lowest predicted EPE whose predicted latency on ``table`` is within ``budget_ms``.
 
     ``predictor`` defaults to the shipped ``AccuracyPredictor``; the search is deterministic per ``seed``.
+    ``min_refinement`` (0, 1 or 2) rules out sub-networks running fewer refinement stages (2: the paper's space).
     Raises ``NoFeasibleArch`` (a ``ValueError`` naming the table and its fastest latency) if nothing fits.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    if isinstance(min_refinement, bool) or min_refinement not in REFINE_CHOICES:
+        raise ValueError(f"min_refinement must be one of {list(REFINE_CHOICES)}, got {min_refinement!r}")
     if predictor is None:
         from easnet_search.search.predictor import AccuracyPredictor
 
         predictor = AccuracyPredictor.default()
-    latency = _TableLatency(table)
+    latency = _TableLatency(table, int(min_refinement))
     result = evolutionary_search(latency, predictor, budget_ms, config, np.random.default_rng(int(seed)))
     best = result.best
     resolution = tuple(int(v) for v in table.resolution)

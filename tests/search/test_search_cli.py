@@ -63,6 +63,29 @@ def test_json_output(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert set(SubnetChoice.to_json(choice)) == CHOICE_KEYS
 
 
+@pytest.mark.parametrize("min_r", [1, 2])
+def test_min_refinement_rules_out_fewer_stages(tables: Path, capsys: pytest.CaptureFixture[str], min_r: int) -> None:
+    """``--min-refinement`` (``find_subnet(min_refinement=)``): every answer runs at least that many stages, and a
+    budget under the fastest such sub-network names that latency."""
+    from easnet_search.latency import resolve_table
+    from easnet_search.search.budget import NoFeasibleArch
+
+    table = resolve_table("fakecpu-96x192")
+    for budget in (table.fastest()[1] * 1.5, table.slowest()[1]):
+        out = _search_json(
+            capsys, ["--budget", f"{budget}ms", "--device", "fakecpu-96x192", "--min-refinement", str(min_r)]
+        )
+        assert Arch.from_json(out["arch"]).r >= min_r and out["predicted_latency_ms"] <= budget
+    fastest_allowed = table.predict(table.fastest()[0].with_refinement(min_r))
+    assert fastest_allowed > table.fastest()[1]
+    with pytest.raises(NoFeasibleArch) as info:
+        find_subnet(table, fastest_allowed * 0.999, P.AccuracyPredictor.default(), min_refinement=min_r)
+    assert info.value.fastest_ms == pytest.approx(fastest_allowed)
+    with pytest.raises(ValueError, match="min_refinement"):
+        find_subnet(table, 10.0, P.AccuracyPredictor.default(), min_refinement=3)
+    assert search_main(["--budget", "4ms", "--device", "fakecpu-96x192", "--min-refinement", "5"]) == 2
+
+
 def test_budget_forms_agree(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """4ms, 0.004s and 4 are the same budget; a larger budget does not give a worse predicted EPE."""
     a = _search_json(capsys, ["--budget", "4ms", "--device", "fakecpu-96x192"])
