@@ -99,26 +99,35 @@ def _finite(value: Any) -> Any:
     return value
 
 
+class SafeJSONResponse(JSONResponse):
+    """JSON with non-ASCII escaped: a lone surrogate from a client (``"\\ud800"``) echoed in an error message is
+    valid escaped JSON, where Starlette's UTF-8 encoding raised and turned the 4xx into a 500."""
+
+    def render(self, content: Any) -> bytes:
+        """``content`` as compact ASCII JSON (NaN refused, as Starlette does)."""
+        return json.dumps(content, ensure_ascii=True, allow_nan=False, separators=(",", ":")).encode("ascii")
+
+
 async def validation_error(request: Request, exc: Exception) -> JSONResponse:
     """422 with FastAPI's error list, made JSON-safe (a NaN input must not turn the 422 into a 500)."""
     errors = exc.errors() if isinstance(exc, RequestValidationError) else [{"msg": str(exc)}]
-    return JSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
+    return SafeJSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
 
 
 async def unknown_device(request: Request, exc: UnknownDevice) -> JSONResponse:
     """404 naming the device and listing the known tables."""
-    return JSONResponse({"detail": str(exc), "known": exc.known}, 404)
+    return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
 
 
 async def resolution_not_profiled(request: Request, exc: ResolutionNotProfiled) -> JSONResponse:
     """422: the device has tables, but none fits the resolution asked for."""
-    return JSONResponse({"detail": str(exc), "device": exc.device}, 422)
+    return SafeJSONResponse({"detail": str(exc), "device": exc.device}, 422)
 
 
 async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONResponse:
     """422 with the fastest achievable latency of the table."""
     fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
-    return JSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
+    return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
 
 
 async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
@@ -168,6 +177,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         lifespan=lifespan,
         openapi_url="/openapi.json",
         docs_url="/docs",
+        default_response_class=SafeJSONResponse,
     )
     app.state.settings = settings
     app.add_exception_handler(RequestValidationError, validation_error)

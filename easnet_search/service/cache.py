@@ -40,8 +40,9 @@ RECORDS_DIR = "records"
 STAGING_PREFIX = ".staging-"
 TRASH_PREFIX = ".trash-"
 LOCKS_DIR = ".locks"
-KEY_RE = re.compile(r"^[0-9a-f]{24}$")
-RECORD_ID_RE = re.compile(r"^([0-9a-f]{24})-([0-9a-f]{12})$")
+#: matched with ``fullmatch`` (``$`` would let a trailing newline through)
+KEY_RE = re.compile(r"[0-9a-f]{24}")
+RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
 CHUNK = 1024 * 1024
 
 BuildFn = Callable[[Path], None]
@@ -161,7 +162,7 @@ class ArtifactCache:
                 if p.name.startswith((STAGING_PREFIX, TRASH_PREFIX)):
                     log.info("removing leftover %s", p)
                     shutil.rmtree(p, ignore_errors=True)
-                elif KEY_RE.match(p.name) and p.is_dir() and not (p / ENTRY_FILE).is_file():
+                elif KEY_RE.fullmatch(p.name) and p.is_dir() and not (p / ENTRY_FILE).is_file():
                     log.warning("removing incomplete cache entry %s", p)
                     shutil.rmtree(p, ignore_errors=True)
             for p in self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"):
@@ -170,7 +171,7 @@ class ArtifactCache:
     # lookups --------------------------------------------------------------------------------
     def lookup(self, key: str, touch: bool = True) -> Entry | None:
         """The complete entry of ``key`` (marking it used), or None."""
-        if not KEY_RE.match(key):
+        if not KEY_RE.fullmatch(key):
             return None
         path = self.root / key
         try:
@@ -197,7 +198,7 @@ class ArtifactCache:
     # building -------------------------------------------------------------------------------
     async def ensure(self, key: str, build: BuildFn, meta: dict[str, Any], executor: Executor | None) -> Entry:
         """The entry of ``key``, built with ``build(folder)`` in ``executor`` if absent (once per key)."""
-        if not KEY_RE.match(key):
+        if not KEY_RE.fullmatch(key):
             raise ValueError(f"cache key must be 24 hex digits, got {key!r}")
         entry = self.lookup(key)
         if entry is not None:
@@ -276,7 +277,7 @@ class ArtifactCache:
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:
-        m = RECORD_ID_RE.match(record_id)
+        m = RECORD_ID_RE.fullmatch(record_id)
         return m.group(1) if m else None
 
     # eviction -------------------------------------------------------------------------------
@@ -284,7 +285,7 @@ class ArtifactCache:
         """``(last use, bytes, key)`` of every complete entry, oldest first."""
         out = []
         for p in self.root.iterdir():
-            if not KEY_RE.match(p.name):
+            if not KEY_RE.fullmatch(p.name):
                 continue
             try:
                 used = (p / ENTRY_FILE).stat().st_mtime

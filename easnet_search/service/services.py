@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "model.onnx"
 ARTIFACT_FORMAT = "easnet-service-artifact/1"
-TABLE_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+#: matched with ``fullmatch``: ``$`` alone would accept a trailing newline (``nl%0A`` made the file ``nl\n.json``)
+TABLE_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
 TABLE_NAME_RULE = "1-128 characters from A-Z a-z 0-9 . _ -, starting with a letter or digit"
 
 

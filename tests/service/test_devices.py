@@ -116,10 +116,25 @@ def test_non_json_uploads_are_422(client: TestClient) -> None:
     assert r.status_code == 422 and "not JSON" in r.json()["detail"]
 
 
-@pytest.mark.parametrize("name", [".hidden", "a b", "-x", "x" * 129, "tab%09le", "%C3%A9t%C3%A9"])
+@pytest.mark.parametrize("name", [".hidden", "a b", "-x", "x" * 129, "tab%09le", "%C3%A9t%C3%A9", "nl%0A"])
 def test_bad_table_names_are_422(client: TestClient, name: str) -> None:
     r = upload(client, name, table_json(name))
     assert r.status_code == 422 and "not accepted" in r.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        {"device": "\ud800", "latency_ms": 100},
+        {"device": "cpu-fake", "latency_ms": 100, "\ud800": 1},
+        {"device": "cpu-fake", "latency_ms": 100, "resolution": "\ud800"},
+    ],
+)
+def test_a_lone_surrogate_is_a_4xx_never_a_500(client: TestClient, body: dict) -> None:
+    """Error messages echo the client's text; a lone surrogate in it is escaped JSON, not a UnicodeEncodeError."""
+    r = client.post("/subnet", content=json.dumps(body).encode(), headers={"content-type": "application/json"})
+    assert r.status_code in (404, 422), r.text
+    assert "\\ud800" in r.text or "ud800" in r.text
 
 
 def test_big_uploads_are_413(tmp_path: Path) -> None:

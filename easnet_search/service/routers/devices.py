@@ -87,7 +87,7 @@ async def upload_table(
     replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
 ) -> TableUploaded | JSONResponse:
     """Add a latency table profiled elsewhere with ``easnet profile`` (needs the bearer token)."""
-    if not TABLE_NAME_RE.match(name):
+    if not TABLE_NAME_RE.fullmatch(name):
         return _error(UNPROCESSABLE, f"table name {name!r} is not accepted: use {TABLE_NAME_RULE}")
     raw = await request.body()
     try:
