@@ -17,7 +17,7 @@ import argparse
 import datetime as dt
 import json
 
-from easnet_search import Arch, EASNet
+from easnet_search import EASNet
 from easnet_search.data import SceneFlowSample
 from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate
@@ -26,30 +26,6 @@ from easnet_search.latency import make_backend, measure_arch, resolve_table
 from easnet_search.latency.profile import device_model
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.find import find_subnet
-
-#: a latency no budget meets: how the r = 2-only space is imposed on the same table
-INFEASIBLE_MS = 1e9
-
-
-class FullRefinementOnly:
-    """``table`` restricted to sub-networks with both refinement stages (the search space before r)."""
-
-    def __init__(self, table) -> None:  # noqa: ANN001
-        self.table = table
-        self.name = table.name
-        self.resolution = table.resolution
-        self.meta = table.meta
-        self.validation = table.validation
-
-    def predict(self, arch: Arch) -> float:
-        return self.table.predict(arch) if arch.r == 2 else INFEASIBLE_MS
-
-    def fastest(self) -> tuple[Arch, float]:
-        arch = self.table.fastest()[0].with_refinement(2)  # r's cost is additive: the rest of the fastest stays
-        return arch, self.table.predict(arch)
-
-    def slowest(self) -> tuple[Arch, float]:
-        return self.table.slowest()
 
 
 def main() -> None:
@@ -73,9 +49,9 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for budget in (float(b) for b in args.budgets.split(",")):
-        for space, model in (("with r", table), ("r = 2 only", FullRefinementOnly(table))):
+        for space, min_refinement in (("with r", 0), ("r = 2 only", 2)):
             try:
-                choice, _ = find_subnet(model, budget, seed=args.seed)
+                choice, _ = find_subnet(table, budget, seed=args.seed, min_refinement=min_refinement)
             except NoFeasibleArch as exc:
                 rows.append({"budget_ms": budget, "space": space, "infeasible": str(exc)})
                 print(
