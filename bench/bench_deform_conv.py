@@ -58,7 +58,7 @@ def cases(resolution: tuple[int, int]) -> dict[str, Callable[[], object]]:
     net = EASNet.from_pretrained()
     left = torch.rand(1, 3, *resolution).contiguous(memory_format=torch.channels_last)
     for name in ("S", "L"):
-        sub = net.extract(Arch.preset(name)).fuse().to(memory_format=torch.channels_last)
+        sub = net.extract(Arch.preset(name), calibration=None).fuse().to(memory_format=torch.channels_last)
 
         def run_bf16(sub: torch.nn.Module = sub) -> object:
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):

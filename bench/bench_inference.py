@@ -57,7 +57,7 @@ def bf16_reference_error() -> dict[str, float] | None:
     net = EASNet.from_reference_checkpoint(weights)
     out: dict[str, float] = {}
     for name in ("L", "M", "S"):
-        sub = net.extract(Arch.preset(name)).fuse().to(memory_format=torch.channels_last)
+        sub = net.extract(Arch.preset(name), calibration=None).fuse().to(memory_format=torch.channels_last)
         with torch.no_grad():
             fp32 = sub(left, right)
             with torch.autocast("cpu", dtype=torch.bfloat16):
@@ -90,7 +90,7 @@ def prepare_modes(name: str, resolution: tuple[int, int]) -> tuple[dict[str, Cal
     from easnet_search.export import subnet_onnx
     from easnet_search.openvino_ir import compile_model, read_onnx
 
-    sub = EASNet.from_pretrained().extract(Arch.preset(name)).eval()
+    sub = EASNet.from_pretrained().extract(Arch.preset(name), calibration=None).eval()
     fused = sub.fuse().to(memory_format=torch.channels_last)
     h, w = resolution
     g = torch.Generator().manual_seed(0)

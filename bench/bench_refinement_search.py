@@ -19,7 +19,6 @@ import json
 
 from easnet_search import EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import make_backend, measure_arch, resolve_table
@@ -59,7 +58,7 @@ def main() -> None:
                 )
                 continue
             timing = measure_arch(net, choice.arch, backend, table.resolution, args.repetitions, warmup=1)
-            sub = prepare_subnet(net, choice.arch).fuse()
+            sub = net.extract(choice.arch).eval().fuse()
             true_epe = evaluate(sub, pair, table.resolution).metrics["epe"]
             row = {
                 "budget_ms": budget,

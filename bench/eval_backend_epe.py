@@ -19,7 +19,6 @@ import torch
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate
 from easnet_search.export import parse_resolution, subnet_onnx
 from easnet_search.openvino_ir import OpenVinoSubnet
@@ -53,7 +52,7 @@ def main() -> None:
     net = EASNet.from_pretrained()
     rows: dict[str, dict[str, float]] = {}
     for name in args.presets:
-        sub = prepare_subnet(net, Arch.preset(name)).fuse()
+        sub = net.extract(Arch.preset(name)).eval().fuse()
         cl = sub.to(memory_format=torch.channels_last)
         row: dict[str, float] = {}
         for dtype in ("fp32", "bf16"):

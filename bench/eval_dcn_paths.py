@@ -18,7 +18,6 @@ import torch
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate
 from easnet_search.export import parse_resolution
 from easnet_search.ops import deform_conv
@@ -37,7 +36,7 @@ def main() -> None:
     net = EASNet.from_pretrained()
     rows: dict[str, dict[str, float]] = {}
     for name in "LMS":
-        sub = prepare_subnet(net, Arch.preset(name)).fuse().to(memory_format=torch.channels_last)
+        sub = net.extract(Arch.preset(name)).eval().fuse().to(memory_format=torch.channels_last)
         for path, fn in PATHS.items():
             deform_conv._columns_gather = fn
             for dtype in ("fp32", "bf16"):

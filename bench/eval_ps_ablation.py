@@ -18,7 +18,6 @@ from pathlib import Path
 from easnet_search import Arch, EASNet
 from easnet_search.arch import UNIFORM_SETTINGS
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate, synthetic_validation_set
 from easnet_search.export import parse_resolution
 
@@ -46,7 +45,7 @@ def main() -> None:
     for tag, path in (("large", args.large), ("final", args.final)):
         net = EASNet.load(path)
         for name, arch in archs().items():
-            sub = prepare_subnet(net, arch, args.recalibrate)
+            sub = net.extract(arch, args.recalibrate).eval()
             syn = evaluate(sub, synthetic).metrics
             real = evaluate(sub, sample, resolution=res).metrics
             row = rows.setdefault(name, {})

@@ -18,7 +18,6 @@ import torch
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate, synthetic_validation_set
 
 RESOLUTIONS = ((270, 480), (540, 960))
@@ -40,7 +39,7 @@ def main() -> None:
     for name in args.presets:
         for r in (0, 1, 2):
             arch = Arch.preset(name).with_refinement(r)
-            sub = prepare_subnet(net, arch).fuse()
+            sub = net.extract(arch).eval().fuse()
             row: dict[str, float] = {}
             with torch.no_grad():
                 for h, w in RESOLUTIONS:

@@ -16,7 +16,6 @@ from pathlib import Path
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.deploy import prepare_subnet
 from easnet_search.evaluate import evaluate
 from easnet_search.export import parse_resolution
 
@@ -35,7 +34,7 @@ def main() -> None:
     for tag, path in (("large", args.large), ("final", args.final)):
         net = EASNet.load(path)
         for name in args.archs.split(","):
-            sub = prepare_subnet(net, Arch.parse(name), args.recalibrate)
+            sub = net.extract(Arch.parse(name), args.recalibrate).eval()
             for h, w in resolutions:
                 m = evaluate(sub, SceneFlowSample(), resolution=(h, w)).metrics
                 rows[f"{tag} {name} {h}x{w}"] = m

@@ -27,7 +27,12 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=7)
     parser.add_argument("--fp32", action="store_true")
     args = parser.parse_args()
-    sub = EASNet.from_pretrained().extract(Arch.parse(args.arch)).fuse().to(memory_format=torch.channels_last)
+    sub = (
+        EASNet.from_pretrained()
+        .extract(Arch.parse(args.arch), calibration=None)
+        .fuse()
+        .to(memory_format=torch.channels_last)
+    )
     x = torch.rand(1, 3, *parse_resolution(args.resolution)).contiguous(memory_format=torch.channels_last)
     spent = [0.0]
     started: dict[int, float] = {}

@@ -50,7 +50,7 @@ def main() -> None:
     import openvino as ov
 
     resolution = parse_resolution(args.resolution)
-    sub = EASNet.from_pretrained().extract(Arch.parse(args.arch)).eval()
+    sub = EASNet.from_pretrained().extract(Arch.parse(args.arch), calibration=None).eval()
     model = read_onnx(subnet_onnx(sub, resolution))
     config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": PRECISIONS[args.dtype], "PERF_COUNT": True}
     compiled = ov.Core().compile_model(model, "CPU", config)

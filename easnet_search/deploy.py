@@ -1,16 +1,14 @@
-"""The deployment recipe: extract a sub-network, BN-recalibrate it on built-in synthetic batches, set eval mode."""
+"""The deployment recipe's data: the built-in synthetic batches ``EASNet.extract`` re-estimates BN statistics on."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from functools import lru_cache
 
 import torch
 from torch.utils.data import Dataset
 
-from easnet_search.arch import Arch
 from easnet_search.data import SyntheticStereo, TrainAugment
-from easnet_search.subnet import EASNetSubnet
-from easnet_search.supernet import EASNet
 
 #: what BN recalibration draws from: crops of synthetic training scenes, as the shipped supernet saw them
 CALIBRATION_CROP = (144, 288)
@@ -18,6 +16,9 @@ CALIBRATION_SCENE = (288, 576)
 CALIBRATION_LAYERS = (10, 28)
 #: the disparity range the shipped supernet was trained on (scripts/train_shipped.sh: --synthetic-max-disp 96)
 CALIBRATION_MAX_DISP = 96.0
+#: its shares of thin structures and textureless layers (scripts/train_shipped.sh: --synthetic-thin/--synthetic-plain)
+CALIBRATION_THIN = 0.0
+CALIBRATION_PLAIN = 0.0
 
 
 def calibration_batches(
@@ -30,16 +31,30 @@ def calibration_batches(
 ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
     """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``): random
     ``crop`` windows of scenes rendered at ``scene`` (None: rendered at the crop size) with ``layers`` layers."""
+    if n < 0:
+        raise ValueError(f"calibration batch count must be >= 0, got {n}")
+    yield from _rendered(n, batch_size, tuple(crop), seed, tuple(scene) if scene else None, tuple(layers))
+
+
+@lru_cache(maxsize=4)
+def _rendered(
+    n: int, batch_size: int, crop: tuple[int, int], seed: int, scene: tuple[int, int] | None, layers: tuple[int, int]
+) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
+    # Rendering the scenes costs as much as the recalibration passes; every extract of a process reuses them
+    # (8 batches of 4 at 144x288 are 32 MB; recalibration only reads them).
     size = scene or crop
     ds: Dataset = SyntheticStereo(
-        length=n * batch_size, size=size, max_disp=CALIBRATION_MAX_DISP, seed=seed, layers=layers
+        length=n * batch_size,
+        size=size,
+        max_disp=CALIBRATION_MAX_DISP,
+        seed=seed,
+        layers=layers,
+        thin=CALIBRATION_THIN,
+        plain=CALIBRATION_PLAIN,
     )
     ds = TrainAugment(ds, crop=crop, seed=seed)
+    out = []
     for b in range(n):
         items = [ds[b * batch_size + i] for i in range(batch_size)]
-        yield torch.stack([it["left"] for it in items]), torch.stack([it["right"] for it in items])
-
-
-def prepare_subnet(net: EASNet, arch: Arch, recalibrate: int = 8) -> EASNetSubnet:
-    """Extract ``arch`` and, with ``recalibrate`` > 0, re-estimate its BN statistics on that many synthetic batches."""
-    return net.extract(arch, calibration_batches(recalibrate) if recalibrate > 0 else None).eval()
+        out.append((torch.stack([it["left"] for it in items]), torch.stack([it["right"] for it in items])))
+    return tuple(out)

@@ -17,6 +17,8 @@ from easnet_search.stereo import StereoNet, StereoTrace, trace_inputs
 from easnet_search.subnet import EASNetSubnet
 
 SUPERNET_FORMAT = "easnet-supernet/1"
+#: BN recalibration batches ``extract`` uses unless told otherwise: the deployment recipe's synthetic batches
+DEFAULT_CALIBRATION_BATCHES = 8
 
 
 class EASNet(StereoNet):
@@ -47,20 +49,28 @@ class EASNet(StereoNet):
 
     @torch.no_grad()
     def extract(
-        self, arch: Arch | None = None, calibration: Iterable[tuple[torch.Tensor, torch.Tensor]] | None = None
+        self,
+        arch: Arch | None = None,
+        calibration: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None = DEFAULT_CALIBRATION_BATCHES,
     ) -> EASNetSubnet:
-        """A standalone static sub-network holding only the weights ``arch`` uses.
+        """A standalone static sub-network holding only the weights ``arch`` uses, with BN statistics for ``arch``.
 
-        With ``calibration`` (normalised ``(left, right)`` batches), its BN statistics are re-estimated on them.
+        The supernet's own BN statistics describe one sub-network at most (the shipped file stores EASNet-L's), so
+        by default the sub-network's are re-estimated on the deployment recipe's built-in synthetic batches
+        (``calibration`` = their count, 8: 2-5 s on two CPU cores; ``easnet_search.deploy.calibration_batches``).
+        ``calibration`` may also be normalised ``(left, right)`` batches to use instead, or ``None`` (or 0) to keep
+        the supernet's statistics: for training code, and for timing, where they do not matter.
         """
         arch = _resolve(arch)
+        batches = _calibration(calibration)
         sub = EASNetSubnet(arch, self.features.extract(arch))
         sub.aggregation = self.aggregation.extract(arch.s)
         for mine, theirs in zip(sub.refinement, self.refinement):  # the first arch.r stages only
             mine.load_state_dict(theirs.state_dict())
         sub.train(self.training)
-        if calibration is not None:
-            recalibrate_bn(sub, calibration, sub.trace)
+        if batches is not None:
+            device = next(self.parameters()).device
+            recalibrate_bn(sub, ((left.to(device), right.to(device)) for left, right in batches), sub.trace)
         return sub
 
     def sort_channels_(self) -> None:
@@ -112,6 +122,26 @@ def _resolve(arch: Arch | None) -> Arch:
     if not isinstance(arch, Arch):
         raise ValueError(f"arch must be an easnet_search.Arch or None, got {type(arch).__name__}")
     return arch
+
+
+def _calibration(
+    calibration: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None,
+) -> Iterable[tuple[torch.Tensor, torch.Tensor]] | None:
+    """``extract``'s calibration argument as batches (None: keep the statistics)."""
+    if calibration is None:
+        return None
+    bad_count = isinstance(calibration, bool) or (isinstance(calibration, int) and calibration < 0)
+    if bad_count or not isinstance(calibration, int | Iterable):
+        raise ValueError(
+            f"calibration must be a batch count >= 0, an iterable of (left, right) batches or None, got {calibration!r}"
+        )
+    if isinstance(calibration, int):
+        if calibration == 0:
+            return None
+        from easnet_search.deploy import calibration_batches  # the data tier, only when a sub-network needs it
+
+        return calibration_batches(calibration)
+    return calibration
 
 
 def _load_strict(net: EASNet, state: dict[str, torch.Tensor], source: str) -> None:

@@ -14,7 +14,7 @@ def _batch(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def test_recalibration_is_the_average_over_batches():
-    sub = EASNet().extract(Arch.preset("S")).eval()
+    sub = EASNet().extract(Arch.preset("S"), calibration=None).eval()
     first_bn = sub.features.units[0][0].expand.bn
     conv = sub.features.units[0][0].expand.conv
     b1, b2 = _batch(1), _batch(2)
@@ -51,7 +51,7 @@ def test_recalibration_changes_supernet_output_for_the_arch():
 
 def test_recalibration_needs_batches():
     with pytest.raises(ValueError, match="at least one"):
-        recalibrate_bn(EASNet().extract(Arch.preset("S")), [])
+        recalibrate_bn(EASNet().extract(Arch.preset("S"), calibration=None), [])
 
 
 def test_extract_with_calibration_recalibrates_the_subnet():
@@ -59,10 +59,11 @@ def test_extract_with_calibration_recalibrates_the_subnet():
     arch = Arch.preset("S")
     batches = [_batch(5)]
     sub = net.extract(arch, calibration=batches)
-    manual = net.extract(arch)
+    manual = net.extract(arch, calibration=None)
     recalibrate_bn(manual, batches, manual.trace)
     for a, b in zip(sub.state_dict().values(), manual.state_dict().values()):
         assert torch.equal(a, b)
     assert not torch.equal(
-        sub.features.units[0][0].expand.bn.running_mean, net.extract(arch).features.units[0][0].expand.bn.running_mean
+        sub.features.units[0][0].expand.bn.running_mean,
+        net.extract(arch, calibration=None).features.units[0][0].expand.bn.running_mean,
     )

@@ -36,7 +36,7 @@ def test_info_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert set(info) == {"arch", "params", "flops", "resolution"}
     arch = Arch.preset("S")
     assert info["arch"] == arch.to_json()
-    assert info["params"] == EASNet().extract(arch).num_params()
+    assert info["params"] == EASNet().extract(arch, calibration=None).num_params()
     assert isinstance(info["flops"], int) and info["flops"] > 0
     assert info["resolution"] == [96, 96]
 
@@ -120,7 +120,7 @@ def test_export_safetensors_with_supernet(tmp_path: Path, capsys: pytest.Capture
     assert str(out) in printed and str(out.with_suffix(".json")) in printed
     sub = load_subnet(out)
     assert sub.arch == Arch.preset("S")
-    expected = net.extract(Arch.preset("S")).state_dict()
+    expected = net.extract(Arch.preset("S")).state_dict()  # the default recipe: recalibrated, as everywhere
     got = sub.state_dict()
     assert set(got) == set(expected)
     assert all(torch.equal(got[k], expected[k]) for k in expected)

@@ -70,7 +70,7 @@ def test_running_at_lower_resolution_rescales_disparity():
 
 
 def test_evaluate_counts_every_pair():
-    sub = EASNet().extract(Arch.preset("S")).eval()
+    sub = EASNet().extract(Arch.preset("S"), calibration=None).eval()
     result = evaluate(sub, synthetic_validation_set(2), resolution=(96, 192))
     assert result.metrics["pairs"] == 2 and result.seconds_per_pair > 0
 
@@ -136,9 +136,8 @@ def test_shipped_supernet_meets_the_quality_bar_on_the_real_pair():
     """EASNet-L of the shipped supernet: dense EPE <= 6.0 px on the real Scene Flow pair, run at 270x480 and scored
     at 540x960 (BENCHMARKS.md measured 4.87 px; a broken supernet, loader or recalibration lands far above)."""
     from easnet_search.data import SceneFlowSample
-    from easnet_search.deploy import prepare_subnet
 
-    sub = prepare_subnet(EASNet.from_pretrained(), Arch.preset("L"), recalibrate=8)
+    sub = EASNet.from_pretrained().extract(Arch.preset("L"))
     metrics = evaluate(sub, SceneFlowSample(), resolution=(270, 480)).metrics
     assert metrics["epe"] <= 6.0, metrics
 

@@ -63,7 +63,7 @@ def net() -> EASNet:
 )
 def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) -> None:
     """``export_openvino`` writes .xml + .bin that load back and compute the fused sub-network's disparity."""
-    sub = net.extract(arch).eval()
+    sub = net.extract(arch, calibration=None).eval()
     xml = tmp_path / "ir" / "sub.xml"
     xml.parent.mkdir()
     written = export_openvino(sub, xml, RES)
@@ -83,7 +83,7 @@ def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) ->
 
 def test_export_openvino_refuses_other_suffixes_and_supernets(net: EASNet, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"NAME\.xml"):
-        export_openvino(net.extract(Arch.preset("S")), tmp_path / "sub.onnx", RES)
+        export_openvino(net.extract(Arch.preset("S"), calibration=None), tmp_path / "sub.onnx", RES)
     with pytest.raises(ValueError, match="extracted sub-network"):
         export_openvino(net, tmp_path / "sub.xml", RES)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="accepted"):

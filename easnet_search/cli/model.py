@@ -70,6 +70,7 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
         choices=list(FORMATS.values()),
         help=f"{' or '.join(FORMATS.values())}; default: from the output suffix ({', '.join(FORMATS)})",
     )
+    add_recalibrate_option(parser)
     add_supernet_option(parser)
 
 
@@ -78,7 +79,8 @@ def _export(args: argparse.Namespace) -> int:
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution)
     fmt = resolve_format(args.output, args.format)  # fail fast, before any weights are loaded
-    sub = load_supernet(args.supernet).extract(arch).eval()
+    recalibrate = non_negative("--recalibrate", args.recalibrate)
+    sub = load_supernet(args.supernet).extract(arch, recalibrate).eval()
     written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
     h, w = resolution
     detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()} at {h}x{w}"
@@ -114,14 +116,13 @@ def _eval_dataset(spec: str, synthetic_pairs: int) -> Any:
 
 @register("eval", "EPE, D1 and bad-1/2/3 of a sub-network on a dataset", _eval_arguments)
 def _eval(args: argparse.Namespace) -> int:
-    from easnet_search.deploy import prepare_subnet
     from easnet_search.evaluate import evaluate
 
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     recalibrate = non_negative("--recalibrate", args.recalibrate)
     dataset = _eval_dataset(args.data, args.synthetic_pairs)
-    sub = prepare_subnet(load_supernet(args.supernet), arch, recalibrate)
+    sub = load_supernet(args.supernet).extract(arch, recalibrate).eval()
     result = evaluate(sub, (dataset[i] for i in range(len(dataset))), resolution, args.limit)
     out = {**result.to_json(), "data": args.data}
     if args.json:
@@ -153,7 +154,6 @@ def _predict(args: argparse.Namespace) -> int:
 
     from easnet_search import normalize_image
     from easnet_search.data import read_image, write_pfm
-    from easnet_search.deploy import prepare_subnet
     from easnet_search.evaluate import predict_disparity
     from easnet_search.visualize import save_disparity_png
 
@@ -166,7 +166,7 @@ def _predict(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--left is {tuple(left.shape[-2:])} but --right is {tuple(right.shape[-2:])}; sizes must match"
         )
-    sub = prepare_subnet(load_supernet(args.supernet), arch, recalibrate)
+    sub = load_supernet(args.supernet).extract(arch, recalibrate).eval()
     disp = predict_disparity(sub, normalize_image(left), normalize_image(right), resolution)[0].numpy()
     save_disparity_png(args.output, disp)
     print(f"wrote {args.output}")

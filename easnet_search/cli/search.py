@@ -240,9 +240,7 @@ def _search(args: argparse.Namespace) -> int:
             ]
         )
     if net is not None:
-        from easnet_search.deploy import prepare_subnet
-
-        sub = prepare_subnet(net, choice.arch, args.recalibrate)
+        sub = net.extract(choice.arch, args.recalibrate).eval()
         for path, fmt in writes:
             if path:
                 written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)

@@ -41,6 +41,15 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--synthetic-layers", default="4-12", help="foreground layers per synthetic scene, MIN-MAX (default 4-12)"
     )
+    parser.add_argument(
+        "--synthetic-thin",
+        type=float,
+        default=0.0,
+        help="share of foreground layers that are thin structures: poles, wires, fences (default 0)",
+    )
+    parser.add_argument(
+        "--synthetic-plain", type=float, default=0.0, help="share of layers with a textureless surface (default 0)"
+    )
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -63,6 +72,12 @@ def _parse_range(text: str, option: str) -> tuple[int, int]:
     if not 0 <= lo <= hi <= 250:
         raise ValueError(f"{option}: {text!r} needs 0 <= MIN <= MAX <= 250")
     return lo, hi
+
+
+def _share(value: float, option: str) -> float:
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"{option}: {value} is not a share; give a number in [0, 1]")
+    return value
 
 
 @register("train", "train the supernet with progressive shrinking", _train_arguments)
@@ -92,6 +107,8 @@ def _train(args: argparse.Namespace) -> int:
         synthetic_max_disp=args.synthetic_max_disp,
         synthetic_size=synthetic_size,
         synthetic_layers=layers,
+        synthetic_thin=_share(args.synthetic_thin, "--synthetic-thin"),
+        synthetic_plain=_share(args.synthetic_plain, "--synthetic-plain"),
         num_workers=args.workers,
         seed=args.seed,
         device=args.device,

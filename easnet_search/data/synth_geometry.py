@@ -11,7 +11,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MIN_DISP", "Ellipse", "Plane", "Polygon", "Rectangle", "Shape", "random_shape"]
+__all__ = [
+    "MIN_DISP",
+    "Ellipse",
+    "Plane",
+    "Polygon",
+    "Rectangle",
+    "Shape",
+    "Union",
+    "random_shape",
+    "random_thin_shape",
+]
 
 #: smallest disparity the generator produces: every pixel is valid and 0 means "invalid" elsewhere
 MIN_DISP = 0.5
@@ -133,7 +143,27 @@ class Polygon:
         return inside
 
 
-Shape = Ellipse | Rectangle | Polygon
+@dataclass(frozen=True)
+class Union:
+    """Several shapes on one surface (a fence's pickets, a railing's bars): inside any of them."""
+
+    parts: tuple[Ellipse | Rectangle | Polygon, ...]
+
+    @property
+    def bbox(self) -> tuple[float, float, float, float]:
+        """The axis-aligned bounding box (x0, y0, x1, y1)."""
+        boxes = [p.bbox for p in self.parts]
+        return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether each point ``(x, y)`` (broadcast) lies inside."""
+        inside = self.parts[0].contains(x, y)
+        for part in self.parts[1:]:
+            inside = inside | part.contains(x, y)
+        return inside
+
+
+Shape = Ellipse | Rectangle | Polygon | Union
 
 
 def random_shape(rng: np.random.Generator, height: int, width: int) -> Shape:
@@ -159,3 +189,43 @@ def random_shape(rng: np.random.Generator, height: int, width: int) -> Shape:
     xs = tuple(float(v) for v in cx + px * c - py * s)
     ys = tuple(float(v) for v in cy + px * s + py * c)
     return Polygon(xs, ys)
+
+
+def random_thin_shape(rng: np.random.Generator, height: int, width: int) -> Shape:
+    """A thin structure for a ``height`` x ``width`` frame: a pole, bar or wire (one long rectangle 1-7 px wide),
+    or a fence or railing (3-12 parallel bars at a regular spacing, optionally with a cross bar).
+
+    Real scenes (Scene Flow's among them) are full of these; layered blobs alone never teach a network them.
+    """
+    size = min(height, width)
+    half_width = float(np.exp(rng.uniform(np.log(0.5), np.log(3.5)))) * size / 288.0
+    # Mostly upright or level (poles, rails, wires), sometimes at any angle (branches, struts).
+    u = rng.random()
+    theta = math.pi / 2 if u < 0.45 else 0.0 if u < 0.7 else rng.uniform(0.0, math.pi)
+    theta += rng.normal(0.0, 0.05)
+    length = size * rng.uniform(0.25, 1.2)
+    cx = rng.uniform(-0.05, 1.05) * (width - 1)
+    cy = rng.uniform(-0.05, 1.05) * (height - 1)
+    if rng.random() < 0.5:
+        return Rectangle(cx, cy, length / 2, half_width, theta)
+    n = int(rng.integers(3, 13))
+    spacing = float(rng.uniform(4.0, 14.0)) * half_width + 3.0
+    # Pickets stand side by side across the bar direction, centred on (cx, cy).
+    nx, ny = -math.sin(theta), math.cos(theta)
+    offsets = (np.arange(n) - (n - 1) / 2) * spacing
+    parts: list[Ellipse | Rectangle | Polygon] = [
+        Rectangle(cx + o * nx, cy + o * ny, length / 2, half_width, theta) for o in offsets
+    ]
+    if rng.random() < 0.5:
+        # A rail across the pickets, at a random height along them.
+        along = rng.uniform(-0.4, 0.4) * length
+        parts.append(
+            Rectangle(
+                cx + along * math.cos(theta),
+                cy + along * math.sin(theta),
+                n * spacing / 2,
+                half_width,
+                theta + math.pi / 2,
+            )
+        )
+    return Union(tuple(parts))

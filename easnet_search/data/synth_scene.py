@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from easnet_search.data.synth_geometry import MIN_DISP, Plane, Shape, random_shape
-from easnet_search.data.synth_textures import random_texture
+from easnet_search.data.synth_geometry import MIN_DISP, Plane, Shape, random_shape, random_thin_shape
+from easnet_search.data.synth_textures import random_plain_texture, random_texture
 
 __all__ = ["Layer", "SyntheticSample", "random_scene", "render_scene"]
 
@@ -52,8 +52,15 @@ def random_scene(
     max_disp: float,
     layer_range: tuple[int, int],
     photos: Sequence[np.ndarray],
+    thin: float = 0.0,
+    plain: float = 0.0,
 ) -> list[Layer]:
-    """A background plane then ``layer_range`` (min, max) foreground layers, back to front, for an (H, W) frame."""
+    """A background plane then ``layer_range`` (min, max) foreground layers, back to front, for an (H, W) frame.
+
+    ``thin``: the share of foreground layers that are thin structures (poles, wires, fences), placed nearer than
+    the others; ``plain``: the share of layers with a nearly textureless surface. At 0 neither draws from ``rng``,
+    so scenes without them are the ones the generator has always made.
+    """
     height, width = size
     colour = [p for p in photos if p.ndim == 3]
     grey = [p for p in photos if p.ndim == 2]
@@ -63,23 +70,31 @@ def random_scene(
     bg_d = MIN_DISP + (0.5 * max_disp - MIN_DISP) * rng.random() ** 2
     # Mostly a receding ground-like plane: disparity grows towards the bottom of the image.
     bg_plane = Plane.fit(bg_d, rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.4), bg_box, max_disp)
-    layers = [Layer(None, bg_plane, random_texture(rng, bg_box, colour, grey))]
+
+    def texture(box: tuple[float, float, float, float]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        if plain > 0 and rng.random() < plain:
+            return random_plain_texture(rng, box)
+        return random_texture(rng, box, colour, grey)
+
+    layers = [Layer(None, bg_plane, texture(bg_box))]
 
     fg = []
     for _ in range(int(rng.integers(layer_range[0], layer_range[1] + 1))):
-        shape = random_shape(rng, height, width)
+        is_thin = thin > 0 and rng.random() < thin
+        shape = random_thin_shape(rng, height, width) if is_thin else random_shape(rng, height, width)
         box = shape.bbox
         centre = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
         # In front of the background at its centre (else it would mostly be hidden), anywhere up to max_disp.
         lo = min(max(float(bg_plane.at(np.float32(centre[0]), np.float32(centre[1]))), MIN_DISP), max_disp)
-        d0 = lo + (max_disp - lo) * _biased_unit(rng)
+        # Thin structures stand in front more often than not (fences, poles and wires before the scene behind).
+        d0 = lo + (max_disp - lo) * (math.sqrt(rng.random()) if is_thin else _biased_unit(rng))
         gx, gy = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2)) if rng.random() < 0.5 else (0.0, 0.0)
         plane = Plane.fit(d0, gx, gy, box, max_disp)
         # Textures are only ever sampled where a layer can be seen from either camera.
         seen = (max(box[0], bg_box[0]), max(box[1], bg_box[1]), min(box[2], bg_box[2]), min(box[3], bg_box[3]))
         if seen[0] > seen[2] or seen[1] > seen[3]:
             continue
-        fg.append(Layer(shape, plane, random_texture(rng, seen, colour, grey)))
+        fg.append(Layer(shape, plane, texture(seen)))
     # Back to front, so that equal disparities resolve to the later (drawn-on-top) layer consistently.
     fg.sort(key=lambda layer: layer.plane.range_over(layer.shape.bbox)[0])
     return layers + fg

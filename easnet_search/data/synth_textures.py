@@ -17,7 +17,7 @@ import numpy as np
 
 from easnet_search.data.synth_sampling import Affine, bilinear, pad_grid
 
-__all__ = ["load_photo_textures", "random_texture"]
+__all__ = ["random_plain_texture", "load_photo_textures", "random_texture"]
 
 logger = logging.getLogger(__name__)
 
@@ -263,4 +263,22 @@ def random_texture(
     else:
         # Pure stripes are hopelessly ambiguous for matching; a share of noise keeps them informative.
         field = _MixField(_random_pattern(rng, centre, radius), _NoiseField(rng, box), rng.uniform(0.3, 0.6))
+    return _Ramp(field, c0, c1)
+
+
+def random_plain_texture(
+    rng: np.random.Generator, box: tuple[float, float, float, float]
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """A nearly textureless surface for ``box``: a faint gradient or faint noise between two close colours
+    (walls, sky, painted metal): where matching has to lean on context, as it must on much of Scene Flow."""
+    centre = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
+    radius = math.hypot(box[2] - box[0], box[3] - box[1]) / 2
+    c0 = rng.random(3, dtype=np.float32)
+    c1 = np.clip(c0 + rng.uniform(-0.08, 0.08, 3).astype(np.float32), 0.0, 1.0)
+    if rng.random() < 0.5:
+        theta = rng.uniform(0.0, 2.0 * math.pi)
+        g = rng.uniform(0.3, 1.0) / max(radius, 1.0)
+        field: Field = _GradientField(centre[0], centre[1], g * math.cos(theta), g * math.sin(theta))
+    else:
+        field = _NoiseField(rng, box)
     return _Ramp(field, c0, c1)

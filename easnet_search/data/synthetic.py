@@ -38,7 +38,8 @@ class SyntheticStereo(Dataset):
     ``__getitem__`` returns ``{"left", "right": float32 [3, H, W] in [0, 1], "disp": float32 [H, W]}`` like the
     real datasets; every pixel is valid (disparity in ``[MIN_DISP, max_disp]``), including left pixels occluded
     in the right view. ``photometric=False`` renders both views with identical colours (no noise, jitter or blur),
-    ``photo_textures=False`` uses procedural textures only. ``render(index)`` gives the extras too.
+    ``photo_textures=False`` uses procedural textures only; ``thin`` and ``plain`` are the shares of thin
+    structures and of textureless layers (see :func:`~easnet_search.data.synth_scene.random_scene`). ``render(index)`` gives the extras too.
     """
 
     def __init__(
@@ -51,6 +52,8 @@ class SyntheticStereo(Dataset):
         photometric: bool = True,
         photo_textures: bool = True,
         layers: tuple[int, int] = (4, 12),
+        thin: float = 0.0,
+        plain: float = 0.0,
     ) -> None:
         if int(length) != length or length < 0:
             raise ValueError(f"SyntheticStereo length must be a non-negative integer, got {length!r}")
@@ -60,6 +63,9 @@ class SyntheticStereo(Dataset):
             raise ValueError(f"SyntheticStereo max_disp must exceed {2 * MIN_DISP}, got {max_disp!r}")
         if not (0 <= layers[0] <= layers[1] <= 250):
             raise ValueError(f"SyntheticStereo layers must be (min, max) with 0 <= min <= max <= 250, got {layers!r}")
+        for name, share in (("thin", thin), ("plain", plain)):
+            if not 0.0 <= share <= 1.0:
+                raise ValueError(f"SyntheticStereo {name} must be a share in [0, 1], got {share!r}")
         self.length = int(length)
         self.size = (int(size[0]), int(size[1]))
         self.max_disp = float(max_disp)
@@ -67,6 +73,8 @@ class SyntheticStereo(Dataset):
         self.photometric = photometric
         self.photo_textures = photo_textures
         self.layers = (int(layers[0]), int(layers[1]))
+        self.thin = float(thin)
+        self.plain = float(plain)
 
     def __len__(self) -> int:
         return self.length
@@ -82,7 +90,7 @@ class SyntheticStereo(Dataset):
         index = index % self.length
         rng = np.random.default_rng([self.seed, index])
         photos = list(load_photo_textures().values()) if self.photo_textures else []
-        layers = random_scene(rng, self.size, self.max_disp, self.layers, photos)
+        layers = random_scene(rng, self.size, self.max_disp, self.layers, photos, self.thin, self.plain)
         sample = render_scene(layers, self.size, self.max_disp)
         if self.photometric:
             # Drawn from the same stream after the scene, left view first: any other order changes every sample.

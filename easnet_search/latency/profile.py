@@ -102,7 +102,7 @@ def measure_arch(
     seed: int = 0,
 ) -> Timing:
     """End-to-end latency of ``arch`` extracted from ``net`` and run on ``backend`` at ``resolution`` (ms)."""
-    sub = net.extract(arch).fuse().eval()
+    sub = net.extract(arch, calibration=None).fuse().eval()  # timing: statistics do not matter
     return time_callable(backend.prepare(sub, _image_pair(resolution, seed)), repetitions, warmup)
 
 
@@ -219,7 +219,7 @@ def profile_table(
             progress("preparing", len(jobs), total)
     for role, archs in (("calibration", cal_archs), ("validation", val_archs)):
         for arch in archs:
-            run = runner.prepare(net.extract(arch).fuse().eval(), images)
+            run = runner.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
             run()  # the first call of a new network pays one-off setup
             jobs.append(_Job(role, arch.id, arch, run, []))
             if progress:

@@ -112,10 +112,9 @@ def measure_epe(
     net: EASNet, arch: Arch, samples: list[dict[str, torch.Tensor]], config: AccuracyConfig
 ) -> dict[str, float]:
     """EPE, D1 and bad-k of ``arch``: extracted, BN-recalibrated and scored as every dataset row is."""
-    from easnet_search.deploy import prepare_subnet
     from easnet_search.evaluate import evaluate
 
-    sub = prepare_subnet(net, arch, recalibrate=config.recalibrate)
+    sub = net.extract(arch, config.recalibrate).eval()
     return evaluate(sub.fuse(), samples, resolution=config.resolution).metrics
 
 

@@ -88,10 +88,9 @@ class SubnetBuilder:
 
     def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
         """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``."""
-        from easnet_search.deploy import prepare_subnet
         from easnet_search.export import export_onnx
 
-        sub = prepare_subnet(self.net, arch, self.recalibrate)
+        sub = self.net.extract(arch, self.recalibrate).eval()
         sub.save(folder / WEIGHTS_FILE)
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size

@@ -42,6 +42,9 @@ class TrainConfig:
     synthetic_size: tuple[int, int] | None = None
     #: (min, max) foreground layers per synthetic scene
     synthetic_layers: tuple[int, int] = (4, 12)
+    #: shares of thin structures and of textureless layers in synthetic scenes (0: the original world)
+    synthetic_thin: float = 0.0
+    synthetic_plain: float = 0.0
     num_workers: int = 1
     seed: int = 0
     device: str = "cpu"
@@ -101,7 +104,13 @@ def build_train_set(cfg: TrainConfig) -> Dataset:
     if cfg.data == "synthetic":
         size = tuple(cfg.synthetic_size or cfg.crop)
         synthetic = SyntheticStereo(
-            length=10**9, size=size, max_disp=cfg.synthetic_max_disp, seed=cfg.seed, layers=cfg.synthetic_layers
+            length=10**9,
+            size=size,
+            max_disp=cfg.synthetic_max_disp,
+            seed=cfg.seed,
+            layers=cfg.synthetic_layers,
+            thin=cfg.synthetic_thin,
+            plain=cfg.synthetic_plain,
         )
         if size == tuple(cfg.crop):
             return EvalTransform().wrap(synthetic)

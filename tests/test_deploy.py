@@ -1,0 +1,86 @@
+"""Out of the box, every documented way to get a sub-network gives the same, correctly calibrated network."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from easnet_search import Arch, EASNet, load_subnet
+from easnet_search.cli import main
+from easnet_search.data.datasets import default_sample_path
+from easnet_search.deploy import calibration_batches
+from easnet_search.evaluate import evaluate
+from easnet_search.service.services import WEIGHTS_FILE, SubnetBuilder
+
+ARCHS = {
+    "L": Arch.preset("L"),
+    "M": Arch.preset("M"),
+    "S": Arch.preset("S"),
+    "random0": Arch.sample(np.random.default_rng(0)),
+    "random1": Arch.sample(np.random.default_rng(1)),
+}
+
+
+@pytest.fixture(scope="module")
+def shipped() -> EASNet:
+    return EASNet.from_pretrained()
+
+
+def _same_state(a: torch.nn.Module, b: torch.nn.Module) -> None:
+    sa, sb = a.state_dict(), b.state_dict()
+    assert set(sa) == set(sb)
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+
+
+def test_extract_recalibrates_by_default_and_opts_out_with_none(shipped: EASNet):
+    arch = ARCHS["S"]
+    default = shipped.extract(arch)
+    explicit = shipped.extract(arch, calibration=calibration_batches(8))
+    raw = shipped.extract(arch, calibration=None)
+    _same_state(default, explicit)
+    bn = "features.units.0.0.expand.bn.running_var"
+    assert not torch.equal(default.state_dict()[bn], raw.state_dict()[bn])
+    _same_state(raw, shipped.extract(arch, calibration=0))
+
+
+@pytest.mark.parametrize("bad", [-1, True, 2.5])
+def test_extract_refuses_a_bad_calibration(shipped: EASNet, bad: object):
+    with pytest.raises((ValueError, TypeError), match="calibration"):
+        shipped.extract(ARCHS["S"], calibration=bad)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", list(ARCHS))
+def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, name: str, tmp_path):
+    """README's ``EASNet.from_pretrained().extract(arch)``, ``easnet export`` and the service's build agree."""
+    arch = ARCHS[name]
+    api = shipped.extract(arch)
+    out = tmp_path / "cli.safetensors"
+    assert main(["export", "--arch", json.dumps(arch.to_json()), "-o", str(out)]) == 0
+    _same_state(load_subnet(out), api)
+    if name in ("S", "random0"):  # the service also writes ONNX: two archs keep the test short
+        (tmp_path / "svc").mkdir()
+        SubnetBuilder(shipped, 8)(arch, (96, 192), tmp_path / "svc")
+        _same_state(load_subnet(tmp_path / "svc" / WEIGHTS_FILE), api)
+
+
+@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@pytest.mark.parametrize("name", list(ARCHS))
+def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EASNet, name: str, capsys):
+    """On the real pair at 270x480, ``from_pretrained().extract(arch)`` scores what ``easnet eval`` (which
+    recalibrates) scores, and within BN-recalibration noise of 16 other batches (BENCHMARKS.md measures it:
+    0.2 px for EASNet-L), where the supernet's stored (EASNet-L) statistics were 13 px worse for EASNet-S."""
+    from easnet_search.data import SceneFlowSample
+
+    arch = ARCHS[name]
+    pair = SceneFlowSample()
+    default = evaluate(shipped.extract(arch), pair, resolution=(270, 480)).metrics["epe"]
+    argv = ["eval", "--arch", json.dumps(arch.to_json()), "--data", "sceneflow-sample", "--resolution", "270x480"]
+    assert main([*argv, "--json"]) == 0
+    assert abs(json.loads(capsys.readouterr().out)["epe"] - default) <= 0.2
+    other = shipped.extract(arch, calibration=calibration_batches(16, seed=11)).eval()
+    independent = evaluate(other, pair, resolution=(270, 480)).metrics["epe"]
+    assert abs(default - independent) <= 0.5, (default, independent)
