@@ -30,12 +30,12 @@ run "$out/3-shrink" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic
   --stages kernel,depth,width,scale --stage-steps 50 --lr-stage 2e-4 --seed 2 \
   --init "$out/2-large/supernet.safetensors"
 # 4-5. session 6 (2026-12-16): a Scene Flow-like world (thin structures: poles, wires, fences, 30 % of the layers,
-#    nearer than the rest; textureless surfaces, 10 %), 1200 more full-network steps at 5e-4 from run 3's result,
+#    nearer than the rest; textureless surfaces, 10 %), 1600 more full-network steps at 5e-4 from run 3's result,
 #    then the four shrinking stages again, 40 steps each at 2e-4. (Session 6 started run 4 from the shipped fp16
 #    copy of run 3, whose fp32 file had not been kept.)
 world=(--synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 --synthetic-thin 0.3
   --synthetic-plain 0.1)
-run "$out/4-large" "${world[@]}" --stages large --large-steps 1200 --lr-large 5e-4 --seed 3 \
+run "$out/4-large" "${world[@]}" --stages large --large-steps 1600 --lr-large 5e-4 --seed 3 \
   --init "$out/3-shrink/supernet.safetensors"
 run "$out/5-shrink" "${world[@]}" --stages kernel,depth,width,scale --stage-steps 40 --lr-stage 2e-4 --seed 4 \
   --init "$out/4-large/supernet.safetensors"

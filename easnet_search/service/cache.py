@@ -6,6 +6,10 @@ crash mid-build leaves at most a ``.staging-*`` folder, removed at the next star
 is the entry's last use; when the cache grows past its bound the least recently used entries are removed.
 Builds of one key are de-duplicated within a process (one future per key) and across worker processes
 (an ``flock`` per key bucket).
+
+Nothing on disk is trusted blindly: an entry is served only while each file's size matches ``entry.json``, and its
+SHA-256 is re-checked the first time a process reads the entry and whenever a file's size or mtime changes. A
+damaged entry (unreadable ``entry.json``, a file missing, truncated or altered) is moved aside and built again.
 """
 
 from __future__ import annotations
@@ -152,6 +156,9 @@ class ArtifactCache:
         self._flight: SingleFlight[str, Entry] = SingleFlight()
         self._evict_lock = threading.Lock()
         self.builds = 0  # entries this process built (not found ready)
+        self.quarantined = 0  # damaged entries this process moved aside
+        # key -> file name -> (size, mtime_ns) whose SHA-256 this process checked
+        self._verified: dict[str, dict[str, tuple[int, int]]] = {}
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -162,38 +169,84 @@ class ArtifactCache:
                 if p.name.startswith((STAGING_PREFIX, TRASH_PREFIX)):
                     log.info("removing leftover %s", p)
                     shutil.rmtree(p, ignore_errors=True)
-                elif KEY_RE.fullmatch(p.name) and p.is_dir() and not (p / ENTRY_FILE).is_file():
-                    log.warning("removing incomplete cache entry %s", p)
-                    shutil.rmtree(p, ignore_errors=True)
+                elif KEY_RE.fullmatch(p.name) and p.is_dir():
+                    try:
+                        _parse_entry(p.name, (p / ENTRY_FILE).read_bytes())
+                    except (OSError, ValueError) as exc:
+                        log.warning("removing incomplete or damaged cache entry %s (%s)", p, exc)
+                        shutil.rmtree(p, ignore_errors=True)
             for p in self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"):
                 p.unlink(missing_ok=True)
 
     # lookups --------------------------------------------------------------------------------
     def lookup(self, key: str, touch: bool = True) -> Entry | None:
-        """The complete entry of ``key`` (marking it used), or None."""
+        """The complete, intact entry of ``key`` (marking it used), or None; a damaged one is moved aside."""
         if not KEY_RE.fullmatch(key):
             return None
         path = self.root / key
         try:
-            data = json.loads((path / ENTRY_FILE).read_text())
-            if touch:
-                os.utime(path / ENTRY_FILE)
+            entry = _parse_entry(key, (path / ENTRY_FILE).read_bytes(), path)
         except (FileNotFoundError, NotADirectoryError):
             return None
         except (OSError, ValueError) as exc:
-            log.warning("unreadable cache entry %s: %s", path, exc)
+            self._quarantine(key, f"unreadable {ENTRY_FILE}: {exc}")
             return None
-        return Entry(key=key, path=path, files=data["files"], meta=data.get("meta", {}))
+        problem = self._check_files(entry)
+        if problem is not None:
+            self._quarantine(key, problem)
+            return None
+        if touch:
+            with contextlib.suppress(FileNotFoundError):
+                os.utime(path / ENTRY_FILE)
+        return entry
+
+    def _check_files(self, entry: Entry) -> str | None:
+        """Why ``entry``'s files are not what ``entry.json`` says (None: they are)."""
+        checked = self._verified.setdefault(entry.key, {})
+        for name, info in entry.files.items():
+            try:
+                st = os.stat(entry.file(name))
+            except FileNotFoundError:
+                return f"{name} is missing"
+            if st.st_size != info["bytes"]:
+                return f"{name} has {st.st_size} bytes, {ENTRY_FILE} says {info['bytes']}"
+            signature = (st.st_size, st.st_mtime_ns)
+            if checked.get(name) != signature:
+                if sha256_file(entry.file(name)) != info["sha256"]:
+                    return f"{name} does not match its SHA-256"
+                checked[name] = signature
+        return None
+
+    def _quarantine(self, key: str, reason: str) -> None:
+        """Move the damaged entry ``key`` aside (it is rebuilt on the next request) and delete it."""
+        self._verified.pop(key, None)
+        trash = self.root / f"{TRASH_PREFIX}{key}-{os.getpid()}-{threading.get_ident()}"
+        try:
+            os.rename(self.root / key, trash)
+        except FileNotFoundError:  # another request or worker moved it first
+            return
+        self.quarantined += 1
+        log.warning("damaged cache entry %s moved aside and will be rebuilt: %s", key, reason)
+        shutil.rmtree(trash, ignore_errors=True)
 
     def open_file(self, key: str, name: str) -> tuple[Entry, Any] | None:
-        """The entry of ``key`` and an open binary handle of its file ``name`` (safe against eviction), or None."""
+        """The entry of ``key`` and an open binary handle of its file ``name`` (safe against eviction), or None.
+
+        The handle is the verified file: if it changed between the check and the open, the entry is moved aside.
+        """
         entry = self.lookup(key)
         if entry is None or name not in entry.files:
             return None
         try:
-            return entry, open(entry.file(name), "rb")
+            handle = open(entry.file(name), "rb")
         except FileNotFoundError:  # evicted between the lookup and the open
             return None
+        st = os.fstat(handle.fileno())
+        if self._verified.get(key, {}).get(name) != (st.st_size, st.st_mtime_ns):
+            handle.close()
+            self._quarantine(key, f"{name} changed while it was being opened")
+            return None
+        return entry, handle
 
     # building -------------------------------------------------------------------------------
     async def ensure(self, key: str, build: BuildFn, meta: dict[str, Any], executor: Executor | None) -> Entry:
@@ -218,18 +271,20 @@ class ArtifactCache:
             staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{key}-", dir=self.root))
             try:
                 build(staging)
-                files = {
-                    p.name: {"bytes": p.stat().st_size, "sha256": sha256_file(p)}
-                    for p in sorted(staging.iterdir())
-                    if p.is_file() and not p.name.startswith(".")
-                }
+                built = [p for p in sorted(staging.iterdir()) if p.is_file() and not p.name.startswith(".")]
+                stats = {p.name: p.stat() for p in built}
+                files = {p.name: {"bytes": stats[p.name].st_size, "sha256": sha256_file(p)} for p in built}
                 if not files:
                     raise RuntimeError(f"building cache entry {key} wrote no files")
                 doc = {"key": key, "files": files, "meta": meta}
                 atomic_write_bytes(staging / ENTRY_FILE, json.dumps(doc, indent=2).encode())
                 (staging / RECORDS_DIR).mkdir()
                 os.chmod(staging, 0o777 & ~_umask())
+                if (self.root / key).exists():  # a damaged entry lookup could not read: set it aside first
+                    self._quarantine(key, "replaced by a fresh build")
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
+                # hashed just now, from these very files (a rename keeps their size and mtime)
+                self._verified[key] = {n: (st.st_size, st.st_mtime_ns) for n, st in stats.items()}
             except BaseException:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
@@ -337,6 +392,30 @@ class ArtifactCache:
                 yield
             finally:
                 fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def _parse_entry(key: str, raw: bytes, path: Path | None = None) -> Entry:
+    """The ``Entry`` that ``entry.json`` bytes describe; ``ValueError`` when they are not a valid one."""
+    doc = json.loads(raw)
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, dict) or not files:
+        raise ValueError("no 'files' object")
+    for name, info in files.items():
+        ok = (
+            isinstance(name, str)
+            and "/" not in name
+            and not name.startswith(".")
+            and isinstance(info, dict)
+            and isinstance(info.get("bytes"), int)
+            and isinstance(info.get("sha256"), str)
+            and re.fullmatch(r"[0-9a-f]{64}", info["sha256"]) is not None
+        )
+        if not ok:
+            raise ValueError(f"bad file record {name!r}")
+    if doc.get("key") != key:
+        raise ValueError(f"entry.json names key {doc.get('key')!r}")
+    meta = doc.get("meta", {})
+    return Entry(key=key, path=path or Path(key), files=files, meta=meta if isinstance(meta, dict) else {})
 
 
 def _umask() -> int:

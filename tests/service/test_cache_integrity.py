@@ -1,0 +1,103 @@
+"""Cached files are verified before they are served: a damaged entry is never sent, and the next POST rebuilds it."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from conftest import TOKEN
+from fastapi.testclient import TestClient
+from service_fakes import leftovers, make_app, wait_ready
+
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+
+BODY = {"device": "cpu-fake", "latency_ms": 100}
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _flip(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+DAMAGE: dict[str, tuple[str, Callable[[Path], None]]] = {
+    "truncated weights": (WEIGHTS_FILE, _truncate),
+    "flipped onnx byte": (ONNX_FILE, _flip),
+    "deleted onnx": (ONNX_FILE, Path.unlink),
+    "truncated entry.json": ("entry.json", _truncate),
+    "garbage entry.json": ("entry.json", lambda p: p.write_bytes(b"\xff{not json")),
+    "entry.json of another key": ("entry.json", lambda p: p.write_text(p.read_text().replace('"key": "', '"key": "0'))),
+}
+
+
+def _entry_dir(data: Path, out: dict) -> Path:
+    return data / "cache" / out["subnet_id"].split("-")[0]
+
+
+def _downloads_match_or_fail(client: TestClient, out: dict) -> None:
+    """Every download is either the advertised bytes or a 404: never other bytes under the old sha."""
+    for kind in ("weights", "onnx"):
+        r = client.get(out[f"{kind}_url"])
+        assert r.status_code in (200, 404), r.text
+        if r.status_code == 200:
+            assert hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+            assert int(r.headers["content-length"]) == len(r.content)
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+@pytest.mark.parametrize("restart", [False, True], ids=["same-process", "after-restart"])
+def test_a_damaged_entry_is_never_served_and_is_rebuilt(tmp_path: Path, damage: str, restart: bool) -> None:
+    name, hurt = DAMAGE[damage]
+    app, fakes = make_app(tmp_path, api_token=TOKEN)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        hurt(_entry_dir(tmp_path / "data", out) / name)
+        if not restart:
+            _downloads_match_or_fail(client, out)
+            again = client.post("/subnet", json=BODY)
+            assert again.status_code == 200, again.text
+            _downloads_match_or_fail(client, again.json())
+            assert len(fakes.build.counter) == 2  # rebuilt once
+            assert all(client.get(again.json()[f"{k}_url"]).status_code == 200 for k in ("weights", "onnx"))
+    if restart:
+        app, fakes = make_app(tmp_path, api_token=TOKEN)
+        with TestClient(app, raise_server_exceptions=False) as client:
+            wait_ready(client)
+            _downloads_match_or_fail(client, out)
+            again = client.post("/subnet", json=BODY)
+            assert again.status_code == 200, again.text
+            assert len(fakes.build.counter) == 1
+            for kind in ("weights", "onnx"):
+                r = client.get(again.json()[f"{kind}_url"])
+                assert r.status_code == 200 and hashlib.sha256(r.content).hexdigest() == again.json()["sha256"][kind]
+    assert leftovers(tmp_path / "data") == []
+
+
+def test_an_intact_entry_is_hashed_once_unless_it_changes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from easnet_search.service import cache as cache_module
+
+    calls: list[Path] = []
+    real = cache_module.sha256_file
+    monkeypatch.setattr(cache_module, "sha256_file", lambda p: calls.append(p) or real(p))
+    app, _ = make_app(tmp_path, api_token=TOKEN)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        built = len(calls)  # the build hashes what it wrote
+        for _ in range(3):
+            client.post("/subnet", json=BODY)
+            client.get(out["weights_url"])
+        assert len(calls) == built == 2  # each file once, when it was built
+        weights = _entry_dir(tmp_path / "data", out) / WEIGHTS_FILE
+        st = weights.stat()
+        os.utime(weights, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # touched: verified again, still intact
+        assert client.get(out["weights_url"]).status_code == 200
+        assert len(calls) == 3
