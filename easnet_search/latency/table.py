@@ -56,6 +56,28 @@ META_FIELDS: dict[str, type | tuple[type, ...]] = {
     "repetitions": int,
 }
 
+#: bounds on what a table may hold (a table is data from elsewhere: an upload, a colleague's file)
+MAX_SIDE = 4096  #: largest profiled height or width (px)
+MAX_NESTING = 8  #: deepest nesting of objects and lists in meta, calibration and validation
+MAX_SECTION_BYTES = 256 * 1024  #: largest JSON size of each of meta, calibration and validation
+
+
+def _check_bounds(source: str, section: str, value: Any) -> None:
+    """``TableError`` when ``value`` nests deeper than ``MAX_NESTING`` or its JSON exceeds ``MAX_SECTION_BYTES``."""
+    stack = [(value, 0)]  # iterative: a hostile depth must not exhaust the interpreter's stack
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, dict | list):
+            if depth >= MAX_NESTING:
+                raise TableError(f"{source}: '{section}' nests deeper than {MAX_NESTING} levels")
+            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
+    try:
+        size = len(json.dumps(value, allow_nan=True, default=str))
+    except (TypeError, ValueError) as exc:
+        raise TableError(f"{source}: '{section}' is not plain JSON ({exc})") from None
+    if size > MAX_SECTION_BYTES:
+        raise TableError(f"{source}: '{section}' holds {size} bytes of JSON; the limit is {MAX_SECTION_BYTES}")
+
 
 class TableError(ValueError):
     """A latency table file that is not valid: the message names the file and the problem."""
@@ -207,14 +229,16 @@ class LatencyTable:
         meta = data.get("meta")
         if not isinstance(meta, dict):
             raise TableError(f"{source}: 'meta' must be an object")
+        for section in ("meta", "calibration", "validation"):
+            _check_bounds(source, section, data.get(section))
         for key, kind in META_FIELDS.items():
             if key not in meta:
                 raise TableError(f"{source}: meta.{key} is missing")
             if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
                 raise TableError(f"{source}: meta.{key} must be {kind.__name__}, got {meta[key]!r}")
         res = meta["resolution"]
-        if len(res) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 48 for v in res):
-            raise TableError(f"{source}: meta.resolution must be [H, W] with ints >= 48, got {res!r}")
+        if len(res) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res):
+            raise TableError(f"{source}: meta.resolution must be [H, W] with ints in 48..{MAX_SIDE}, got {res!r}")
         entries = data.get("entries")
         if not isinstance(entries, dict):
             raise TableError(f"{source}: 'entries' must be an object")

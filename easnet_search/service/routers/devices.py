@@ -55,7 +55,16 @@ def device_info(entry: TableEntry) -> DeviceInfo:
 @router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
 async def list_devices(catalog: CatalogDep) -> DeviceList:
     """Every latency table: device, backend, resolution, latency range and validation figures."""
-    return DeviceList(devices=[device_info(e) for e in catalog.entries()])
+    devices = []
+    for entry in catalog.entries():
+        try:
+            info = device_info(entry)
+            info.model_dump_json()  # what the response does: one table that cannot be listed must not fail all
+        except Exception as exc:  # noqa: BLE001 - any failure of one table's description skips only that table
+            log.warning("not listing latency table %s (%s): %s: %s", entry.name, entry.path, type(exc).__name__, exc)
+            continue
+        devices.append(info)
+    return DeviceList(devices=devices)
 
 
 def _error(code: int, detail: str) -> JSONResponse:
@@ -94,6 +103,8 @@ async def upload_table(
         doc: Any = json.loads(raw)
     except (UnicodeDecodeError, ValueError) as exc:
         return _error(UNPROCESSABLE, f"the body is not JSON ({exc}); send the table file written by easnet profile")
+    except RecursionError:
+        return _error(UNPROCESSABLE, "the body nests too deeply to be a latency table; send the file easnet profile wrote")
     if not isinstance(doc, dict):
         return _error(UNPROCESSABLE, f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
     try:
