@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import copy
+from typing import Any
 
 from easnet_search.cli.core import EXIT_OK, register
 
@@ -25,7 +27,7 @@ def _serve(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     try:
-        Settings()  # fail here, with the variable named, rather than in every worker
+        settings = Settings()  # fail here, with the variable named, rather than in every worker
     except ValidationError as exc:
         problems = "; ".join(f"EASNET_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors())
         raise ValueError(f"invalid service settings: {problems}") from None
@@ -36,5 +38,31 @@ def _serve(args: argparse.Namespace) -> int:
         port=args.port,
         workers=args.workers,
         log_level="debug" if args.verbose > 1 else "info",
+        log_config=log_config("DEBUG" if args.verbose > 1 else "INFO"),
+        access_log=False,  # the service writes its own structured access lines (easnet_search.access)
+        # uvicorn's own limits; it has no timeout for an unfinished request head (put a proxy in front for that),
+        # the service times out slow bodies itself (EASNET_BODY_TIMEOUT_S)
+        timeout_keep_alive=settings.keep_alive_s,
+        limit_concurrency=settings.max_connections,
+        h11_max_incomplete_event_size=settings.max_header_bytes,
+        timeout_graceful_shutdown=30,
     )
     return EXIT_OK
+
+
+def log_config(level: str) -> dict[str, Any]:
+    """uvicorn's logging setup plus the service's own loggers (``easnet_search``, access lines included)."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    config["formatters"]["easnet"] = {
+        "()": "logging.Formatter",
+        "fmt": "%(asctime)s %(levelname)s %(name)s: %(message)s",
+    }
+    config["handlers"]["easnet"] = {
+        "formatter": "easnet",
+        "class": "logging.StreamHandler",
+        "stream": "ext://sys.stderr",
+    }
+    config["loggers"]["easnet_search"] = {"handlers": ["easnet"], "level": level, "propagate": False}
+    return config

@@ -237,7 +237,9 @@ class LatencyTable:
             if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
                 raise TableError(f"{source}: meta.{key} must be {kind.__name__}, got {meta[key]!r}")
         res = meta["resolution"]
-        if len(res) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res):
+        if len(res) != 2 or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res
+        ):
             raise TableError(f"{source}: meta.resolution must be [H, W] with ints in 48..{MAX_SIDE}, got {res!r}")
         entries = data.get("entries")
         if not isinstance(entries, dict):

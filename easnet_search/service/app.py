@@ -15,6 +15,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from easnet_search import __version__
@@ -26,6 +27,7 @@ from easnet_search.service.services import ServicesLoader, load_services
 from easnet_search.service.settings import Settings
 
 log = logging.getLogger(__name__)
+access_log = logging.getLogger("easnet_search.access")
 
 DESCRIPTION = (
     "Hardware-aware sub-network search over the EASNet stereo-matching supernet: POST a device (latency table) "
@@ -34,11 +36,13 @@ DESCRIPTION = (
 
 
 class BodyLimitMiddleware:
-    """Answer 413 to request bodies over ``max_bytes`` (by Content-Length, or counted when streamed)."""
+    """Answer 413 to request bodies over ``max_bytes`` (by Content-Length, or counted when streamed), and 408 to
+    bodies that do not arrive within ``timeout_s`` (a slow client must not hold a connection open for ever)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float = 10.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.timeout_s = timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         """Check the declared size, then buffer at most ``max_bytes`` of the body before passing it on."""
@@ -57,8 +61,13 @@ class BodyLimitMiddleware:
                 return
         messages: list[Message] = []
         received = 0
+        deadline = asyncio.get_running_loop().time() + self.timeout_s
         while True:
-            message = await receive()
+            try:
+                message = await asyncio.wait_for(receive(), max(deadline - asyncio.get_running_loop().time(), 0.0))
+            except TimeoutError:
+                await self._reject(send, 408, f"the request body did not arrive within {self.timeout_s:g} s")
+                return
             messages.append(message)
             if message["type"] != "http.request":
                 break
@@ -86,6 +95,65 @@ class BodyLimitMiddleware:
         headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
         await send({"type": "http.response.start", "status": code, "headers": headers + [(b"connection", b"close")]})
         await send({"type": "http.response.body", "body": body})
+
+
+class HeadMiddleware:
+    """HEAD on every GET route: run the GET and send its status and headers without the body."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Rewrite HEAD to GET and drop the body bytes on the way out (Content-Length stays the GET's)."""
+        if scope["type"] != "http" or scope["method"] != "HEAD":
+            await self.app(scope, receive, send)
+            return
+
+        async def headers_only(message: Message) -> None:
+            if message["type"] == "http.response.body":
+                if message.get("more_body", False):
+                    return
+                message = {"type": "http.response.body", "body": b""}
+            await send(message)
+
+        await self.app({**scope, "method": "GET"}, receive, headers_only)
+
+
+class AccessLogMiddleware:
+    """One structured (JSON) line per request on the ``easnet_search.access`` logger."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Time the request and log method, path, status, bytes sent, milliseconds and client."""
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        seen = {"status": 500, "bytes": 0}
+
+        async def counting(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                seen["status"] = message["status"]
+            elif message["type"] == "http.response.body":
+                seen["bytes"] += len(message.get("body", b""))
+            await send(message)
+
+        try:
+            await self.app(scope, receive, counting)
+        finally:
+            client = scope.get("client")
+            record = {
+                "method": scope["method"],
+                "path": scope["path"],
+                "status": seen["status"],
+                "bytes": seen["bytes"],
+                "ms": round((loop.time() - start) * 1000.0, 2),
+                "client": f"{client[0]}:{client[1]}" if client else None,
+            }
+            access_log.info(json.dumps(record, ensure_ascii=True))
 
 
 def _finite(value: Any) -> Any:
@@ -184,7 +252,12 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
     app.add_exception_handler(UnknownDevice, unknown_device)
     app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
     app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    # Added innermost first: the access log sees every answer, HEAD becomes GET before anything else runs.
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
+    if settings.trusted_hosts != ["*"]:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)
+    app.add_middleware(HeadMiddleware)
+    app.add_middleware(AccessLogMiddleware)
     app.include_router(subnet.router)
     app.include_router(devices.router)
     app.include_router(health.router)

@@ -25,6 +25,7 @@ import re
 import shutil
 import tempfile
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, Hashable, Iterator
 from concurrent.futures import Executor
@@ -269,6 +270,7 @@ class ArtifactCache:
             if entry is not None:  # another worker process built it meanwhile
                 return entry
             staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{key}-", dir=self.root))
+            started = time.perf_counter()
             try:
                 build(staging)
                 built = [p for p in sorted(staging.iterdir()) if p.is_file() and not p.name.startswith(".")]
@@ -289,7 +291,13 @@ class ArtifactCache:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
             self.builds += 1
-            log.info("cached %s (%s)", key, ", ".join(f"{n}: {f['bytes']} B" for n, f in files.items()))
+            log.info(
+                "built %s in %.1f s (%s; %s)",
+                key,
+                time.perf_counter() - started,
+                ", ".join(f"{n}: {f['bytes']} B" for n, f in files.items()),
+                json.dumps(meta, ensure_ascii=True),
+            )
         self.evict(protect=key)
         entry = self.lookup(key)
         if entry is None:

@@ -44,6 +44,19 @@ class Settings(BaseSettings):
     recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
     search_cache_size: int = Field(1024, ge=0, description="search results kept in memory (LRU)")
+    public_url: str | None = Field(
+        None,
+        pattern=r"^https?://[^\s/?#]+(/[^\s?#]*)?$",
+        description="base URL for the download links (behind a proxy: its public address); unset: the request's Host",
+    )
+    trusted_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: ["*"],
+        description="Host header values accepted (others get 400), comma-separated; '*': any",
+    )
+    body_timeout_s: float = Field(10.0, gt=0, le=3600, description="a request body must arrive within this (408)")
+    keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
+    max_connections: int = Field(256, ge=1, description="concurrent connections and tasks per process (503 above)")
+    max_header_bytes: int = Field(16 * 1024, ge=1024, description="largest request line plus headers (400 above)")
     background_load: bool = Field(
         True, description="load the supernet and tables after the server starts listening (/readyz 503 meanwhile)"
     )
@@ -54,6 +67,14 @@ class Settings(BaseSettings):
         """Accept ``os.pathsep``-separated text (the environment form) as well as a list."""
         if isinstance(value, str):
             return [Path(p) for p in value.split(os.pathsep) if p.strip()]
+        return value
+
+    @field_validator("trusted_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: object) -> object:
+        """Accept comma-separated text (the environment form) as well as a list."""
+        if isinstance(value, str):
+            return [h.strip() for h in value.split(",") if h.strip()]
         return value
 
     @property

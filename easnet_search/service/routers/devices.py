@@ -104,7 +104,9 @@ async def upload_table(
     except (UnicodeDecodeError, ValueError) as exc:
         return _error(UNPROCESSABLE, f"the body is not JSON ({exc}); send the table file written by easnet profile")
     except RecursionError:
-        return _error(UNPROCESSABLE, "the body nests too deeply to be a latency table; send the file easnet profile wrote")
+        return _error(
+            UNPROCESSABLE, "the body nests too deeply to be a latency table; send the file easnet profile wrote"
+        )
     if not isinstance(doc, dict):
         return _error(UNPROCESSABLE, f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
     try:

@@ -44,12 +44,20 @@ def _unknown_id(subnet_id: str) -> HTTPException:
     )
 
 
+def _url(request: Request, route: str, subnet_id: str) -> str:
+    """The download link: under ``EASNET_PUBLIC_URL`` when set, else from the request (its Host header)."""
+    public = request.app.state.settings.public_url
+    if public:
+        return public.rstrip("/") + request.app.url_path_for(route, subnet_id=subnet_id)
+    return str(request.url_for(route, subnet_id=subnet_id))
+
+
 def _response(request: Request, record: dict[str, Any]) -> SubnetResponse:
     sid = record["subnet_id"]
     return SubnetResponse(
         **record,
-        weights_url=str(request.url_for("get_subnet_weights", subnet_id=sid)),
-        onnx_url=str(request.url_for("get_subnet_onnx", subnet_id=sid)),
+        weights_url=_url(request, "get_subnet_weights", sid),
+        onnx_url=_url(request, "get_subnet_onnx", sid),
     )
 
 
@@ -102,12 +110,46 @@ async def get_subnet(subnet_id: str, request: Request, cache: CacheDep, offload:
     return _response(request, record)
 
 
-def _iter_file(f: IO[bytes]) -> Iterator[bytes]:
+def _iter_file(f: IO[bytes], start: int = 0, length: int | None = None) -> Iterator[bytes]:
     try:
-        while chunk := f.read(CHUNK):
+        f.seek(start)
+        left = length
+        while left is None or left > 0:
+            chunk = f.read(CHUNK if left is None else min(CHUNK, left))
+            if not chunk:
+                break
+            if left is not None:
+                left -= len(chunk)
             yield chunk
     finally:
         f.close()
+
+
+def _etag_matches(header: str, etag: str) -> bool:
+    """``If-None-Match`` semantics: ``*``, or any listed tag equal to ``etag`` by weak comparison."""
+    tags = [t.strip() for t in header.split(",") if t.strip()]
+    bare = etag.removeprefix("W/")
+    return "*" in tags or any(t.removeprefix("W/") == bare for t in tags)
+
+
+def _byte_range(header: str | None, size: int) -> tuple[int, int] | None | str:
+    """The single ``bytes=a-b`` range of ``header`` as (start, end inclusive); None: serve it all (no header,
+    several ranges, or not a byte range: the whole file is a valid answer); "unsatisfiable": a 416."""
+    if not header or not header.startswith("bytes=") or "," in header:
+        return None
+    first, sep, last = header[len("bytes=") :].strip().partition("-")
+    if not sep or not (first.isdigit() or last.isdigit()) or (first and not first.isdigit()):
+        return None
+    if last and not last.isdigit():
+        return None
+    if not first:  # the last N bytes
+        n = int(last)
+        return (max(size - n, 0), size - 1) if n > 0 and size > 0 else "unsatisfiable"
+    start = int(first)
+    end = min(int(last), size - 1) if last else size - 1
+    if start >= size or (last and int(last) < start):
+        return "unsatisfiable"
+    return start, end
 
 
 async def _download(kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> Response:
@@ -118,22 +160,45 @@ async def _download(kind: str, subnet_id: str, request: Request, cache: Artifact
         raise _unknown_id(subnet_id)
     entry, handle = opened
     info = entry.files[name]
+    size = int(info["bytes"])
     etag = f'"{info["sha256"]}"'
     headers = {
         "ETag": etag,
-        "Content-Length": str(info["bytes"]),
+        "Accept-Ranges": "bytes",
         "Content-Disposition": f'attachment; filename="easnet-{subnet_id}{suffix}"',
         "Cache-Control": "public, max-age=31536000, immutable",
     }
-    if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:
+    if _etag_matches(request.headers.get("if-none-match", ""), etag):
         handle.close()
         return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": etag})
+    wanted = _byte_range(request.headers.get("range"), size)
+    if_range = request.headers.get("if-range")
+    if if_range is not None and if_range.strip() != etag:  # the client's partial copy is of other bytes
+        wanted = None
+    if wanted == "unsatisfiable":
+        handle.close()
+        return Response(
+            status_code=status.HTTP_416_RANGE_NOT_SATISFIABLE,
+            headers={"Content-Range": f"bytes */{size}", "ETag": etag},
+        )
+    if isinstance(wanted, tuple):
+        start, end = wanted
+        headers.update({"Content-Range": f"bytes {start}-{end}/{size}", "Content-Length": str(end - start + 1)})
+        return StreamingResponse(
+            _iter_file(handle, start, end - start + 1),
+            status_code=status.HTTP_206_PARTIAL_CONTENT,
+            media_type=media_type,
+            headers=headers,
+        )
+    headers["Content-Length"] = str(size)
     return StreamingResponse(_iter_file(handle), media_type=media_type, headers=headers)
 
 
 FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
-    304: {"description": "not modified (If-None-Match matched the ETag)"},
+    206: {"description": "the byte range asked for with Range (one range; If-Range honoured)"},
+    304: {"description": "not modified (If-None-Match matched the ETag, weakly, or was *)"},
+    416: {"description": "the Range starts past the end of the file"},
     **NOT_FOUND,
 }
 

@@ -1,0 +1,138 @@
+"""HTTP details clients and proxies rely on: HEAD, ranges, weak ETags, public URLs, trusted hosts, timeouts, logs."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import pytest
+from conftest import TOKEN
+from fastapi.testclient import TestClient
+from service_fakes import make_app, wait_ready
+
+from easnet_search.cli.serve import log_config
+from easnet_search.service.app import BodyLimitMiddleware
+
+BODY = {"device": "cpu-fake", "latency_ms": 100}
+
+
+def _client(tmp_path: Path, **settings: object) -> TestClient:
+    app, _ = make_app(tmp_path, api_token=TOKEN, **settings)
+    return TestClient(app, raise_server_exceptions=False)
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/readyz", "/devices", "/openapi.json"])
+def test_head_answers_every_get_route_without_a_body(tmp_path: Path, path: str) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        get, head = client.get(path), client.head(path)
+        assert head.status_code == get.status_code == 200 and head.content == b""
+        assert head.headers["content-length"] == get.headers["content-length"]
+
+
+def test_head_on_a_download_gives_its_headers(tmp_path: Path) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        head = client.head(out["weights_url"])
+        full = client.get(out["weights_url"])
+        assert head.status_code == 200 and head.content == b""
+        assert head.headers["etag"] == full.headers["etag"] and head.headers["content-length"] == str(len(full.content))
+
+
+def test_byte_ranges_resume_a_download(tmp_path: Path) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        url = out["onnx_url"]
+        full = client.get(url)
+        data, size = full.content, len(full.content)
+        assert full.headers["accept-ranges"] == "bytes"
+        for header, part in (("bytes=0-9", data[:10]), ("bytes=10-", data[10:]), ("bytes=-7", data[-7:])):
+            r = client.get(url, headers={"Range": header})
+            assert r.status_code == 206 and r.content == part, header
+            start = size - len(part) if header.startswith("bytes=-") else int(header[6:].split("-")[0])
+            assert r.headers["content-range"] == f"bytes {start}-{start + len(part) - 1}/{size}"
+            assert r.headers["content-length"] == str(len(part))
+        assert (
+            hashlib.sha256(data[:10] + client.get(url, headers={"Range": "bytes=10-"}).content).hexdigest()
+            == (out["sha256"]["onnx"])
+        )
+        past = client.get(url, headers={"Range": f"bytes={size}-"})
+        assert past.status_code == 416 and past.headers["content-range"] == f"bytes */{size}"
+        for ignored in ("bytes=0-1,4-5", "items=0-1", "bytes=abc"):
+            assert client.get(url, headers={"Range": ignored}).content == data
+        stale = client.get(url, headers={"Range": "bytes=0-9", "If-Range": '"not-this-file"'})
+        assert stale.status_code == 200 and stale.content == data
+        fresh = client.get(url, headers={"Range": "bytes=0-9", "If-Range": full.headers["etag"]})
+        assert fresh.status_code == 206
+
+
+@pytest.mark.parametrize("tag", ["W/{etag}", "*", '"x", {etag}'])
+def test_if_none_match_takes_weak_tags_and_star(tmp_path: Path, tag: str) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        url = client.post("/subnet", json=BODY).json()["weights_url"]
+        etag = client.get(url).headers["etag"]
+        r = client.get(url, headers={"If-None-Match": tag.format(etag=etag)})
+        assert r.status_code == 304 and r.headers["etag"] == etag
+
+
+def test_links_use_the_public_url_not_the_host_header(tmp_path: Path) -> None:
+    with _client(tmp_path, public_url="https://easnet.example.org/api") as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY, headers={"Host": "evil.example"}).json()
+        for kind in ("weights", "onnx"):
+            assert out[f"{kind}_url"] == f"https://easnet.example.org/api/subnet/{out['subnet_id']}/{kind}"
+
+
+def test_a_bad_public_url_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="public_url"):
+        make_app(tmp_path, public_url="javascript:alert(1)")
+
+
+def test_only_trusted_hosts_are_answered(tmp_path: Path) -> None:
+    with _client(tmp_path, trusted_hosts="easnet.example.org,testserver") as client:
+        wait_ready(client)
+        assert client.get("/healthz", headers={"Host": "evil.example"}).status_code == 400
+        assert client.get("/healthz", headers={"Host": "easnet.example.org"}).status_code == 200
+
+
+def test_a_body_that_does_not_arrive_in_time_is_408() -> None:
+    reached: list[bool] = []
+
+    async def app(scope, receive, send):  # type: ignore[no-untyped-def]
+        reached.append(True)
+
+    async def slow_receive():  # type: ignore[no-untyped-def]
+        await asyncio.sleep(10)
+
+    sent: list[dict] = []
+
+    async def send(message):  # type: ignore[no-untyped-def]
+        sent.append(message)
+
+    scope = {"type": "http", "method": "POST", "path": "/subnet", "headers": []}
+    asyncio.run(BodyLimitMiddleware(app, 1000, timeout_s=0.05)(scope, slow_receive, send))
+    assert sent[0]["status"] == 408 and b"did not arrive" in sent[1]["body"] and not reached
+
+
+def test_every_request_gets_a_structured_access_line(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO, logger="easnet_search"), _client(tmp_path) as client:
+        wait_ready(client)
+        client.post("/subnet", json=BODY)
+        client.get("/subnet/nope")
+    lines = [json.loads(r.getMessage()) for r in caplog.records if r.name == "easnet_search.access"]
+    post = next(line for line in lines if line["method"] == "POST")
+    assert post["path"] == "/subnet" and post["status"] == 200 and post["ms"] >= 0 and post["bytes"] > 0
+    assert any(line["path"] == "/subnet/nope" and line["status"] == 404 for line in lines)
+    assert any(r.name == "easnet_search.service.cache" and " in " in r.getMessage() for r in caplog.records)
+
+
+def test_serve_routes_the_service_logs_to_stderr() -> None:
+    config = log_config("INFO")
+    assert config["loggers"]["easnet_search"]["level"] == "INFO"
+    assert config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]["stream"] == "ext://sys.stderr"
