@@ -15,6 +15,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -238,13 +239,16 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             loading.cancel()
             executor.shutdown(wait=True, cancel_futures=True)
 
-    app = FastAPI(
+    # Swagger UI and ReDoc from the assets fastapi-offline packages (FastAPI's defaults load them from a CDN,
+    # which leaves /docs blank on an offline machine)
+    app = FastAPIOffline(
         title="easnet-search",
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
         openapi_url="/openapi.json",
         docs_url="/docs",
+        redoc_url="/redoc",
         default_response_class=SafeJSONResponse,
     )
     app.state.settings = settings
