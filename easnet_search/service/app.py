@@ -237,6 +237,9 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             yield
         finally:
             loading.cancel()
+            services = app.state.services
+            if services is not None and services.close is not None:
+                services.close()
             executor.shutdown(wait=True, cancel_futures=True)
 
     # Swagger UI and ReDoc from the assets fastapi-offline packages (FastAPI's defaults load them from a CDN,

@@ -122,6 +122,8 @@ class Services:
     supernet_id: str
     recalibrate: int
     info: dict[str, Any] = field(default_factory=dict)
+    #: called once at shutdown (e.g. stopping the build processes)
+    close: Callable[[], None] | None = None
 
 
 ServicesLoader = Callable[[Settings], Services]
@@ -133,19 +135,31 @@ def load_services(settings: Settings) -> Services:
     from easnet_search.supernet import EASNet, pretrained_path
 
     weights = settings.supernet_weights if settings.supernet_weights is not None else pretrained_path()
-    net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
     supernet_id = sha256_file(Path(weights))
     catalog = TableCatalog(local_dirs=settings.extra_tables_dirs, upload_dir=settings.resolved_upload_dir)
     catalog.load()
     predictor = AccuracyPredictor.default()
+    build: ArchBuildFn
+    if settings.build_processes > 0:
+        from easnet_search.service.build_pool import ProcessSubnetBuilder
+
+        pool = ProcessSubnetBuilder(
+            settings.supernet_weights, settings.recalibrate, settings.build_processes, settings.build_threads
+        )
+        pool.start()  # loads the supernet in the worker: a broken file fails loading here
+        build, close = pool, pool.close
+    else:
+        net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
+        build, close = SubnetBuilder(net, settings.recalibrate), None
     log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
         catalog=catalog,
         search=SearchAdapter(predictor, settings.search_seed),
-        build=SubnetBuilder(net, settings.recalibrate),
+        build=build,
         supernet_id=supernet_id,
         recalibrate=settings.recalibrate,
         info={"supernet": str(weights), "supernet_sha256": supernet_id},
+        close=close,
     )
 
 

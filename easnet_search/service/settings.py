@@ -41,6 +41,10 @@ class Settings(BaseSettings):
     max_latency_ms: float = Field(60_000.0, gt=0, allow_inf_nan=False, description="largest accepted latency_ms")
     supernet_weights: Path | None = Field(None, description="supernet file (EASNet.save); default: the shipped one")
     worker_threads: int = Field(2, gt=0, le=256, description="threads for search, extraction and export")
+    build_processes: int = Field(
+        1, ge=0, le=64, description="processes that extract and export sub-networks (0: threads of the server)"
+    )
+    build_threads: int = Field(2, ge=1, le=256, description="torch threads of each build process")
     recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
     search_cache_size: int = Field(1024, ge=0, description="search results kept in memory (LRU)")

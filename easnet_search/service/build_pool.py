@@ -1,0 +1,90 @@
+"""Sub-network builds in separate, spawned, low-priority processes.
+
+Extraction, BN recalibration and ONNX export run torch for seconds; in threads of the server process they
+held the GIL and the cores, and cached answers waited (p99 122 ms on 2 cores). In a process of their own, at a
+lower scheduling priority and with torch's threads capped, the server process keeps answering.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from easnet_search.arch import Arch
+
+log = logging.getLogger(__name__)
+
+_builder = None  # the worker process's SubnetBuilder (set by _init_worker)
+
+
+def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int) -> None:
+    """Load the supernet once per worker process, cap torch's threads and lower the priority."""
+    global _builder
+    import torch
+
+    from easnet_search.service.services import SubnetBuilder
+    from easnet_search.supernet import EASNet
+
+    if nice:
+        os.nice(nice)
+    torch.set_num_threads(threads)
+    net = EASNet.load(weights) if weights is not None else EASNet.from_pretrained()
+    _builder = SubnetBuilder(net, recalibrate)
+
+
+def _ping() -> int:
+    return os.getpid()
+
+
+def _build(arch: dict, resolution: tuple[int, int], folder: str) -> None:
+    assert _builder is not None, "build worker not initialised"
+    _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder))
+
+
+class ProcessSubnetBuilder:
+    """``builder(arch, resolution, folder)`` like ``SubnetBuilder``, run in a pool of ``processes`` workers."""
+
+    def __init__(
+        self, weights: Path | None, recalibrate: int, processes: int = 1, threads: int = 2, nice: int = 10
+    ) -> None:
+        self.args = (str(weights) if weights is not None else None, recalibrate, threads, nice)
+        self.processes = processes
+        self._lock = threading.Lock()
+        self._pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            self.processes,
+            mp_context=multiprocessing.get_context("spawn"),  # never fork a process that runs threads
+            initializer=_init_worker,
+            initargs=self.args,
+        )
+
+    def start(self, timeout: float = 300.0) -> None:
+        """Start a worker and load the supernet in it now (a broken supernet fails loading, not the first build)."""
+        pid = self._pool.submit(_ping).result(timeout=timeout)
+        log.info("build worker process %d ready", pid)
+
+    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
+        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
+        for attempt in (1, 2):
+            pool = self._pool
+            try:
+                pool.submit(_build, arch.to_json(), tuple(resolution), str(folder)).result()
+                return
+            except BrokenProcessPool:
+                if attempt == 2:
+                    raise
+                log.warning("a build worker process died; starting a new pool and building again")
+                with self._lock:
+                    if self._pool is pool:
+                        self._pool = self._new_pool()
+
+    def close(self) -> None:
+        """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""
+        self._pool.shutdown(wait=False, cancel_futures=True)

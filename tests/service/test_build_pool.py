@@ -1,0 +1,38 @@
+"""Builds in a spawned worker process: the same files as in-process, and a killed worker is replaced."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+import pytest
+import torch
+
+from easnet_search import Arch, EASNet, load_subnet
+from easnet_search.service.build_pool import ProcessSubnetBuilder, _ping
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")]
+
+
+def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_worker(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    weights = tmp_path / "supernet.safetensors"
+    net.save(weights)
+    pool = ProcessSubnetBuilder(weights, recalibrate=0, processes=1, threads=1, nice=0)
+    try:
+        pool.start()
+        arch = Arch.preset("S")
+        for attempt in ("first", "after-kill"):
+            folder = tmp_path / attempt
+            folder.mkdir()
+            pool(arch, (96, 192), folder)
+            assert (folder / ONNX_FILE).stat().st_size > 0
+            got, expected = load_subnet(folder / WEIGHTS_FILE).state_dict(), net.extract(arch, None).state_dict()
+            assert set(got) == set(expected) and all(torch.equal(got[k], expected[k]) for k in got)
+            if attempt == "first":
+                os.kill(pool._pool.submit(_ping).result(), signal.SIGKILL)
+    finally:
+        pool.close()
