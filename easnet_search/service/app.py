@@ -22,7 +22,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from easnet_search import __version__
 from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
-from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.cache import ArtifactCache, CacheUnavailable, MemoLRU
 from easnet_search.service.routers import devices, health, subnet
 from easnet_search.service.services import ServicesLoader, load_services
 from easnet_search.service.settings import Settings
@@ -199,6 +199,13 @@ async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONRespons
     return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
 
 
+async def cache_unavailable(request: Request, exc: CacheUnavailable) -> JSONResponse:
+    """503 with Retry-After: the disk is full or read-only; the same request succeeds once there is room."""
+    return SafeJSONResponse(
+        {"detail": f"{exc.strerror}; nothing was stored, retry later"}, 503, headers={"Retry-After": "30"}
+    )
+
+
 async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
     """Build the services in the thread pool and publish them on ``app.state`` (or the error)."""
     try:
@@ -259,6 +266,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
     app.add_exception_handler(UnknownDevice, unknown_device)
     app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
     app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
+    app.add_exception_handler(CacheUnavailable, cache_unavailable)
     # Added innermost first: the access log sees every answer, HEAD becomes GET before anything else runs.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     if settings.trusted_hosts != ["*"]:

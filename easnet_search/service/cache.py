@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import fcntl
 import hashlib
 import json
@@ -51,6 +52,12 @@ RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
 CHUNK = 1024 * 1024
 
 BuildFn = Callable[[Path], None]
+#: errors of a full, read-only or over-quota disk: the cache cannot take an entry now, the request may succeed later
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG})
+
+
+class CacheUnavailable(OSError):
+    """The cache could not store a build (disk full, read-only, over quota); nothing was kept, retry later."""
 
 
 class SingleFlight(Generic[K, T]):
@@ -269,7 +276,11 @@ class ArtifactCache:
             entry = self.lookup(key)
             if entry is not None:  # another worker process built it meanwhile
                 return entry
-            staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{key}-", dir=self.root))
+            try:
+                staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{key}-", dir=self.root))
+            except OSError as exc:
+                _raise_storage_error(exc)
+                raise
             started = time.perf_counter()
             try:
                 build(staging)
@@ -287,6 +298,14 @@ class ArtifactCache:
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
                 # hashed just now, from these very files (a rename keeps their size and mtime)
                 self._verified[key] = {n: (st.st_size, st.st_mtime_ns) for n, st in stats.items()}
+            except OSError as exc:
+                shutil.rmtree(staging, ignore_errors=True)
+                if exc.errno in STORAGE_ERRNOS:
+                    log.error("cannot store cache entry %s: %s", key, exc)
+                    raise CacheUnavailable(
+                        exc.errno, f"the sub-network cache cannot be written: {exc.strerror}"
+                    ) from exc
+                raise
             except BaseException:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
@@ -326,7 +345,11 @@ class ArtifactCache:
                 return
         except FileNotFoundError:
             pass
-        atomic_write_bytes(path, data)
+        try:
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            _raise_storage_error(exc)
+            raise
 
     def get_record(self, record_id: str) -> dict[str, Any] | None:
         """The record stored under ``record_id`` (its entry marked used), or None."""
@@ -400,6 +423,12 @@ class ArtifactCache:
                 yield
             finally:
                 fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def _raise_storage_error(exc: OSError) -> None:
+    """Raise ``CacheUnavailable`` from ``exc`` when it is a full or read-only disk (else return: re-raise it)."""
+    if exc.errno in STORAGE_ERRNOS and not isinstance(exc, CacheUnavailable):
+        raise CacheUnavailable(exc.errno, f"the sub-network cache cannot be written: {exc.strerror or exc}") from exc
 
 
 def _parse_entry(key: str, raw: bytes, path: Path | None = None) -> Entry:

@@ -3,12 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,6 +10,7 @@ import httpx
 import numpy as np
 import pytest
 import torch
+from serve_process import start_server
 from service_fakes import real_table_json
 
 from easnet_search import load_subnet, normalize_image
@@ -28,7 +23,6 @@ ort = pytest.importorskip("onnxruntime")
 
 TOKEN = "serve-test-token"
 TABLE = "tiny-cpu-96x192"
-STARTUP_S = 120
 
 
 def _predictor_missing() -> str | None:
@@ -41,12 +35,6 @@ def _predictor_missing() -> str | None:
     return None
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     """``easnet serve`` with its state in ``tmp_path`` and one small latency table; its base URL."""
@@ -56,7 +44,6 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
     uploads = tmp_path / "tables"
     LatencyTable.from_json(real_table_json(), name=TABLE).save(uploads / f"{TABLE}.json")
     env = {
-        **os.environ,
         "EASNET_DATA_DIR": str(tmp_path / "data"),
         "EASNET_UPLOAD_DIR": str(uploads),
         "EASNET_TABLES_DIR": str(tmp_path / "no-such-dir"),
@@ -64,36 +51,15 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
         "EASNET_WORKER_THREADS": "2",
         "EASNET_API_TOKEN": TOKEN,
     }
-    port = free_port()
-    log = open(tmp_path / "server.log", "wb")  # closed below, after the process
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "easnet_search", "serve", "--host", "127.0.0.1", "--port", str(port)],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    base = f"http://127.0.0.1:{port}"
+    server = start_server(tmp_path, env)
     try:
-        deadline = time.monotonic() + STARTUP_S
-        while True:
-            assert proc.poll() is None, f"server exited: {(tmp_path / 'server.log').read_text()}"
-            try:
-                if httpx.get(f"{base}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, f"not ready in {STARTUP_S} s: {(tmp_path / 'server.log').read_text()}"
-            time.sleep(0.25)
-        yield base, tmp_path
+        yield server.base, tmp_path
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            code = proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            code = proc.wait()
-        log.close()
-    assert code == 0, (tmp_path / "server.log").read_text()
+        code = server.stop()
+    log = server.log()
+    assert code == 0, log
+    # the service's own lines reach the log under easnet serve: readiness, builds with their time, access lines
+    assert "service ready" in log and "built " in log and '"path": "/subnet"' in log, log
 
 
 def test_easnet_serve_end_to_end(server: tuple[str, Path]) -> None:

@@ -1,0 +1,80 @@
+"""Start a real ``easnet serve`` process on loopback for the end-to-end and fault tests."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+
+STARTUP_S = 180
+
+
+def free_port() -> int:
+    """A TCP port free on loopback now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class ServeProcess:
+    """A running server: its process (a session leader, so its build workers go with it), URL and log."""
+
+    proc: subprocess.Popen[bytes]
+    base: str
+    log_path: Path
+
+    def log(self) -> str:
+        """What the server wrote so far."""
+        return self.log_path.read_text(errors="replace")
+
+    def kill_hard(self) -> None:
+        """``kill -9`` the server and its worker processes."""
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(30)
+
+    def stop(self) -> int:
+        """Ctrl-C, as an operator would; the exit code."""
+        if self.proc.poll() is not None:
+            return self.proc.returncode
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            return self.proc.wait()
+
+
+def start_server(tmp_path: Path, env: dict[str, str], log_name: str = "server.log") -> ServeProcess:
+    """``easnet serve`` with ``env`` on a free port, once ``/readyz`` says ready."""
+    port = free_port()
+    log_path = tmp_path / log_name
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "easnet_search", "serve", "--host", "127.0.0.1", "--port", str(port)],
+            env={**os.environ, **env},
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    server = ServeProcess(proc, f"http://127.0.0.1:{port}", log_path)
+    deadline = time.monotonic() + STARTUP_S
+    while True:
+        if proc.poll() is not None:
+            raise AssertionError(f"server exited: {server.log()}")
+        try:
+            if httpx.get(f"{server.base}/readyz", timeout=2).status_code == 200:
+                return server
+        except httpx.TransportError:
+            pass
+        if time.monotonic() > deadline:
+            server.kill_hard()
+            raise AssertionError(f"not ready in {STARTUP_S} s: {server.log()}")
+        time.sleep(0.25)

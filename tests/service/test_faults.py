@@ -1,0 +1,193 @@
+"""Faults injected into the service: no 5xx for valid requests afterwards, nothing served that differs from its
+advertised sha256, and the cache repaired. A real ``easnet serve`` where it matters (kill -9, files, tables)."""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from conftest import TOKEN
+from fastapi.testclient import TestClient
+from serve_process import start_server
+from service_fakes import FakeBuild, leftovers, make_app, real_table_json, wait_ready
+
+from easnet_search.latency import LatencyTable
+from easnet_search.service import cache as cache_module
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+
+TABLE = "tiny-cpu-96x192"
+
+
+def _check_downloads(http: httpx.Client | TestClient, out: dict) -> None:
+    """Both downloads answer 200 with exactly the advertised bytes."""
+    for kind in ("weights", "onnx"):
+        r = http.get(out[f"{kind}_url"])
+        assert r.status_code == 200, r.text
+        assert hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+
+
+# in process: a full disk ----------------------------------------------------------------------------------------
+class FullDiskBuild(FakeBuild):
+    """Writes half the weights, then the disk is full (once)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.full = True
+
+    def __call__(self, arch, resolution, folder):  # type: ignore[no-untyped-def]
+        if self.full:
+            self.full = False
+            (folder / WEIGHTS_FILE).write_bytes(b"half")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        super().__call__(arch, resolution, folder)
+
+
+def test_a_full_disk_during_a_build_is_503_and_nothing_is_kept(tmp_path: Path) -> None:
+    app, _ = make_app(tmp_path, build=FullDiskBuild())
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert r.status_code == 503 and r.headers["retry-after"] and "No space left" in r.json()["detail"]
+        assert leftovers(tmp_path / "data") == [] and not [p for p in (tmp_path / "data" / "cache").glob("[0-9a-f]*")]
+        again = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert again.status_code == 200
+        _check_downloads(client, again.json())
+
+
+def test_a_full_disk_when_the_answer_is_stored_is_503(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    app, _ = make_app(tmp_path)
+    real = cache_module.atomic_write_bytes
+
+    def full_for_records(path, data):  # type: ignore[no-untyped-def]
+        if "records" in str(path):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data)
+
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        monkeypatch.setattr(cache_module, "atomic_write_bytes", full_for_records)
+        assert client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100}).status_code == 503
+        monkeypatch.setattr(cache_module, "atomic_write_bytes", real)
+        out = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert out.status_code == 200
+        _check_downloads(client, out.json())
+
+
+# a real server ---------------------------------------------------------------------------------------------------
+@pytest.fixture
+def env(tmp_path: Path) -> dict[str, str]:
+    uploads = tmp_path / "tables"
+    LatencyTable.from_json(real_table_json(), name=TABLE).save(uploads / f"{TABLE}.json")
+    return {
+        "EASNET_DATA_DIR": str(tmp_path / "data"),
+        "EASNET_UPLOAD_DIR": str(uploads),
+        "EASNET_TABLES_DIR": str(tmp_path / "no-such-dir"),
+        "EASNET_RECALIBRATE": "2",  # a build of a few seconds: long enough to be interrupted
+        "EASNET_BUILD_THREADS": "1",
+        "EASNET_API_TOKEN": TOKEN,
+    }
+
+
+def _budget(http: httpx.Client, factor: float = 1.02) -> float:
+    device = next(d for d in http.get("/devices").json()["devices"] if d["name"] == TABLE)
+    return device["latency_ms"]["min"] * factor
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_kill_9_during_a_build_then_restart(tmp_path: Path, env: dict[str, str]) -> None:
+    server = start_server(tmp_path, env)
+    cache = tmp_path / "data" / "cache"
+    with httpx.Client(base_url=server.base, timeout=300) as http:
+        budget = _budget(http)
+        threading.Thread(target=lambda: _swallow(http, budget), daemon=True).start()
+        deadline = time.monotonic() + 120
+        while not list(cache.glob(".staging-*")):
+            assert time.monotonic() < deadline, server.log()
+            time.sleep(0.02)
+    server.kill_hard()  # mid-build: a staging folder is on disk
+    server = start_server(tmp_path, env, "server2.log")
+    try:
+        assert leftovers(cache) == []
+        with httpx.Client(base_url=server.base, timeout=300) as http:
+            r = http.post("/subnet", json={"device": TABLE, "latency_ms": _budget(http)})
+            assert r.status_code == 200, r.text
+            _check_downloads(http, r.json())
+    finally:
+        assert server.stop() == 0, server.log()
+
+
+def _swallow(http: httpx.Client, budget: float) -> None:
+    try:
+        http.post("/subnet", json={"device": TABLE, "latency_ms": budget})
+    except httpx.HTTPError:
+        pass  # the server is killed under it
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_damaged_cache_files_on_a_real_server_are_never_served_and_are_repaired(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    server = start_server(tmp_path, env)
+    try:
+        with httpx.Client(base_url=server.base, timeout=300) as http:
+            body = {"device": TABLE, "latency_ms": _budget(http)}
+            out = http.post("/subnet", json=body).json()
+            folder = tmp_path / "data" / "cache" / out["subnet_id"].split("-")[0]
+            weights = folder / WEIGHTS_FILE
+            weights.write_bytes(weights.read_bytes()[:1000])  # truncated
+            for kind in ("weights", "onnx"):
+                r = http.get(out[f"{kind}_url"])
+                assert r.status_code == 404 or hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+            again = http.post("/subnet", json=body)
+            assert again.status_code == 200
+            _check_downloads(http, again.json())
+            (folder / ONNX_FILE).unlink()  # deleted behind the server's back
+            third = http.post("/subnet", json=body)
+            assert third.status_code == 200
+            _check_downloads(http, third.json())
+    finally:
+        assert server.stop() == 0, server.log()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_a_table_replaced_while_requests_run(tmp_path: Path, env: dict[str, str]) -> None:
+    server = start_server(tmp_path, env)
+    path = Path(env["EASNET_UPLOAD_DIR"]) / f"{TABLE}.json"
+    versions = [real_table_json(), real_table_json()]
+    for entry in versions[1]["entries"].values():  # a second, 5 % slower profile of the same device
+        entry["median_ms"] *= 1.05
+        entry["mean_ms"] *= 1.05
+    statuses: list[int] = []
+    try:
+        with httpx.Client(base_url=server.base, timeout=300) as http:
+            budget = _budget(http, 1.5)
+            stop = threading.Event()
+
+            def ask() -> None:
+                i = 0
+                while not stop.is_set():
+                    i += 1
+                    r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget + i * 1e-3})
+                    statuses.append(r.status_code)
+
+            worker = threading.Thread(target=ask)
+            worker.start()
+            for k in range(20):
+                LatencyTable.from_json(versions[k % 2], name=TABLE).save(path)  # atomic replace
+                time.sleep(0.1)
+            stop.set()
+            worker.join(120)
+            assert statuses and all(s == 200 for s in statuses), statuses
+            r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget})
+            assert r.status_code == 200
+            _check_downloads(http, r.json())
+    finally:
+        assert server.stop() == 0, server.log()
