@@ -116,3 +116,54 @@ def _latency(args: argparse.Namespace) -> int:
         if args.measure:
             print(f"measured {out['measured_ms']:.1f} ms here (prediction off by {out['error_pct']:+.1f} %)")
     return EXIT_OK
+
+
+def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--table", required=True, metavar="DEVICE", help="a latency table name, family, device or file")
+    add_resolution_option(parser, None, "with --table a family or device: its table at HxW")
+    parser.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        help="where to write the recalibrated table (default: over the table's own file, unless it is shipped "
+        "with the package: then give e.g. $EASNET_TABLES_DIR/<name>.json, which shadows the shipped one)",
+    )
+    parser.add_argument("--repetitions", type=int, default=3, help="timed runs per sub-network (default: 3)")
+    add_supernet_option(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+@register(
+    "calibrate", "refit a latency table's calibration on this machine, now (about a minute)", _calibrate_arguments
+)
+def _calibrate(args: argparse.Namespace) -> int:
+    from easnet_search.latency import TableCatalog
+    from easnet_search.latency.calibrate import calibrate_table
+    from easnet_search.latency.catalog import shipped_dir
+
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    entry = TableCatalog().resolve(args.table, resolution)
+    packaged = entry.path is None or entry.path.resolve().is_relative_to(shipped_dir().resolve())
+    if args.output is None and packaged:
+        raise ValueError(
+            f"{entry.name} is shipped with easnet; write the recalibrated copy elsewhere with -o, e.g. "
+            f"-o $EASNET_TABLES_DIR/{entry.name}.json (tables there shadow the shipped ones)"
+        )
+    output = Path(args.output) if args.output is not None else entry.path
+    assert output is not None
+    if output.suffix != ".json":
+        raise ValueError(f"--output {str(output)!r} must be a .json file (the table's name is its stem)")
+    report = calibrate_table(entry.table, load_supernet(args.supernet), repetitions=args.repetitions)
+    report.table.save(output)
+    figures = report.figures()
+    if args.json:
+        print(json.dumps({"table": entry.name, "output": str(output), **figures}))
+        return EXIT_OK
+    before, after = figures["before"], figures["after"]
+    print(
+        f"calibrated {entry.name} on {len(report.archs)} sub-networks in {figures['seconds']:.0f} s -> {output}\n"
+        f"  before: {100 * before['within_10pct']:.0f} % within +/-10 %, MAPE {before['mape']:.1f} %\n"
+        f"  after:  {100 * after['within_10pct']:.0f} % within +/-10 %, MAPE {after['mape']:.1f} % (on the same "
+        "measurements)"
+    )
+    return EXIT_OK

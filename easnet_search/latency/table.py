@@ -99,6 +99,10 @@ class Calibration:
     intercept: float = 0.0
     n: int = 0
     samples: tuple[dict[str, Any], ...] = ()
+    #: when ``easnet calibrate`` refitted it on this machine (ISO 8601 UTC; None: fitted while profiling)
+    calibrated_at: str | None = None
+    #: the calibrations it replaced, newest first (slope, intercept, n, calibrated_at, measurements)
+    history: tuple[dict[str, Any], ...] = ()
 
     def apply(self, raw_ms: float) -> float:
         """The calibrated prediction for a raw sum."""
@@ -112,6 +116,8 @@ class Calibration:
             "intercept": self.intercept,
             "n": self.n,
             "samples": list(self.samples),
+            **({"calibrated_at": self.calibrated_at} if self.calibrated_at else {}),
+            **({"history": list(self.history)} if self.history else {}),
         }
 
     @classmethod
@@ -131,7 +137,13 @@ class Calibration:
         samples = data.get("samples", [])
         if not isinstance(samples, list):
             raise TableError(f"{source}: calibration.samples must be a list")
-        return cls(slope, intercept, n, tuple(samples))
+        calibrated_at = data.get("calibrated_at")
+        if calibrated_at is not None and not isinstance(calibrated_at, str):
+            raise TableError(f"{source}: calibration.calibrated_at must be a date string, got {calibrated_at!r}")
+        history = data.get("history", [])
+        if not isinstance(history, list) or not all(isinstance(h, dict) for h in history):
+            raise TableError(f"{source}: calibration.history must be a list of objects")
+        return cls(slope, intercept, n, tuple(samples), calibrated_at, tuple(history))
 
 
 @dataclass(frozen=True)
@@ -286,6 +298,13 @@ class LatencyTable:
     def with_calibration(self, calibration: Calibration) -> LatencyTable:
         """A copy using ``calibration``."""
         return LatencyTable(self.meta, self.entries, calibration, self.validation, self.name, self.path)
+
+    def calibrate(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> LatencyTable:
+        """This table with its calibration refitted on end-to-end measurements made here now (about a minute;
+        see ``easnet_search.latency.calibrate.calibrate_table``, which also reports the measurements)."""
+        from easnet_search.latency.calibrate import calibrate_table
+
+        return calibrate_table(self, net, backend, repetitions).table
 
     def with_validation(self, validation: dict[str, Any] | None) -> LatencyTable:
         """A copy carrying ``validation``."""

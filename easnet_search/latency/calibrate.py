@@ -1,0 +1,147 @@
+"""Quick calibration on the machine where a table is used: re-measure a few sub-networks end to end and refit the
+table's linear calibration (``easnet calibrate``, ``LatencyTable.calibrate``).
+
+A table's per-operation times hold their ratios from machine to machine far better than their level: the level
+moves with the VM's state, the neighbours' load and the clock. A handful of whole-network measurements, spread
+over the table's range and every refinement depth, put the level back in about a minute.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import gc
+import logging
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from easnet_search.arch import Arch
+from easnet_search.latency.backends import Backend, make_backend
+from easnet_search.latency.profile import _image_pair, fit_calibration, validation_figures
+from easnet_search.latency.table import LatencyTable
+
+if TYPE_CHECKING:
+    from easnet_search.supernet import EASNet
+
+log = logging.getLogger(__name__)
+
+#: calibrations kept in a table's history (older ones are dropped)
+HISTORY_LIMIT = 20
+
+
+def calibration_archs(table: LatencyTable) -> list[Arch]:
+    """The sub-networks a quick calibration measures: L, M, S, the table's fastest and slowest, and M and L at the
+    refinement depths the presets lack (so every ``r`` is measured once)."""
+    archs = [Arch.preset(n) for n in ("L", "M", "S")]
+    archs += [table.fastest()[0], table.slowest()[0]]
+    archs += [Arch.preset("M").with_refinement(1), Arch.preset("L").with_refinement(0)]
+    seen: set[str] = set()
+    unique = []
+    for a in archs:
+        if a.id not in seen:
+            seen.add(a.id)
+            unique.append(a)
+    return unique
+
+
+@dataclass(frozen=True)
+class CalibrationReport:
+    """A refitted table, and the measurements behind it with the old and the new predictions."""
+
+    table: LatencyTable
+    archs: tuple[Arch, ...]
+    measured_ms: tuple[float, ...]
+    before_ms: tuple[float, ...]  #: the old calibration's predictions
+    after_ms: tuple[float, ...]  #: the new one's (fitted on these measurements: in-sample)
+    seconds: float
+
+    def figures(self) -> dict[str, Any]:
+        """Share within +/-10 %, MAPE and Kendall tau before and after (after is in-sample), and the time taken."""
+        return {
+            "before": validation_figures(self.before_ms, self.measured_ms),
+            "after": validation_figures(self.after_ms, self.measured_ms),
+            "seconds": round(self.seconds, 1),
+            "slope": self.table.calibration.slope,
+            "intercept": self.table.calibration.intercept,
+        }
+
+
+def calibrate_table(
+    table: LatencyTable,
+    net: EASNet | None = None,
+    backend: Backend | None = None,
+    repetitions: int = 3,
+    archs: Sequence[Arch] | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> CalibrationReport:
+    """Measure ``archs`` (default: ``calibration_archs``) ``repetitions`` times each, in interleaved rounds, on
+    ``backend`` (default: the table's own backend, device and dtype) and refit the calibration.
+
+    The new table keeps everything else; its calibration records ``calibrated_at`` and the previous calibration
+    at the head of ``history``. Nothing is written: save ``report.table`` (``LatencyTable.save`` is atomic).
+    """
+    if repetitions < 1:
+        raise ValueError(f"repetitions must be >= 1, got {repetitions}")
+    started = clock()
+    if net is None:
+        from easnet_search.supernet import EASNet
+
+        net = EASNet.from_pretrained()
+    meta = table.meta
+    backend = backend if backend is not None else make_backend(meta["backend"], meta["device"], meta["dtype"])
+    archs = list(archs) if archs is not None else calibration_archs(table)
+    if not archs:
+        raise ValueError("calibrate_table needs at least one sub-network to measure")
+    images = _image_pair(table.resolution, 0)
+    runs = []
+    for arch in archs:
+        run = backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
+        run()  # the first call of a new network pays one-off setup
+        runs.append(run)
+    times: list[list[float]] = [[] for _ in archs]
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repetitions):  # rounds: a drifting machine biases no sub-network against another
+            for i, run in enumerate(runs):
+                t0 = clock()
+                run()
+                times[i].append((clock() - t0) * 1e3)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    measured = [statistics.median(t) for t in times]
+    raw = [table.predict_raw(a) for a in archs]
+    samples = [{"arch": a.to_json(), "raw_ms": r, "measured_ms": m} for a, r, m in zip(archs, raw, measured)]
+    fitted = fit_calibration(raw, measured, samples)
+    old = table.calibration
+    previous = {
+        "slope": old.slope,
+        "intercept": old.intercept,
+        "n": old.n,
+        "calibrated_at": old.calibrated_at or meta.get("date"),
+        "samples": list(old.samples),
+    }
+    now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    new = dataclasses.replace(fitted, calibrated_at=now, history=(previous, *old.history)[:HISTORY_LIMIT])
+    refitted = table.with_calibration(new)
+    seconds = clock() - started
+    log.info(
+        "calibrated %s on %d sub-networks in %.1f s: slope %.4f -> %.4f",
+        table.name,
+        len(archs),
+        seconds,
+        old.slope,
+        new.slope,
+    )
+    return CalibrationReport(
+        refitted,
+        tuple(archs),
+        tuple(measured),
+        tuple(table.predict(a) for a in archs),
+        tuple(refitted.predict(a) for a in archs),
+        seconds,
+    )
