@@ -104,6 +104,39 @@ def _accuracy_predictor(args: argparse.Namespace) -> int:
 
 
 # easnet-search -------------------------------------------------------------------------------------
+def _front_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", default=None, metavar="NAME|PATH", help="latency table (default: this machine's)")
+    parser.add_argument("--resolution", default=None, help="with --device a family or device: its table at HxW")
+    parser.add_argument("--budgets", type=int, default=None, help="budgets the evolution is swept over (default 24)")
+    parser.add_argument("-o", "--output-dir", default=None, help="fronts folder (default: the user's front cache)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+@register(
+    "front", "build and store a table's Pareto front, so easnet-search answers budgets by lookup", _front_arguments
+)
+def _front(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from easnet_search.latency import TableCatalog
+    from easnet_search.search.front import SWEEP_BUDGETS, build_front, save_front
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    budgets = SWEEP_BUDGETS if args.budgets is None else args.budgets
+    if budgets < 1:
+        raise ValueError(f"--budgets must be >= 1, got {budgets}")
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    table = TableCatalog().resolve(args.device, resolution).table
+    front = build_front(table, AccuracyPredictor.default(), budgets)
+    path = save_front(front, Path(args.output_dir) if args.output_dir else None)
+    out = {"table": table.name, "points": len(front.points), "seconds": round(front.seconds, 1), "path": str(path)}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"wrote {path}: {len(front.points)} sub-networks on the front of {table.name} ({front.seconds:.1f} s)")
+    return EXIT_OK
+
+
 def _budget_option(text: str) -> float:
     """``--budget`` in ms; a bad value is an argparse usage error naming the accepted forms."""
     from easnet_search.search.budget import parse_budget
@@ -167,6 +200,11 @@ def build_search_parser() -> argparse.ArgumentParser:
         choices=(0, 1, 2),
         help="run at least this many refinement stages (2: always the full-resolution refinement; default 0)",
     )
+    parser.add_argument(
+        "--refine",
+        action="store_true",
+        help="search this budget (an evolutionary search, ~0.5 s) instead of looking it up on the stored Pareto front",
+    )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
     add_recalibrate_option(parser)
@@ -202,7 +240,7 @@ def _list_devices(as_json: bool) -> int:
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency import TableCatalog
-    from easnet_search.search.find import find_subnet
+    from easnet_search.search.find import find_subnet, lookup_subnet
     from easnet_search.search.predictor import AccuracyPredictor
 
     if args.list_devices:
@@ -220,7 +258,15 @@ def _search(args: argparse.Namespace) -> int:
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     net = load_supernet(args.supernet) if any(path for path, _ in writes) else None  # fail before searching
     predictor = AccuracyPredictor.default()
-    choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
+    # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
+    looked_up = None
+    if not (args.refine or args.plot or args.min_refinement or args.seed):
+        looked_up = lookup_subnet(table, args.budget, predictor)
+    if looked_up is not None:
+        choice, how = looked_up, "looked up on the stored Pareto front (--refine searches this budget)"
+    else:
+        choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
+        how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
     if args.json:
         print(json.dumps(choice.to_json()))
@@ -236,7 +282,7 @@ def _search(args: argparse.Namespace) -> int:
                 ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
                 ("params", f"{choice.params / 1e6:.3f} M"),
                 ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
-                ("searched", f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"),
+                ("searched", how),
             ]
         )
     if net is not None:

@@ -76,6 +76,37 @@ def subnet_cost(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
     return arch_params(arch), arch_flops(arch, resolution)
 
 
+def choice_of(table: Table, arch: Arch, predicted_epe: float, predicted_latency_ms: float) -> SubnetChoice:
+    """The ``SubnetChoice`` of ``arch`` on ``table`` (exact parameters and FLOPs at its resolution)."""
+    resolution = tuple(int(v) for v in table.resolution)
+    params, flops = subnet_cost(arch, resolution)  # type: ignore[arg-type]
+    return SubnetChoice(
+        arch=arch,
+        predicted_epe=float(predicted_epe),
+        predicted_latency_ms=float(predicted_latency_ms),
+        params=params,
+        flops=flops,
+        table_name=table.name,
+        resolution=(resolution[0], resolution[1]),
+    )
+
+
+def lookup_subnet(table: Table, budget_ms: float, predictor: AccuracyModel | None = None) -> SubnetChoice | None:
+    """The answer of ``table``'s stored Pareto front for ``budget_ms`` (a bisection), or None when no front of this
+    table and predictor is stored (``easnet front`` builds one). Raises ``NoFeasibleArch`` like ``find_subnet``."""
+    from easnet_search.search.front import stored_front
+
+    if predictor is None:
+        from easnet_search.search.predictor import AccuracyPredictor
+
+        predictor = AccuracyPredictor.default()
+    front = stored_front(table, predictor)
+    if front is None:
+        return None
+    best = front.lookup(table, budget_ms)
+    return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
+
+
 def find_subnet(
     table: Table,
     budget_ms: float,
@@ -101,17 +132,7 @@ def find_subnet(
     latency = _TableLatency(table, int(min_refinement))
     result = evolutionary_search(latency, predictor, budget_ms, config, np.random.default_rng(int(seed)))
     best = result.best
-    resolution = tuple(int(v) for v in table.resolution)
-    params, flops = subnet_cost(best.arch, resolution)  # type: ignore[arg-type]
-    choice = SubnetChoice(
-        arch=best.arch,
-        predicted_epe=float(best.predicted_epe),
-        predicted_latency_ms=float(best.predicted_latency_ms),
-        params=params,
-        flops=flops,
-        table_name=table.name,
-        resolution=(resolution[0], resolution[1]),
-    )
+    choice = choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
     log.info(
         "%s within %.3f ms on %s: EPE %.3f px, %.3f ms, %d evaluations",
         best.arch.summary(),

@@ -98,18 +98,47 @@ class SubnetBuilder:
 
 
 class SearchAdapter:
-    """``find_subnet`` with the service's predictor and seed (it raises ``NoFeasibleArch`` for infeasible budgets)."""
+    """The service's search: a lookup on the table's stored Pareto front when there is one, else ``find_subnet``
+    with the service's predictor and seed (both raise ``NoFeasibleArch`` for infeasible budgets)."""
 
-    def __init__(self, predictor: Any, seed: int) -> None:
+    def __init__(self, predictor: Any, seed: int, fronts_dir: Path | None = None) -> None:
+        from easnet_search.search.front import FrontIndex, shipped_fronts_dir, user_fronts_dir
+
         self.predictor = predictor
         self.seed = seed
+        self.fronts_dir = fronts_dir
+        dirs = [shipped_fronts_dir(), *([fronts_dir] if fronts_dir is not None else []), user_fronts_dir()]
+        self.fronts = FrontIndex(predictor, dirs)
+        self._building = threading.Lock()
 
     def __call__(self, table: Table, budget_ms: float) -> Choice:
         """The best sub-network of ``table`` within ``budget_ms``."""
-        from easnet_search.search.find import find_subnet
+        from easnet_search.search.find import choice_of, find_subnet
 
+        front = self.fronts.get(table) if self.seed == 0 else None  # fronts are built with seed 0
+        if front is not None:
+            best = front.lookup(table, budget_ms)
+            return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
         choice, _ = find_subnet(table, budget_ms, predictor=self.predictor, seed=self.seed)
         return choice
+
+    def build_missing_fronts(self, tables: list[Table]) -> int:
+        """Build and store the front of every table that has none (one at a time); how many were built."""
+        from easnet_search.search.front import build_front, save_front
+
+        built = 0
+        with self._building:
+            for table in tables:
+                if self.fronts.get(table) is not None:
+                    continue
+                front = build_front(table, self.predictor)
+                save_front(front, self.fronts_dir)
+                self.fronts.add(front)
+                built += 1
+                log.info(
+                    "built the Pareto front of %s: %d points in %.1f s", table.name, len(front.points), front.seconds
+                )
+        return built
 
 
 @dataclass
@@ -139,6 +168,10 @@ def load_services(settings: Settings) -> Services:
     catalog = TableCatalog(local_dirs=settings.extra_tables_dirs, upload_dir=settings.resolved_upload_dir)
     catalog.load()
     predictor = AccuracyPredictor.default()
+    search = SearchAdapter(predictor, settings.search_seed, settings.data_dir / "fronts")
+    if settings.build_fronts and settings.search_seed == 0:
+        # budgets are answered by the per-budget search until a table's front is ready, then by lookup
+        threading.Thread(target=_build_fronts, args=(search, catalog), name="easnet-fronts", daemon=True).start()
     build: ArchBuildFn
     if settings.build_processes > 0:
         from easnet_search.service.build_pool import ProcessSubnetBuilder
@@ -154,13 +187,20 @@ def load_services(settings: Settings) -> Services:
     log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
         catalog=catalog,
-        search=SearchAdapter(predictor, settings.search_seed),
+        search=search,
         build=build,
         supernet_id=supernet_id,
         recalibrate=settings.recalibrate,
         info={"supernet": str(weights), "supernet_sha256": supernet_id},
         close=close,
     )
+
+
+def _build_fronts(search: SearchAdapter, catalog: TableCatalog) -> None:
+    try:
+        search.build_missing_fronts(catalog.tables())
+    except Exception:  # noqa: BLE001 - a failed front only means per-budget searches; never kill the service
+        log.exception("building the Pareto fronts failed; budgets are answered by per-budget search")
 
 
 def check_request_limit(budget_ms: float, settings: Settings) -> None:

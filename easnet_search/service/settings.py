@@ -47,6 +47,9 @@ class Settings(BaseSettings):
     build_threads: int = Field(2, ge=1, le=256, description="torch threads of each build process")
     recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
+    build_fronts: bool = Field(
+        True, description="build the Pareto front of tables shipped without one, in the background, for lookups"
+    )
     search_cache_size: int = Field(1024, ge=0, description="search results kept in memory (LRU)")
     public_url: str | None = Field(
         None,

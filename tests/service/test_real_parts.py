@@ -123,3 +123,34 @@ def test_real_build_downloads_load_and_run(tmp_path: Path) -> None:
     (disp,) = session.run(None, {"left": left.numpy(), "right": right.numpy()})
     assert disp.shape == (1, 96, 192) and np.isfinite(disp).all()
     np.testing.assert_allclose(disp, expected.numpy(), rtol=1e-3, atol=1e-2)
+
+
+def test_the_search_adapter_answers_from_a_built_front_without_scoring(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "search"))
+    from search_fakes import linear_predictor
+
+    from easnet_search.search.find import find_subnet
+
+    table = LatencyTable.from_json(real_table_json(), name="tiny")
+    predictor = linear_predictor()
+    adapter = SearchAdapter(predictor, seed=0, fronts_dir=tmp_path / "fronts")
+    assert adapter.build_missing_fronts([table]) == 1 and adapter.build_missing_fronts([table]) == 0
+    assert list((tmp_path / "fronts").glob("tiny-*.json"))
+    scored: list[int] = []
+    real_predict = type(predictor).predict
+    monkeypatch.setattr(
+        type(predictor), "predict", lambda self, archs: scored.append(len(archs)) or real_predict(self, archs)
+    )
+    lo, hi = table.fastest()[1], table.slowest()[1]
+    for budget in np.linspace(lo * 1.01, hi, 12):
+        choice = adapter(table, float(budget))
+        assert choice.predicted_latency_ms <= budget and choice.table_name == "tiny"
+    assert scored == []  # every budget answered by lookup
+    monkeypatch.undo()
+    searched, _ = find_subnet(table, float(hi * 0.5), predictor)
+    looked = adapter(table, float(hi * 0.5))
+    assert looked.predicted_epe <= searched.predicted_epe + 0.05

@@ -1,0 +1,275 @@
+"""The Pareto front of (predicted latency, predicted EPE) of one latency table and accuracy predictor, computed
+once and stored, so that any budget is answered by a bisection instead of a search.
+
+The front is kept in the table's *raw* milliseconds (the plain sum of its entries): a calibration is an
+increasing linear map of them, so recalibrating a table (``easnet calibrate``) keeps the front valid, and only
+new entries or a new predictor call for a new one. Fronts are found in ``latency_tables/fronts/`` (shipped with
+the package, for the shipped tables) and in the user's front cache (``$EASNET_FRONTS_DIR``, default
+``$XDG_CACHE_HOME/easnet/fronts``), named by the table and the two hashes.
+"""
+
+from __future__ import annotations
+
+import bisect
+import hashlib
+import json
+import logging
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from easnet_search.arch import Arch
+from easnet_search.io import atomic_write_bytes
+from easnet_search.search.budget import NoFeasibleArch, check_budget
+from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
+from easnet_search.search.scoring import AccuracyModel, Candidate, pareto_front
+
+log = logging.getLogger(__name__)
+
+FRONT_FORMAT = "easnet-front/1"
+#: budgets the evolution is swept over to build a front (geometric between the table's fastest and slowest)
+SWEEP_BUDGETS = 24
+
+
+def entries_id(table: Any) -> str:
+    """SHA-256 of what a front depends on in a table: its entries and resolution (not its calibration)."""
+    doc = {"resolution": list(table.resolution), "entries": table.entries}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def predictor_id(predictor: Any) -> str:
+    """SHA-256 of the predictor's JSON form (any change of model or features gives a new id); a predictor with no
+    JSON form gets an id of its own object, which no stored front matches."""
+    to_json = getattr(predictor, "to_json", None)
+    if to_json is None:
+        return f"unserialisable-{type(predictor).__name__}-{id(predictor):x}"
+    return hashlib.sha256(json.dumps(to_json(), sort_keys=True, default=str).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class FrontPoint:
+    """One sub-network on the front: its raw (uncalibrated) table latency and its predicted EPE."""
+
+    arch: Arch
+    raw_ms: float
+    predicted_epe: float
+
+
+@dataclass(frozen=True)
+class Front:
+    """The non-dominated sub-networks of one (table entries, predictor), by increasing latency."""
+
+    table_name: str
+    entries_id: str
+    predictor_id: str
+    points: tuple[FrontPoint, ...]
+    method: str = "evolution-sweep"
+    seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        raws = [p.raw_ms for p in self.points]
+        epes = [p.predicted_epe for p in self.points]
+        if not self.points or raws != sorted(raws) or any(b >= a for a, b in zip(epes, epes[1:])):
+            raise ValueError("a front needs points sorted by latency with strictly falling predicted EPE")
+        object.__setattr__(self, "_raws", raws)
+
+    def matches(self, table: Any, predictor: Any) -> bool:
+        """Whether this front describes ``table``'s entries and ``predictor``."""
+        return self.entries_id == entries_id(table) and self.predictor_id == predictor_id(predictor)
+
+    def lookup(self, table: Any, budget_ms: float) -> Candidate:
+        """The most accurate point whose calibrated latency on ``table`` is within ``budget_ms``.
+
+        ``NoFeasibleArch`` when even the fastest point is over it (the front starts at the table's fastest).
+        """
+        budget_ms = check_budget(budget_ms)
+        cal = table.calibration
+        raw_budget = (budget_ms - cal.intercept) / cal.slope
+        i = bisect.bisect_right(self._raws, raw_budget * (1 + 1e-12)) - 1  # type: ignore[attr-defined]
+        # float rounding at the boundary: sums in another order may differ in the last bits
+        while i >= 0 and table.predict(self.points[i].arch) > budget_ms * (1 + 1e-9):
+            i -= 1
+        if i < 0:
+            raise NoFeasibleArch(budget_ms, table.predict(self.points[0].arch), table.name)
+        p = self.points[i]
+        return Candidate(p.arch, p.predicted_epe, table.predict(p.arch))
+
+    def to_json(self) -> dict[str, Any]:
+        """The stored form."""
+        return {
+            "format": FRONT_FORMAT,
+            "table": self.table_name,
+            "entries_sha256": self.entries_id,
+            "predictor_sha256": self.predictor_id,
+            "method": self.method,
+            "seconds": self.seconds,
+            "points": [
+                {"arch": p.arch.to_json(), "raw_ms": p.raw_ms, "predicted_epe": p.predicted_epe} for p in self.points
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, doc: Any, source: str = "<front>") -> Front:
+        """A validated front; ``ValueError`` naming ``source`` otherwise."""
+        if not isinstance(doc, dict) or doc.get("format") != FRONT_FORMAT:
+            raise ValueError(f"{source}: not a Pareto front file (expected format {FRONT_FORMAT!r})")
+        try:
+            points = tuple(
+                FrontPoint(Arch.from_json(p["arch"]), float(p["raw_ms"]), float(p["predicted_epe"]))
+                for p in doc["points"]
+            )
+            return cls(
+                str(doc["table"]),
+                str(doc["entries_sha256"]),
+                str(doc["predictor_sha256"]),
+                points,
+                str(doc.get("method", "evolution-sweep")),
+                float(doc.get("seconds", 0.0)),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: invalid Pareto front ({exc})") from None
+
+    def file_name(self) -> str:
+        """``<table>-<entries sha256[:16]>-<predictor sha256[:16]>.json``."""
+        return front_file_name(self.table_name, self.entries_id, self.predictor_id)
+
+
+def front_file_name(table_name: str, entries: str, predictor: str) -> str:
+    """Where a front of these hashes is stored, inside a fronts folder."""
+    return f"{table_name}-{entries[:16]}-{predictor[:16]}.json"
+
+
+def sweep_budgets(table: Any, n: int = SWEEP_BUDGETS) -> list[float]:
+    """``n`` budgets from just above the table's fastest to its slowest, geometrically spaced."""
+    lo, hi = table.fastest()[1], table.slowest()[1]
+    return [float(b) for b in np.geomspace(lo * 1.001, hi, n)] if n > 1 else [float(hi)]
+
+
+def build_front(
+    table: Any,
+    predictor: AccuracyModel,
+    budgets: int = SWEEP_BUDGETS,
+    seed: int = 0,
+    config: EvolutionConfig | None = None,
+) -> Front:
+    """The front of everything the evolution evaluates over ``budgets`` budgets across the table's range, plus the
+    table's fastest sub-network (so the front answers every feasible budget)."""
+    started = time.perf_counter()
+    fastest = table.fastest()[0]
+    pool: dict[str, Candidate] = {}
+    epe = float(np.asarray(predictor.predict([fastest]))[0])
+    pool[fastest.id] = Candidate(fastest, epe, table.predict_raw(fastest))
+    for k, budget in enumerate(sweep_budgets(table, budgets)):
+        result = evolutionary_search(table, predictor, budget, config, np.random.default_rng([seed, k]))
+        for c in result.pareto:
+            pool.setdefault(c.arch.id, Candidate(c.arch, c.predicted_epe, table.predict_raw(c.arch)))
+    front = pareto_front(list(pool.values()))  # over raw latency: the same set as over calibrated latency
+    points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
+    seconds = time.perf_counter() - started
+    log.info("front of %s: %d points from %d candidates in %.1f s", table.name, len(points), len(pool), seconds)
+    return Front(table.name, entries_id(table), predictor_id(predictor), points, "evolution-sweep", seconds)
+
+
+# storage ----------------------------------------------------------------------------------------------------------
+def shipped_fronts_dir() -> Path:
+    """The fronts shipped with the package (for the shipped tables and predictor)."""
+    return Path(__file__).resolve().parent.parent / "latency_tables" / "fronts"
+
+
+def user_fronts_dir() -> Path:
+    """Where fronts built on this machine are kept: ``$EASNET_FRONTS_DIR`` or ``$XDG_CACHE_HOME/easnet/fronts``."""
+    if os.environ.get("EASNET_FRONTS_DIR"):
+        return Path(os.environ["EASNET_FRONTS_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "easnet" / "fronts"
+
+
+def stored_front(table: Any, predictor: Any, dirs: Sequence[Path] | None = None) -> Front | None:
+    """The stored front of ``table``'s entries and ``predictor``, or None (an unreadable file is skipped)."""
+    return FrontIndex(predictor, dirs).get(table)
+
+
+class FrontIndex:
+    """Stored fronts for one predictor, read once per table content: ``index.get(table)`` in microseconds after
+    the first call (the service keeps one; the predictor's hash is computed once)."""
+
+    def __init__(self, predictor: Any, dirs: Sequence[Path] | None = None) -> None:
+        self.predictor = predictor
+        self.predictor_id = predictor_id(predictor)
+        self.dirs = list(dirs) if dirs is not None else [shipped_fronts_dir(), user_fronts_dir()]
+        self._fronts: dict[tuple[str, str], Front | None] = {}
+
+    def get(self, table: Any) -> Front | None:
+        """The stored front of ``table``'s entries, or None."""
+        key = (table.name, entries_id(table))
+        if key not in self._fronts or self._fronts[key] is None:  # a missing front may be built meanwhile
+            self._fronts[key] = self._read(table, key[1])
+        return self._fronts[key]
+
+    def _read(self, table: Any, entries: str) -> Front | None:
+        name = front_file_name(table.name, entries, self.predictor_id)
+        for folder in self.dirs:
+            path = Path(folder) / name
+            try:
+                front = Front.from_json(json.loads(path.read_text()), str(path))
+            except FileNotFoundError:
+                continue
+            except (OSError, ValueError) as exc:
+                log.warning("ignoring %s: %s", path, exc)
+                continue
+            if front.entries_id == entries and front.predictor_id == self.predictor_id:
+                return front
+        return None
+
+    def add(self, front: Front) -> None:
+        """Use ``front`` from now on (after building and saving it)."""
+        self._fronts[(front.table_name, front.entries_id)] = front
+
+
+def save_front(front: Front, folder: Path | None = None) -> Path:
+    """Write ``front`` atomically into ``folder`` (default: the user's front cache); its path."""
+    path = Path(folder if folder is not None else user_fronts_dir()) / front.file_name()
+    atomic_write_bytes(path, (json.dumps(front.to_json(), indent=1) + "\n").encode())
+    return path
+
+
+def front_quality(
+    front: Front, table: Any, predictor: AccuracyModel, budgets: Sequence[float], seed: int = 0
+) -> list[dict[str, float]]:
+    """Per budget: the front's answer against a fresh per-budget evolution (predicted EPE of both, and the gap)."""
+    rows = []
+    for k, budget in enumerate(budgets):
+        looked = front.lookup(table, budget)
+        searched = evolutionary_search(table, predictor, budget, None, np.random.default_rng([seed, 1000 + k])).best
+        rows.append(
+            {
+                "budget_ms": float(budget),
+                "front_epe": looked.predicted_epe,
+                "search_epe": searched.predicted_epe,
+                "gap": looked.predicted_epe - searched.predicted_epe,
+                "front_ms": looked.predicted_latency_ms,
+                "search_ms": searched.predicted_latency_ms,
+            }
+        )
+    return rows
+
+
+__all__ = [
+    "FRONT_FORMAT",
+    "Front",
+    "FrontIndex",
+    "FrontPoint",
+    "build_front",
+    "entries_id",
+    "front_quality",
+    "predictor_id",
+    "save_front",
+    "stored_front",
+    "sweep_budgets",
+    "user_fronts_dir",
+]

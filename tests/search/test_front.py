@@ -1,0 +1,116 @@
+"""The stored Pareto front: built once, answered by bisection, invalidated by new entries or a new predictor."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from search_fakes import linear_predictor, write_table
+
+from easnet_search.cli import main, search_main
+from easnet_search.latency import Calibration, LatencyTable
+from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.search.evolution import EvolutionConfig
+from easnet_search.search.front import Front, FrontIndex, build_front, save_front, stored_front, sweep_budgets
+
+QUICK = EvolutionConfig(population=24, generations=4)
+
+
+@pytest.fixture(scope="module")
+def predictor():  # type: ignore[no-untyped-def]
+    return linear_predictor()
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory) -> LatencyTable:
+    return LatencyTable.load(write_table(tmp_path_factory.mktemp("t"), "fake-cpu-96x192", (96, 192)))
+
+
+@pytest.fixture(scope="module")
+def front(table, predictor) -> Front:  # type: ignore[no-untyped-def]
+    return build_front(table, predictor, budgets=6, config=QUICK)
+
+
+def _brute_force(front: Front, table: LatencyTable, budget: float):  # type: ignore[no-untyped-def]
+    fits = [p for p in front.points if table.predict(p.arch) <= budget * (1 + 1e-9)]
+    return min(fits, key=lambda p: p.predicted_epe) if fits else None
+
+
+def test_the_front_is_non_dominated_and_starts_at_the_fastest(front: Front, table: LatencyTable) -> None:
+    raws = [p.raw_ms for p in front.points]
+    epes = [p.predicted_epe for p in front.points]
+    assert raws == sorted(raws) and all(b < a for a, b in zip(epes, epes[1:]))
+    assert front.points[0].arch == table.fastest()[0]
+    assert len(front.points) > 5
+
+
+def test_lookup_equals_a_brute_force_scan_of_the_stored_front(front: Front, table: LatencyTable) -> None:
+    lo, hi = table.fastest()[1], table.slowest()[1]
+    for budget in np.linspace(lo, hi * 1.1, 60):
+        expected = _brute_force(front, table, float(budget))
+        got = front.lookup(table, float(budget))
+        assert expected is not None and got.arch == expected.arch and got.predicted_latency_ms <= budget * (1 + 1e-9)
+    with pytest.raises(NoFeasibleArch):
+        front.lookup(table, lo * 0.99)
+
+
+def test_a_recalibrated_table_keeps_its_front_and_its_budgets_hold(
+    front: Front, table: LatencyTable, predictor
+) -> None:  # type: ignore[no-untyped-def]
+    slower = table.with_calibration(Calibration(1.7, 3.0, 3))
+    assert front.matches(slower, predictor)
+    for budget in sweep_budgets(slower, 10):
+        got = front.lookup(slower, budget)
+        assert got.predicted_latency_ms <= budget and got.arch == _brute_force(front, slower, budget).arch
+
+
+def test_a_stored_front_is_found_only_for_its_entries_and_predictor(
+    front: Front,
+    table: LatencyTable,
+    predictor,
+    tmp_path: Path,  # type: ignore[no-untyped-def]
+) -> None:
+    save_front(front, tmp_path)
+    assert stored_front(table, predictor, [tmp_path]) == front
+    entries = {k: dict(v) for k, v in table.entries.items()}
+    key = next(iter(entries))
+    entries[key]["median_ms"] *= 2
+    changed = LatencyTable(table.meta, entries, table.calibration, table.validation, table.name)
+    assert stored_front(changed, predictor, [tmp_path]) is None
+    assert stored_front(table, linear_predictor(seed=1), [tmp_path]) is None
+
+
+def test_a_damaged_front_file_is_ignored(front: Front, table: LatencyTable, predictor, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path = save_front(front, tmp_path)
+    path.write_text(path.read_text()[:100])
+    assert FrontIndex(predictor, [tmp_path]).get(table) is None
+
+
+def test_a_front_file_round_trips(front: Front, tmp_path: Path) -> None:
+    path = save_front(front, tmp_path)
+    assert Front.from_json(json.loads(path.read_text())) == front
+    with pytest.raises(ValueError, match="not a Pareto front"):
+        Front.from_json({"format": "other"})
+
+
+def test_easnet_front_then_easnet_search_answers_by_lookup(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    predictor,
+    capsys,  # type: ignore[no-untyped-def]
+) -> None:
+    table_path = write_table(tmp_path, "fake-cpu-96x192", (96, 192))
+    monkeypatch.setenv("EASNET_FRONTS_DIR", str(tmp_path / "fronts"))
+    monkeypatch.setattr("easnet_search.search.predictor.AccuracyPredictor.default", classmethod(lambda cls: predictor))
+    monkeypatch.setattr("easnet_search.search.front.SWEEP_BUDGETS", 4)
+    assert main(["front", "--device", str(table_path), "--json"]) == 0
+    built = json.loads(capsys.readouterr().out)
+    assert Path(built["path"]).is_file() and built["points"] > 1
+    table = LatencyTable.load(table_path)
+    budget = table.slowest()[1] * 0.6
+    assert search_main(["--budget", f"{budget}ms", "--device", str(table_path)]) == 0
+    assert "looked up on the stored Pareto front" in capsys.readouterr().out
+    assert search_main(["--budget", f"{budget}ms", "--device", str(table_path), "--refine"]) == 0
+    assert "sub-networks scored" in capsys.readouterr().out
