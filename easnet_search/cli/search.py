@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
@@ -205,11 +206,26 @@ def build_search_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="search this budget (an evolutionary search, ~0.5 s) instead of looking it up on the stored Pareto front",
     )
+    parser.add_argument(
+        "--no-machine-check",
+        action="store_true",
+        help="skip the sub-second check of how far this machine is from the table's measurements",
+    )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
     add_recalibrate_option(parser)
     parser.set_defaults(_run=_search)
     return parser
+
+
+def _machine_check(table: Any) -> Any:
+    """The machine check of a CPU table profiled on this CPU model (None for other devices and machines)."""
+    from easnet_search.latency.catalog import machine_model
+
+    meta = table.meta
+    if meta.get("device") != "cpu" or meta.get("device_model") != machine_model("cpu"):
+        return None
+    return table.check_machine()
 
 
 def _list_devices(as_json: bool) -> int:
@@ -268,6 +284,9 @@ def _search(args: argparse.Namespace) -> int:
         choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
         how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
+    machine = None if args.no_machine_check else _machine_check(table)
+    if machine is not None and machine.off:
+        print(f"warning: {machine.message()}", file=sys.stderr)
     if args.json:
         print(json.dumps(choice.to_json()))
     else:
@@ -283,6 +302,7 @@ def _search(args: argparse.Namespace) -> int:
                 ("params", f"{choice.params / 1e6:.3f} M"),
                 ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
                 ("searched", how),
+                *([("machine", machine.message())] if machine is not None else []),
             ]
         )
     if net is not None:

@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+
 #: calibrations kept in a table's history (older ones are dropped)
 HISTORY_LIMIT = 20
 
@@ -76,12 +77,13 @@ def calibrate_table(
     repetitions: int = 3,
     archs: Sequence[Arch] | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    fingerprint_machine: bool = True,
 ) -> CalibrationReport:
     """Measure ``archs`` (default: ``calibration_archs``) ``repetitions`` times each, in interleaved rounds, on
     ``backend`` (default: the table's own backend, device and dtype) and refit the calibration.
 
     The new table keeps everything else; its calibration records ``calibrated_at`` and the previous calibration
-    at the head of ``history``. Nothing is written: save ``report.table`` (``LatencyTable.save`` is atomic).
+    at the head of ``history``, and (CPU tables, ``fingerprint_machine``) its meta the machine fingerprint of now. Nothing is written: save ``report.table`` (``LatencyTable.save`` is atomic).
     """
     if repetitions < 1:
         raise ValueError(f"repetitions must be >= 1, got {repetitions}")
@@ -114,6 +116,11 @@ def calibrate_table(
         if gc_was_enabled:
             gc.enable()
     measured = [statistics.median(t) for t in times]
+    fingerprint = None
+    if fingerprint_machine and meta.get("device") == "cpu":
+        from easnet_search.latency.fingerprint import measure_fingerprint
+
+        fingerprint = measure_fingerprint(table.resolution, str(meta.get("dtype", "float32")))
     raw = [table.predict_raw(a) for a in archs]
     samples = [{"arch": a.to_json(), "raw_ms": r, "measured_ms": m} for a, r, m in zip(archs, raw, measured)]
     fitted = fit_calibration(raw, measured, samples)
@@ -128,6 +135,8 @@ def calibrate_table(
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     new = dataclasses.replace(fitted, calibrated_at=now, history=(previous, *old.history)[:HISTORY_LIMIT])
     refitted = table.with_calibration(new)
+    if fingerprint is not None:  # the machine's state these measurements describe
+        refitted = refitted.with_meta(fingerprint=fingerprint)
     seconds = clock() - started
     log.info(
         "calibrated %s on %d sub-networks in %.1f s: slope %.4f -> %.4f",

@@ -225,6 +225,9 @@ def profile_table(
             if progress:
                 progress("preparing", len(jobs), total)
 
+    from easnet_search.latency.fingerprint import measure_fingerprint
+
+    fingerprint = measure_fingerprint(resolution, dtype) if device == "cpu" else None  # the machine, now
     per_round = -(-repetitions // e2e_repetitions)
     done = 0
     for _ in range(e2e_repetitions):
@@ -253,6 +256,7 @@ def profile_table(
         "repetitions": per_round * e2e_repetitions,
         "rounds": e2e_repetitions,
         "seed": seed,
+        **({"fingerprint": fingerprint} if fingerprint is not None else {}),
     }
     table = LatencyTable(meta, entries)
     measured = {

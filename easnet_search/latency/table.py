@@ -306,6 +306,19 @@ class LatencyTable:
 
         return calibrate_table(self, net, backend, repetitions).table
 
+    def check_machine(self) -> Any:
+        """How this machine compares now with the moment the table was measured (``MachineCheck``; under a
+        second: a micro-benchmark at the table's resolution, see ``easnet_search.latency.fingerprint``)."""
+        from easnet_search.latency.fingerprint import check_machine
+
+        return check_machine(self)
+
+    def with_meta(self, **changes: Any) -> LatencyTable:
+        """A copy whose meta has ``changes`` applied."""
+        return LatencyTable(
+            {**self.meta, **changes}, self.entries, self.calibration, self.validation, self.name, self.path
+        )
+
     def with_validation(self, validation: dict[str, Any] | None) -> LatencyTable:
         """A copy carrying ``validation``."""
         return LatencyTable(self.meta, self.entries, self.calibration, validation, self.name, self.path)

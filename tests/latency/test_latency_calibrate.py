@@ -63,7 +63,7 @@ def test_the_refit_recovers_a_known_slope_and_keeps_the_old_calibration(tmp_path
     table = LatencyTable.load(write_fake_table(tmp_path, "dev"))
     clock = FakeClock()
     backend = LinearBackend(table, clock, slope=2.5, intercept=4.0)
-    report = calibrate_table(table, net, backend, repetitions=2, clock=clock)
+    report = calibrate_table(table, net, backend, repetitions=2, clock=clock, fingerprint_machine=False)
     cal = report.table.calibration
     assert cal.slope == pytest.approx(2.5) and cal.intercept == pytest.approx(4.0, abs=1e-6)
     assert cal.n == len(report.archs) and cal.calibrated_at and len(cal.samples) == cal.n
@@ -81,7 +81,7 @@ def test_history_is_newest_first_bounded_and_survives_a_round_trip(tmp_path, net
     clock = FakeClock()
     for k in range(HISTORY_LIMIT + 2):
         backend = LinearBackend(table, clock, 1.0 + k, 0.0)
-        table = calibrate_table(table, net, backend, 1, archs=TWO, clock=clock).table
+        table = calibrate_table(table, net, backend, 1, archs=TWO, clock=clock, fingerprint_machine=False).table
     history = table.calibration.history
     assert len(history) == HISTORY_LIMIT and history[0]["slope"] == pytest.approx(HISTORY_LIMIT + 1.0)
     table.save(path)
@@ -94,7 +94,9 @@ def test_a_failed_write_leaves_the_old_table(tmp_path, net, monkeypatch) -> None
     before = path.read_bytes()
     table = LatencyTable.load(path)
     clock = FakeClock()
-    new = calibrate_table(table, net, LinearBackend(table, clock, 3.0, 0.0), 1, archs=TWO, clock=clock).table
+    new = calibrate_table(
+        table, net, LinearBackend(table, clock, 3.0, 0.0), 1, archs=TWO, clock=clock, fingerprint_machine=False
+    ).table
 
     def fail(*args, **kwargs):  # type: ignore[no-untyped-def]
         raise OSError(28, "No space left on device")
@@ -120,7 +122,9 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
     assert main(["calibrate", "--table", str(path), "-o", str(out), "--repetitions", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["slope"] == pytest.approx(2.0) and report["after"]["within_10pct"] == 1.0
-    assert LatencyTable.load(out).calibration.slope == pytest.approx(2.0)
+    written = LatencyTable.load(out)
+    assert written.calibration.slope == pytest.approx(2.0)
+    assert set(written.meta["fingerprint"]["ops_ms"]) >= {"gemm", "conv3x3"}  # the machine these measurements saw
     assert LatencyTable.load(path).calibration.slope == 1.5  # -o: the original is untouched
 
 
