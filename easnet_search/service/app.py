@@ -24,7 +24,7 @@ from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service.cache import ArtifactCache, CacheUnavailable, MemoLRU
 from easnet_search.service.routers import devices, health, subnet
-from easnet_search.service.services import ServicesLoader, load_services
+from easnet_search.service.services import MachineChecks, ServicesLoader, load_services
 from easnet_search.service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -216,6 +216,12 @@ async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> Non
         return
     app.state.services = services
     log.info("service ready")
+    if settings.calibrate_on_start and services.calibrate is not None:
+        from easnet_search.service.services import calibrate_on_start
+
+        app.state.calibrating = asyncio.get_running_loop().run_in_executor(
+            app.state.executor, calibrate_on_start, services, services.catalog
+        )
 
 
 def create_app(settings: Settings | None = None, loader: ServicesLoader | None = None) -> FastAPI:
@@ -230,6 +236,8 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         app.state.services = None
         app.state.load_error = None
         app.state.upload_lock = asyncio.Lock()
+        app.state.calibrate_lock = asyncio.Lock()
+        app.state.machine_checks = MachineChecks()
         app.state.search_memo = MemoLRU(settings.search_cache_size)
         cache = ArtifactCache(settings.resolved_cache_dir, settings.cache_max_bytes)
         executor = ThreadPoolExecutor(settings.worker_threads, thread_name_prefix="easnet-service")

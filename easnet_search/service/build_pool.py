@@ -14,6 +14,7 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
+from typing import Any
 
 from easnet_search.arch import Arch
 
@@ -35,6 +36,15 @@ def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int)
     torch.set_num_threads(threads)
     net = EASNet.load(weights) if weights is not None else EASNet.from_pretrained()
     _builder = SubnetBuilder(net, recalibrate)
+
+
+def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dict]:
+    from easnet_search.latency import LatencyTable
+    from easnet_search.latency.calibrate import calibrate_table
+
+    assert _builder is not None, "build worker not initialised"
+    report = calibrate_table(LatencyTable.from_json(table_json, name, name=name), _builder.net, repetitions=repetitions)
+    return report.table.to_json(), report.figures()
 
 
 def _ping() -> int:
@@ -84,6 +94,13 @@ class ProcessSubnetBuilder:
                 with self._lock:
                     if self._pool is pool:
                         self._pool = self._new_pool()
+
+    def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
+        """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""
+        from easnet_search.latency import LatencyTable
+
+        doc, figures = self._pool.submit(_calibrate, table.to_json(), table.name, repetitions).result()
+        return LatencyTable.from_json(doc, f"calibrated {table.name}", name=table.name), figures
 
     def close(self) -> None:
         """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""

@@ -93,6 +93,11 @@ class DeviceInfo(BaseModel):
         None, description="held-out check of the table: n, within_10pct, mape, kendall_tau"
     )
     source: str = Field(description="shipped (with the package) or local (uploaded / extra folder)")
+    machine: dict[str, Any] | None = Field(
+        None,
+        description="for tables of this server's CPU: ratio (this machine now / when the table was measured, from "
+        "the fingerprint micro-benchmark; > 1 slower), off (more than 20 % either way: recalibrate), checked_at",
+    )
     meta: dict[str, Any] = Field(default_factory=dict, description="all of the table's metadata")
 
 

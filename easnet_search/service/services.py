@@ -11,6 +11,7 @@ import hashlib
 import logging
 import re
 import threading
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -97,6 +98,20 @@ class SubnetBuilder:
             export_onnx(sub, folder / ONNX_FILE, resolution)
 
 
+class InProcessCalibrator:
+    """``easnet calibrate`` for the service when builds run in its own threads (``EASNET_BUILD_PROCESSES=0``)."""
+
+    def __init__(self, net: EASNet) -> None:
+        self.net = net
+
+    def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
+        """``table`` recalibrated here, and the report's figures."""
+        from easnet_search.latency.calibrate import calibrate_table
+
+        report = calibrate_table(table, self.net, repetitions=repetitions)
+        return report.table, report.figures()
+
+
 class SearchAdapter:
     """The service's search: a lookup on the table's stored Pareto front when there is one, else ``find_subnet``
     with the service's predictor and seed (both raise ``NoFeasibleArch`` for infeasible budgets)."""
@@ -153,6 +168,8 @@ class Services:
     info: dict[str, Any] = field(default_factory=dict)
     #: called once at shutdown (e.g. stopping the build processes)
     close: Callable[[], None] | None = None
+    #: ``calibrate(table, repetitions) -> (table, figures)``: refits a table on this machine (None: not offered)
+    calibrate: Callable[..., tuple[Any, dict[str, Any]]] | None = None
 
 
 ServicesLoader = Callable[[Settings], Services]
@@ -180,10 +197,10 @@ def load_services(settings: Settings) -> Services:
             settings.supernet_weights, settings.recalibrate, settings.build_processes, settings.build_threads
         )
         pool.start()  # loads the supernet in the worker: a broken file fails loading here
-        build, close = pool, pool.close
+        build, close, calibrate = pool, pool.close, pool.calibrate
     else:
         net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
-        build, close = SubnetBuilder(net, settings.recalibrate), None
+        build, close, calibrate = SubnetBuilder(net, settings.recalibrate), None, InProcessCalibrator(net).calibrate
     log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
         catalog=catalog,
@@ -193,6 +210,7 @@ def load_services(settings: Settings) -> Services:
         recalibrate=settings.recalibrate,
         info={"supernet": str(weights), "supernet_sha256": supernet_id},
         close=close,
+        calibrate=calibrate,
     )
 
 
@@ -201,6 +219,100 @@ def _build_fronts(search: SearchAdapter, catalog: TableCatalog) -> None:
         search.build_missing_fronts(catalog.tables())
     except Exception:  # noqa: BLE001 - a failed front only means per-budget searches; never kill the service
         log.exception("building the Pareto fronts failed; budgets are answered by per-budget search")
+
+
+def calibratable(table: Any) -> str | None:
+    """Why ``table`` cannot be calibrated on this machine (None: it can): calibration measures here, so only a
+    CPU table profiled on this CPU model qualifies."""
+    from easnet_search.latency.catalog import machine_model
+
+    meta = table.meta
+    here = machine_model("cpu")
+    if meta.get("device") != "cpu" or meta.get("device_model") != here:
+        return (
+            f"{table.name} was profiled on {meta.get('device')} {meta.get('device_model')!r}; calibration measures "
+            f"on this server ({here!r}), so it only refits CPU tables of this CPU model"
+        )
+    return None
+
+
+def calibrate_and_store(services: Services, catalog: TableCatalog, table: Any, repetitions: int = 3) -> dict[str, Any]:
+    """Recalibrate ``table`` on this machine, write it into the upload folder (where it shadows a shipped table of
+    the same name, atomically) and reload the catalog; the figures of the refit."""
+    assert services.calibrate is not None and catalog.upload_dir is not None
+    new, figures = services.calibrate(table, repetitions)
+    catalog.upload_dir.mkdir(parents=True, exist_ok=True)
+    path = catalog.upload_dir / f"{table.name}.json"
+    new.save(path)
+    catalog.load()
+    log.info(
+        "calibrated %s in %.1f s: within +/-10 %% %.0f %% -> %.0f %% (slope %.4f)",
+        table.name,
+        figures["seconds"],
+        100 * figures["before"]["within_10pct"],
+        100 * figures["after"]["within_10pct"],
+        figures["slope"],
+    )
+    return {"name": table.name, "path": str(path), **figures}
+
+
+class MachineChecks:
+    """The fingerprint check of each table of this machine, refreshed in the background at most every
+    ``max_age_s`` (a check runs torch for a fraction of a second per resolution and precision)."""
+
+    def __init__(self, max_age_s: float = 600.0) -> None:
+        self.max_age_s = max_age_s
+        self._checks: dict[str, tuple[float, dict[str, Any]]] = {}
+        self._lock = threading.Lock()
+        self._running = False
+
+    def get(self, table: Any) -> dict[str, Any] | None:
+        """The latest check of ``table`` (None until one ran, or for tables of other machines)."""
+        found = self._checks.get(table.name)
+        return None if found is None else found[1]
+
+    def stale(self, tables: list[Any]) -> list[Any]:
+        """The tables of this machine whose check is missing or older than ``max_age_s``."""
+        now = time.monotonic()
+        return [
+            t
+            for t in tables
+            if calibratable(t) is None
+            and (t.name not in self._checks or now - self._checks[t.name][0] > self.max_age_s)
+        ]
+
+    def refresh(self, tables: list[Any]) -> None:
+        """Check every stale table (one refresh at a time; a second caller returns at once)."""
+        from easnet_search.latency.fingerprint import compare, measure_fingerprint
+
+        with self._lock:
+            if self._running:
+                return
+            self._running = True
+        try:
+            measured: dict[tuple[tuple[int, int], str], dict[str, Any]] = {}
+            for table in self.stale(tables):
+                key = (tuple(table.resolution), str(table.meta.get("dtype", "float32")))
+                if key not in measured:
+                    measured[key] = measure_fingerprint(key[0], key[1])
+                check = compare(table.name, table.meta.get("fingerprint"), measured[key])
+                self._checks[table.name] = (
+                    time.monotonic(),
+                    {**check.to_json(), "checked_at": measured[key]["measured_at"], "message": check.message()},
+                )
+        finally:
+            self._running = False
+
+
+def calibrate_on_start(services: Services, catalog: TableCatalog) -> None:
+    """``EASNET_CALIBRATE_ON_START``: refit every table of this machine, one after the other, in the background;
+    requests are answered with the old calibration meanwhile."""
+    for table in catalog.tables():
+        if calibratable(table) is None:
+            try:
+                calibrate_and_store(services, catalog, table)
+            except Exception:  # noqa: BLE001 - a failed calibration keeps the old one; never kill the service
+                log.exception("calibrating %s at start failed; it keeps its calibration", table.name)
 
 
 def check_request_limit(budget_ms: float, settings: Settings) -> None:

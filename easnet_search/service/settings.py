@@ -47,6 +47,10 @@ class Settings(BaseSettings):
     build_threads: int = Field(2, ge=1, le=256, description="torch threads of each build process")
     recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
+    calibrate_on_start: bool = Field(
+        False,
+        description="refit this machine's tables at start, in the background (easnet calibrate; about a minute each)",
+    )
     build_fronts: bool = Field(
         True, description="build the Pareto front of tables shipped without one, in the background, for lookups"
     )

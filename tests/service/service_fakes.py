@@ -186,6 +186,7 @@ def make_app(
     tables: Sequence[FakeTable] | None = None,
     gate: threading.Event | None = None,
     fail_loading: bool = False,
+    calibrate: Any = None,
     **overrides: Any,
 ) -> tuple[FastAPI, Fakes]:
     """An app with fake services, state under ``tmp_path``; ``gate`` holds loading back until set."""
@@ -210,6 +211,7 @@ def make_app(
             build=fakes.build,
             supernet_id="f" * 64,
             recalibrate=s.recalibrate,
+            calibrate=calibrate,
         )
 
     return create_app(settings, loader=loader), fakes

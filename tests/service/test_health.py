@@ -68,7 +68,7 @@ def test_docs_and_openapi(client: TestClient) -> None:
     schema = client.get("/openapi.json").json()
     assert set(schema["paths"]) == {
         "/subnet", "/subnet/{subnet_id}", "/subnet/{subnet_id}/weights", "/subnet/{subnet_id}/onnx",
-        "/devices", "/devices/{name}/latency-table", "/healthz", "/readyz",
+        "/devices", "/devices/{name}/latency-table", "/devices/{name}/calibrate", "/healthz", "/readyz",
     }  # fmt: skip
     for path in schema["paths"].values():
         for op in path.values():

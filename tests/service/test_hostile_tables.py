@@ -117,10 +117,10 @@ def test_a_table_that_cannot_be_described_is_left_out_of_the_listing(
         (folder / f"{name}.json").write_text(json.dumps(real_table_json()))
     real = devices.device_info
 
-    def flaky(entry):  # type: ignore[no-untyped-def]
+    def flaky(entry, *rest):  # type: ignore[no-untyped-def]
         if entry.name == "one":
             raise RuntimeError("cannot describe this one")
-        return real(entry)
+        return real(entry, *rest)
 
     monkeypatch.setattr(devices, "device_info", flaky)
     with TestClient(app, raise_server_exceptions=False) as client:

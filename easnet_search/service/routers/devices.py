@@ -11,9 +11,15 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
 
 from easnet_search.latency.catalog import TableEntry, format_resolution
-from easnet_search.service.deps import CatalogDep, OffloadDep, require_upload_token
+from easnet_search.service.deps import CatalogDep, OffloadDep, ServicesDep, require_upload_token
 from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
-from easnet_search.service.services import TABLE_NAME_RE, TABLE_NAME_RULE
+from easnet_search.service.services import (
+    TABLE_NAME_RE,
+    TABLE_NAME_RULE,
+    MachineChecks,
+    calibratable,
+    calibrate_and_store,
+)
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +36,7 @@ UPLOAD_BODY = {
 }
 
 
-def device_info(entry: TableEntry) -> DeviceInfo:
+def device_info(entry: TableEntry, machine: dict[str, Any] | None = None) -> DeviceInfo:
     """The public description of a loaded table."""
     meta = dict(entry.table.meta or {})
 
@@ -48,17 +54,24 @@ def device_info(entry: TableEntry) -> DeviceInfo:
         latency_ms={"min": entry.fastest_ms, "max": entry.slowest_ms},
         validation=entry.table.validation,
         source=entry.source,
+        machine=machine,
         meta=json.loads(json.dumps(meta, default=str)),
     )
 
 
 @router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
-async def list_devices(catalog: CatalogDep) -> DeviceList:
-    """Every latency table: device, backend, resolution, latency range and validation figures."""
+async def list_devices(request: Request, catalog: CatalogDep) -> DeviceList:
+    """Every latency table: device, backend, resolution, latency range and validation figures, and for tables of
+    this server's CPU how far the machine is now from when they were measured (checked in the background)."""
+    checks: MachineChecks = request.app.state.machine_checks
+    entries = catalog.entries()
+    tables = [e.table for e in entries]
+    if checks.stale(tables):
+        request.app.state.executor.submit(checks.refresh, tables)
     devices = []
-    for entry in catalog.entries():
+    for entry in entries:
         try:
-            info = device_info(entry)
+            info = device_info(entry, checks.get(entry.table))
             info.model_dump_json()  # what the response does: one table that cannot be listed must not fail all
         except Exception as exc:  # noqa: BLE001 - any failure of one table's description skips only that table
             log.warning("not listing latency table %s (%s): %s: %s", entry.name, entry.path, type(exc).__name__, exc)
@@ -142,3 +155,40 @@ async def upload_table(
     if exists:
         response.status_code = status.HTTP_200_OK
     return TableUploaded(name=name, replaced=exists, device=device_info(entry))
+
+
+@router.post(
+    "/{name}/calibrate",
+    response_model=None,
+    dependencies=[Depends(require_upload_token)],
+    responses={
+        401: {"model": ErrorBody, "description": "missing or wrong bearer token"},
+        403: {"model": ErrorBody, "description": "disabled (no EASNET_API_TOKEN)"},
+        404: {"model": ErrorBody, "description": "no such table"},
+        422: {"model": ErrorBody, "description": "the table was not profiled on this machine's CPU model"},
+        503: {"model": ErrorBody, "description": "loading, or this server cannot calibrate"},
+    },
+)
+async def calibrate_table_here(
+    name: str,
+    request: Request,
+    catalog: CatalogDep,
+    services: ServicesDep,
+    repetitions: Annotated[int, Query(ge=1, le=20, description="timed runs per sub-network")] = 3,
+) -> dict[str, Any] | JSONResponse:
+    """Refit table ``name``'s calibration on this server, now (``easnet calibrate``; about a minute, one at a
+    time). The refitted table is written to the upload folder, where it shadows a shipped one of the same name."""
+    entry = catalog.get(name)
+    if entry is None:
+        return _error(status.HTTP_404_NOT_FOUND, f"no latency table {name!r}; GET /devices lists them")
+    why = calibratable(entry.table)
+    if why is not None:
+        return _error(UNPROCESSABLE, why)
+    if services.calibrate is None or catalog.upload_dir is None:
+        return _error(status.HTTP_503_SERVICE_UNAVAILABLE, "this server cannot calibrate tables")
+    lock: asyncio.Lock = request.app.state.calibrate_lock
+    async with lock:
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(
+            request.app.state.executor, calibrate_and_store, services, catalog, entry.table, repetitions
+        )
