@@ -1,0 +1,135 @@
+"""Latency tables against this machine, before and right after ``easnet calibrate`` (not a test).
+
+    python bench/bench_calibrate.py --device cpu-xeon-2c-openvino-bf16-270x480 --json bench/results/calibrate.json
+    python bench/bench_calibrate.py --device ... --busy 1      # the same with one CPU-burning process beside it
+
+Per table: the machine fingerprint's ratio (now / when the table was measured), 8 sub-networks (L, M, S and 5
+sampled, none of them the calibration's own) measured end to end in interleaved rounds against the table's
+predictions, then ``calibrate_table`` (timed), then the fingerprint and the same 8 measured again against the new
+predictions. ``--busy N`` starts N processes that spin on the CPU for the whole run (a busy machine), so the
+fingerprint's ratio can be compared with the measured/predicted ratio it is meant to anticipate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import multiprocessing
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from easnet_search import Arch, EASNet
+from easnet_search.latency import TableCatalog, make_backend
+from easnet_search.latency.calibrate import calibrate_table, calibration_archs
+from easnet_search.latency.fingerprint import compare, measure_fingerprint
+from easnet_search.latency.profile import _image_pair, device_model, validation_figures
+
+
+def _spin() -> None:
+    while True:
+        pass
+
+
+def _archs(table) -> list[Arch]:  # type: ignore[no-untyped-def]
+    taken = {a.id for a in calibration_archs(table)}
+    rng = np.random.default_rng(2026)
+    out = [Arch.preset(n) for n in ("L", "M", "S")]
+    while len(out) < 8:
+        a = Arch.sample(rng).canonical()
+        if a.id not in taken and a.id not in {b.id for b in out}:
+            out.append(a)
+    return out
+
+
+def _measure(net, table, archs, rounds: int) -> list[float]:  # type: ignore[no-untyped-def]
+    meta = table.meta
+    backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
+    images = _image_pair(table.resolution, 0)
+    runs = [backend.prepare(net.extract(a, calibration=None).fuse().eval(), images) for a in archs]
+    for run in runs:
+        run()
+    times: list[list[float]] = [[] for _ in runs]
+    for _ in range(rounds):
+        for i, run in enumerate(runs):
+            t0 = time.perf_counter()
+            run()
+            times[i].append((time.perf_counter() - t0) * 1e3)
+    return [statistics.median(t) for t in times]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", action="append", required=True, help="table name (repeatable)")
+    parser.add_argument("--rounds", type=int, default=5, help="timed rounds of the 8 sub-networks")
+    parser.add_argument("--busy", type=int, default=0, help="CPU-spinning processes beside the run")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    burners = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.busy)]
+    for b in burners:
+        b.start()
+    net = EASNet.from_pretrained()
+    rows = []
+    try:
+        for name in args.device:
+            table = TableCatalog().resolve(name).table
+            archs = _archs(table)
+            fp_before = compare(
+                name, table.meta.get("fingerprint"), measure_fingerprint(table.resolution, table.meta["dtype"])
+            )
+            predicted = [table.predict(a) for a in archs]
+            measured = _measure(net, table, archs, args.rounds)
+            report = calibrate_table(table, net)
+            new = report.table
+            fp_after = compare(
+                name, new.meta.get("fingerprint"), measure_fingerprint(new.resolution, new.meta["dtype"])
+            )
+            measured_after = _measure(net, new, archs, args.rounds)
+            predicted_after = [new.predict(a) for a in archs]
+            row = {
+                "table": name,
+                "busy": args.busy,
+                "archs": [a.to_json() for a in archs],
+                "fingerprint_ratio_vs_table": fp_before.ratio,
+                "measured_over_predicted_before": statistics.median(m / p for m, p in zip(measured, predicted)),
+                "before": validation_figures(predicted, measured),
+                "calibrate_s": report.seconds,
+                "fingerprint_ratio_after_calibrate": fp_after.ratio,
+                "measured_over_predicted_after": statistics.median(
+                    m / p for m, p in zip(measured_after, predicted_after)
+                ),
+                "after": validation_figures(predicted_after, measured_after),
+                "measured_ms": measured,
+                "predicted_ms": predicted,
+                "measured_after_ms": measured_after,
+                "predicted_after_ms": predicted_after,
+            }
+            rows.append(row)
+            print(
+                f"{name} (busy {args.busy}): fingerprint {fp_before.ratio if fp_before.ratio else float('nan'):.2f}x, "
+                f"measured/predicted {row['measured_over_predicted_before']:.2f}, "
+                f"{100 * row['before']['within_10pct']:.0f} % within +/-10 % before; calibrate {report.seconds:.0f} s; "
+                f"after: {100 * row['after']['within_10pct']:.0f} % within (measured/predicted "
+                f"{row['measured_over_predicted_after']:.2f})",
+                flush=True,
+            )
+    finally:
+        for b in burners:
+            b.terminate()
+    if args.json:
+        doc = {
+            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+            "machine": f"{device_model('cpu')}, {platform.machine()}",
+            "args": vars(args),
+            "rows": rows,
+        }
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc, indent=2))
+
+
+if __name__ == "__main__":
+    main()
