@@ -7,7 +7,8 @@ Per table: the machine fingerprint's ratio (now / when the table was measured), 
 sampled, none of them the calibration's own) measured end to end in interleaved rounds against the table's
 predictions, then ``calibrate_table`` (timed), then the fingerprint and the same 8 measured again against the new
 predictions. ``--busy N`` starts N processes that spin on the CPU for the whole run (a busy machine), so the
-fingerprint's ratio can be compared with the measured/predicted ratio it is meant to anticipate.
+fingerprint's ratio can be compared with the measured/predicted ratio it is meant to anticipate: calibrate on a
+quiet machine with ``--save-dir D``, then run ``EASNET_TABLES_DIR=D ... --busy 1`` against those tables.
 """
 
 from __future__ import annotations
@@ -67,6 +68,9 @@ def main() -> None:
     parser.add_argument("--device", action="append", required=True, help="table name (repeatable)")
     parser.add_argument("--rounds", type=int, default=5, help="timed rounds of the 8 sub-networks")
     parser.add_argument("--busy", type=int, default=0, help="CPU-spinning processes beside the run")
+    parser.add_argument(
+        "--save-dir", default=None, help="write the recalibrated tables here (run again with EASNET_TABLES_DIR=it)"
+    )
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     burners = [multiprocessing.Process(target=_spin, daemon=True) for _ in range(args.busy)]
@@ -85,6 +89,8 @@ def main() -> None:
             measured = _measure(net, table, archs, args.rounds)
             report = calibrate_table(table, net)
             new = report.table
+            if args.save_dir:
+                new.save(Path(args.save_dir) / f"{name}.json")
             fp_after = compare(
                 name, new.meta.get("fingerprint"), measure_fingerprint(new.resolution, new.meta["dtype"])
             )
