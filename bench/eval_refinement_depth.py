@@ -18,7 +18,7 @@ import torch
 
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
-from easnet_search.evaluate import evaluate, synthetic_validation_set
+from easnet_search.evaluate import detail_validation_set, evaluate, synthetic_validation_set
 
 RESOLUTIONS = ((270, 480), (540, 960))
 
@@ -32,10 +32,14 @@ def main() -> None:
     args = parser.parse_args()
     pair = [SceneFlowSample()[0]]
     synthetic = synthetic_validation_set(args.synthetic_pairs)
+    detail = detail_validation_set(args.synthetic_pairs)
     net = EASNet.from_pretrained()
     rows: dict[str, dict[str, float]] = {}
-    print("| preset | r | real 270x480 EPE / bad-3 | real 540x960 EPE / bad-3 | synthetic 288x576 EPE / bad-3 |")
-    print("|---|---|---|---|---|")
+    print(
+        "| preset | r | real 270x480 EPE / bad-3 | real 540x960 EPE / bad-3 | synthetic 288x576 EPE / bad-3 "
+        "| synthetic-detail EPE / bad-3 |"
+    )
+    print("|---|---|---|---|---|---|")
     for name in args.presets:
         for r in (0, 1, 2):
             arch = Arch.preset(name).with_refinement(r)
@@ -47,9 +51,12 @@ def main() -> None:
                     row[f"real_{h}x{w}_epe"], row[f"real_{h}x{w}_bad3"] = m["epe"], m["bad3"]
                 m = evaluate(sub, synthetic).metrics
                 row["synthetic_epe"], row["synthetic_bad3"] = m["epe"], m["bad3"]
+                m = evaluate(sub, detail).metrics
+                row["detail_epe"], row["detail_bad3"] = m["epe"], m["bad3"]
             rows[f"{name} r{r}"] = row
             cells = [f"{row[f'real_{h}x{w}_epe']:.2f} / {row[f'real_{h}x{w}_bad3']:.1f} %" for h, w in RESOLUTIONS] + [
-                f"{row['synthetic_epe']:.2f} / {row['synthetic_bad3']:.1f} %"
+                f"{row['synthetic_epe']:.2f} / {row['synthetic_bad3']:.1f} %",
+                f"{row['detail_epe']:.2f} / {row['detail_bad3']:.1f} %",
             ]
             print(f"| {name} | {r} | " + " | ".join(cells) + " |", flush=True)
     if args.json:

@@ -23,11 +23,37 @@ VALIDATION_SIZE = (288, 576)
 VALIDATION_MAX_DISP = 96.0
 
 
+#: the Scene Flow-like validation set (thin structures, textureless layers: the world of the shipped supernet's
+#: latest training runs, scripts/train_shipped.sh): another seed, also never trained on
+DETAIL_VALIDATION_SEED = 1_000_004
+DETAIL_THIN, DETAIL_PLAIN = 0.3, 0.1
+
+
 def synthetic_validation_set(length: int = 16) -> Dataset:
     """The project's fixed synthetic validation set (``length`` scenes at 288x576, disparities up to 96 px)."""
     from easnet_search.data import SyntheticStereo
 
     return SyntheticStereo(length=length, size=VALIDATION_SIZE, max_disp=VALIDATION_MAX_DISP, seed=VALIDATION_SEED)
+
+
+def detail_validation_set(length: int = 16) -> Dataset:
+    """The fixed Scene Flow-like validation set: as ``synthetic_validation_set``, with 30 % of the layers thin
+    structures (poles, wires, fences) and 10 % textureless ones, where the refinement stages earn their keep."""
+    from easnet_search.data import SyntheticStereo
+
+    return SyntheticStereo(
+        length=length,
+        size=VALIDATION_SIZE,
+        max_disp=VALIDATION_MAX_DISP,
+        seed=DETAIL_VALIDATION_SEED,
+        layers=(10, 28),
+        thin=DETAIL_THIN,
+        plain=DETAIL_PLAIN,
+    )
+
+
+#: the fixed validation sets by name (``easnet eval --data``, ``easnet accuracy-dataset --val-set``)
+VALIDATION_SETS = {"synthetic": synthetic_validation_set, "synthetic-detail": detail_validation_set}
 
 
 @dataclass

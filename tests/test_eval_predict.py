@@ -23,13 +23,14 @@ def _eval_json(capsys, *args: str) -> dict:
 
 
 @pytest.mark.slow
-def test_eval_on_synthetic_validation_set(capsys):
+@pytest.mark.parametrize("data", ["synthetic", "synthetic-detail"])
+def test_eval_on_synthetic_validation_set(capsys, data):
     out = _eval_json(
         capsys,
         "--arch",
         "S",
         "--data",
-        "synthetic",
+        data,
         "--synthetic-pairs",
         "1",
         "--resolution",
@@ -153,3 +154,24 @@ def test_calibration_batches_are_normalised_deterministic_crops(scene):
         assert float(left.min()) < 0 < float(left.max())  # ImageNet-normalised, not [0, 1]
     other = next(calibration_batches(1, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6), seed=8))
     assert not torch.equal(other[0], batches[0][0])
+
+
+def test_the_detail_validation_set_holds_thin_structures_the_plain_one_lacks():
+    from easnet_search.evaluate import detail_validation_set
+
+    plain, detail = synthetic_validation_set(2), detail_validation_set(2)
+    assert not torch.equal(plain[0]["disp"], detail[0]["disp"])
+
+    # a thin structure makes many one-pixel disparity steps along rows: count strong horizontal edges
+    def edges(sample):  # type: ignore[no-untyped-def]
+        d = sample["disp"]
+        return int((d[:, 1:] - d[:, :-1]).abs().gt(2).sum())
+
+    assert edges(detail[0]) + edges(detail[1]) > edges(plain[0]) + edges(plain[1])
+
+
+def test_the_accuracy_dataset_refuses_an_unknown_validation_set():
+    from easnet_search.search.accuracy_dataset import AccuracyConfig
+
+    with pytest.raises(ValueError, match="val_set must be one of"):
+        AccuracyConfig(val_set="kitti")

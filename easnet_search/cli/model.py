@@ -94,7 +94,8 @@ def _eval_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data",
         default=EVAL_DATA,
-        help="synthetic (the fixed synthetic validation set; default), sceneflow-sample[:<folder>] (the real "
+        help="synthetic (the fixed synthetic validation set; default), synthetic-detail (its Scene Flow-like "
+        "twin: thin structures, textureless layers), sceneflow-sample[:<folder>] (the real "
         "Scene Flow pair, found through EASNET_SAMPLE_DIR or ../shared) or <name>:<root> (sceneflow, kitti2012, "
         "kitti2015, sintel, folder)",
     )
@@ -109,9 +110,9 @@ def _eval_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _eval_dataset(spec: str, synthetic_pairs: int) -> Any:
     from easnet_search.data import make_dataset
-    from easnet_search.evaluate import synthetic_validation_set
+    from easnet_search.evaluate import VALIDATION_SETS
 
-    return synthetic_validation_set(synthetic_pairs) if spec == "synthetic" else make_dataset(spec)
+    return VALIDATION_SETS[spec](synthetic_pairs) if spec in VALIDATION_SETS else make_dataset(spec)
 
 
 @register("eval", "EPE, D1 and bad-1/2/3 of a sub-network on a dataset", _eval_arguments)

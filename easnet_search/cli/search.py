@@ -38,6 +38,12 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
         "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
     )
     add_recalibrate_option(parser, default=2)
+    parser.add_argument(
+        "--val-set",
+        default="synthetic",
+        choices=("synthetic", "synthetic-detail"),
+        help="the fixed validation set that scores each sub-network (default: synthetic)",
+    )
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -54,6 +60,7 @@ def _accuracy_dataset(args: argparse.Namespace) -> int:
         resolution=parse_resolution_option(args.resolution),
         recalibrate=args.recalibrate,
         threads=args.threads,
+        val_set=args.val_set,
     )
     progress = None
     if not args.no_progress:

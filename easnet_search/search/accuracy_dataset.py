@@ -46,6 +46,8 @@ class AccuracyConfig:
     recalibrate: int = 2
     #: torch threads per worker process
     threads: int = 1
+    #: which fixed validation set scores the sub-networks (``easnet_search.evaluate.VALIDATION_SETS``)
+    val_set: str = "synthetic"
 
     def __post_init__(self) -> None:
         if self.val_pairs < 1:
@@ -54,6 +56,10 @@ class AccuracyConfig:
             raise ValueError(f"recalibrate must be >= 0, got {self.recalibrate}")
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
+        from easnet_search.evaluate import VALIDATION_SETS
+
+        if self.val_set not in VALIDATION_SETS:
+            raise ValueError(f"val_set must be one of {sorted(VALIDATION_SETS)}, got {self.val_set!r}")
 
 
 def dataset_archs(n: int, seed: int = 0) -> list[tuple[str, Arch]]:
@@ -101,10 +107,10 @@ _WORKER: dict[str, object] = {}
 
 
 def validation_samples(config: AccuracyConfig) -> list[dict[str, torch.Tensor]]:
-    """The first ``config.val_pairs`` scenes of the fixed synthetic validation set."""
-    from easnet_search.evaluate import synthetic_validation_set
+    """The first ``config.val_pairs`` scenes of the configured fixed validation set."""
+    from easnet_search.evaluate import VALIDATION_SETS
 
-    val = synthetic_validation_set(config.val_pairs)
+    val = VALIDATION_SETS[config.val_set](config.val_pairs)
     return [val[i] for i in range(config.val_pairs)]
 
 
