@@ -23,7 +23,14 @@ import numpy as np
 from easnet_search.latency import TableCatalog
 from easnet_search.latency.profile import device_model
 from easnet_search.search.evolution import evolutionary_search
-from easnet_search.search.front import FrontIndex, build_front, save_front, shipped_fronts_dir, sweep_budgets
+from easnet_search.search.front import (
+    FRONT_METHODS,
+    FrontIndex,
+    build_front_nsga2,
+    save_front,
+    shipped_fronts_dir,
+    sweep_budgets,
+)
 from easnet_search.search.predictor import AccuracyPredictor
 
 
@@ -32,6 +39,10 @@ def main() -> None:
     parser.add_argument("--device", action="append", help="table name (repeatable; default: every shipped table)")
     parser.add_argument("--build", action="store_true", help="build the fronts and write them to latency_tables/fronts")
     parser.add_argument("--budgets", type=int, default=12)
+    parser.add_argument(
+        "--method", default="evolution-sweep", choices=("evolution-sweep", "nsga2"), help="how --build builds"
+    )
+    parser.add_argument("--compare-nsga2", action="store_true", help="also build an NSGA-II front and compare it")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     catalog = TableCatalog()
@@ -42,13 +53,14 @@ def main() -> None:
     for name in names:
         table = catalog.get(name).table
         if args.build:
-            front = build_front(table, predictor)
+            front = FRONT_METHODS[args.method](table, predictor)
             save_front(front, shipped_fronts_dir())
             index.add(front)
         front = index.get(table)
         assert front is not None, f"no stored front for {name}: run with --build"
         budgets = sweep_budgets(table, args.budgets + 2)[1:-1]  # inside the range: both methods have a choice
-        gaps, lookup_us, search_s = [], [], []
+        other = build_front_nsga2(table, predictor) if args.compare_nsga2 else None
+        gaps, lookup_us, search_s, other_gaps = [], [], [], []
         for k, budget in enumerate(budgets):
             t0 = time.perf_counter()
             for _ in range(2000):
@@ -58,6 +70,8 @@ def main() -> None:
             searched = evolutionary_search(table, predictor, budget, None, np.random.default_rng([7, k])).best
             search_s.append(time.perf_counter() - t0)
             gaps.append(looked.predicted_epe - searched.predicted_epe)
+            if other is not None:
+                other_gaps.append(other.lookup(table, budget).predicted_epe - searched.predicted_epe)
         row = {
             "table": name,
             "points": len(front.points),
@@ -69,6 +83,19 @@ def main() -> None:
             "lookup_us_median": statistics.median(lookup_us),
             "search_s_median": statistics.median(search_s),
         }
+        if other is not None:
+            row.update(
+                nsga2_points=len(other.points),
+                nsga2_build_s=other.seconds,
+                nsga2_gap_px=other_gaps,
+                nsga2_worst_gap_px=max(other_gaps),
+                nsga2_mean_gap_px=statistics.fmean(other_gaps),
+            )
+            print(
+                f"  NSGA-II: {len(other.points)} points in {other.seconds:.1f} s; front - search EPE: worst "
+                f"{max(other_gaps):+.4f} px, mean {statistics.fmean(other_gaps):+.4f} px",
+                flush=True,
+            )
         rows.append(row)
         print(
             f"{name}: {row['points']} points (built in {row['build_s']:.1f} s); front - search EPE: worst "

@@ -115,7 +115,15 @@ def _accuracy_predictor(args: argparse.Namespace) -> int:
 def _front_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, metavar="NAME|PATH", help="latency table (default: this machine's)")
     parser.add_argument("--resolution", default=None, help="with --device a family or device: its table at HxW")
-    parser.add_argument("--budgets", type=int, default=None, help="budgets the evolution is swept over (default 24)")
+    parser.add_argument(
+        "--method",
+        default="evolution-sweep",
+        choices=("evolution-sweep", "nsga2"),
+        help="evolution-sweep (the per-budget search swept over the range; default) or nsga2 (pymoo)",
+    )
+    parser.add_argument(
+        "--budgets", type=int, default=None, help="evolution-sweep: budgets it is swept over (default 24)"
+    )
     parser.add_argument("-o", "--output-dir", default=None, help="fronts folder (default: the user's front cache)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -127,15 +135,15 @@ def _front(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from easnet_search.latency import TableCatalog
-    from easnet_search.search.front import SWEEP_BUDGETS, build_front, save_front
+    from easnet_search.search.front import FRONT_METHODS, save_front
     from easnet_search.search.predictor import AccuracyPredictor
 
-    budgets = SWEEP_BUDGETS if args.budgets is None else args.budgets
-    if budgets < 1:
-        raise ValueError(f"--budgets must be >= 1, got {budgets}")
+    if args.budgets is not None and (args.budgets < 1 or args.method != "evolution-sweep"):
+        raise ValueError(f"--budgets takes a count >= 1 and applies to --method evolution-sweep, got {args.budgets}")
+    options = {"budgets": args.budgets} if args.budgets is not None else {}
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
-    front = build_front(table, AccuracyPredictor.default(), budgets)
+    front = FRONT_METHODS[args.method](table, AccuracyPredictor.default(), **options)
     path = save_front(front, Path(args.output_dir) if args.output_dir else None)
     out = {"table": table.name, "points": len(front.points), "seconds": round(front.seconds, 1), "path": str(path)}
     if args.json:

@@ -175,6 +175,68 @@ def build_front(
     return Front(table.name, entries_id(table), predictor_id(predictor), points, "evolution-sweep", seconds)
 
 
+def build_front_nsga2(
+    table: Any,
+    predictor: Any,
+    population: int = 200,
+    generations: int = 150,
+    seed: int = 0,
+) -> Front:
+    """The front NSGA-II (pymoo) finds over (raw latency, predicted EPE) on the 38 integer genes, plus the table's
+    fastest sub-network; needs ``pip install pymoo`` (``easnet-search[nsga2]``)."""
+    try:
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        from pymoo.core.problem import Problem
+        from pymoo.operators.crossover.sbx import SBX
+        from pymoo.operators.mutation.pm import PM
+        from pymoo.operators.repair.rounding import RoundingRepair
+        from pymoo.operators.sampling.rnd import IntegerRandomSampling
+        from pymoo.optimize import minimize
+    except ImportError as exc:
+        raise ValueError("the nsga2 front needs pymoo: pip install 'easnet-search[nsga2]'") from exc
+
+    from easnet_search.search.encoding import GENE_SIZES, NUM_GENES, arch_from_genes, canonical_genes
+
+    started = time.perf_counter()
+    pool: dict[str, Candidate] = {}
+
+    class FrontProblem(Problem):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__(n_var=NUM_GENES, n_obj=2, xl=0, xu=GENE_SIZES - 1, vtype=int)
+
+        def _evaluate(self, x: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
+            rows = canonical_genes(np.rint(x).astype(np.int64))
+            epe = np.asarray(predictor.predict_genes(rows), dtype=float)
+            raws = np.empty(len(rows))
+            for i, row in enumerate(rows):
+                arch = arch_from_genes(row)
+                raws[i] = table.predict_raw(arch)
+                pool.setdefault(arch.id, Candidate(arch, float(epe[i]), float(raws[i])))
+            out["F"] = np.column_stack([raws, epe])
+
+    algorithm = NSGA2(
+        pop_size=population,
+        sampling=IntegerRandomSampling(),
+        crossover=SBX(prob=0.9, eta=15, vtype=float, repair=RoundingRepair()),
+        mutation=PM(eta=20, vtype=float, repair=RoundingRepair()),
+        eliminate_duplicates=True,
+    )
+    minimize(FrontProblem(), algorithm, ("n_gen", generations), seed=seed, verbose=False)
+    fastest = table.fastest()[0]
+    if fastest.id not in pool:
+        epe0 = float(np.asarray(predictor.predict([fastest]))[0])
+        pool[fastest.id] = Candidate(fastest, epe0, table.predict_raw(fastest))
+    front = pareto_front(list(pool.values()))  # of everything evaluated, as the sweep's
+    points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
+    seconds = time.perf_counter() - started
+    log.info("NSGA-II front of %s: %d points from %d candidates in %.1f s", table.name, len(points), len(pool), seconds)
+    return Front(table.name, entries_id(table), predictor_id(predictor), points, "nsga2", seconds)
+
+
+#: how a front is built, by name (``easnet front --method``)
+FRONT_METHODS = {"evolution-sweep": build_front, "nsga2": build_front_nsga2}
+
+
 # storage ----------------------------------------------------------------------------------------------------------
 def shipped_fronts_dir() -> Path:
     """The fronts shipped with the package (for the shipped tables and predictor)."""
@@ -261,6 +323,8 @@ def front_quality(
 
 __all__ = [
     "FRONT_FORMAT",
+    "FRONT_METHODS",
+    "build_front_nsga2",
     "Front",
     "FrontIndex",
     "FrontPoint",

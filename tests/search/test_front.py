@@ -114,3 +114,13 @@ def test_easnet_front_then_easnet_search_answers_by_lookup(
     assert "looked up on the stored Pareto front" in capsys.readouterr().out
     assert search_main(["--budget", f"{budget}ms", "--device", str(table_path), "--refine"]) == 0
     assert "sub-networks scored" in capsys.readouterr().out
+
+
+def test_nsga2_builds_a_valid_front_from_the_fastest(table: LatencyTable, predictor, front: Front) -> None:  # type: ignore[no-untyped-def]
+    pytest.importorskip("pymoo")
+    from easnet_search.search.front import build_front_nsga2
+
+    other = build_front_nsga2(table, predictor, population=40, generations=15)
+    assert other.method == "nsga2" and other.points[0].arch == table.fastest()[0] and len(other.points) > 5
+    budget = (table.fastest()[1] + table.slowest()[1]) / 2
+    assert other.lookup(table, budget).predicted_latency_ms <= budget * (1 + 1e-9)
