@@ -104,8 +104,7 @@ def test_easnet_front_then_easnet_search_answers_by_lookup(
     table_path = write_table(tmp_path, "fake-cpu-96x192", (96, 192))
     monkeypatch.setenv("EASNET_FRONTS_DIR", str(tmp_path / "fronts"))
     monkeypatch.setattr("easnet_search.search.predictor.AccuracyPredictor.default", classmethod(lambda cls: predictor))
-    monkeypatch.setattr("easnet_search.search.front.SWEEP_BUDGETS", 4)
-    assert main(["front", "--device", str(table_path), "--json"]) == 0
+    assert main(["front", "--device", str(table_path), "--budgets", "2", "--json"]) == 0
     built = json.loads(capsys.readouterr().out)
     assert Path(built["path"]).is_file() and built["points"] > 1
     table = LatencyTable.load(table_path)
