@@ -113,6 +113,7 @@ def test_cli_exports_openvino(net: EASNet, tmp_path: Path, capsys: pytest.Captur
     net.save(weights)
     out = tmp_path / "s.xml"
     argv = ["export", "--arch", "S", "--resolution", "96x96", "-o", str(out), "--supernet", str(weights)]
+    argv += ["--recalibrate", "0"]  # statistics do not matter to the export (tests/test_deploy.py covers them)
     assert main(argv) == 0
     assert "openvino" in capsys.readouterr().out and out.with_suffix(".bin").is_file()
     x = torch.zeros(1, 3, *RES)
@@ -120,7 +121,8 @@ def test_cli_exports_openvino(net: EASNet, tmp_path: Path, capsys: pytest.Captur
     found = tmp_path / "found.xml"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        code = search_main(["--budget", "600s", "--supernet", str(weights), "--export-openvino", str(found)])
+        argv = ["--budget", "600s", "--supernet", str(weights), "--export-openvino", str(found), "--recalibrate", "0"]
+        code = search_main(argv)
     assert code == 0 and found.is_file() and found.with_suffix(".bin").is_file()
     assert search_main(["--budget", "600s", "--export-openvino", str(tmp_path / "x.onnx")]) == 2
     assert "--export-openvino writes a .xml file" in capsys.readouterr().err
