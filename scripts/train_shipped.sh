@@ -39,8 +39,9 @@ run "$out/4-large" "${world[@]}" --stages large --large-steps 1600 --lr-large 5e
   --init "$out/3-shrink/supernet.safetensors"
 run "$out/5-shrink" "${world[@]}" --stages kernel,depth,width,scale --stage-steps 40 --lr-stage 2e-4 --seed 4 \
   --init "$out/4-large/supernet.safetensors"
-# 6. Store EASNet-L's BN statistics (8 calibration batches) in the shipped file, so that extracting the full
-#    network without calibration data works; every other path recalibrates from reset, so this changes no figure.
+# 6. Store EASNet-L's BN statistics (the 8 deployment calibration batches, rendered in the training world of
+#    runs 4-5: easnet_search/deploy.py) in the shipped file, so that the supernet run directly as EASNet-L is right;
+#    extract() recalibrates every sub-network from reset by default, so this changes no figure.
 python - "$out/5-shrink/supernet.safetensors" <<'PY'
 import sys
 
