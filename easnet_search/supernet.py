@@ -57,7 +57,8 @@ class EASNet(StereoNet):
 
         The supernet's own BN statistics describe one sub-network at most (the shipped file stores EASNet-L's), so
         by default the sub-network's are re-estimated on the deployment recipe's built-in synthetic batches
-        (``calibration`` = their count, 8: 2-5 s on two CPU cores; ``easnet_search.deploy.calibration_batches``).
+        (``calibration`` = their count, 8: about 11 s for EASNet-L on two CPU cores the first time, when the scenes are
+        rendered, less after; ``easnet_search.deploy.calibration_batches``).
         ``calibration`` may also be normalised ``(left, right)`` batches to use instead, or ``None`` (or 0) to keep
         the supernet's statistics: for training code, and for timing, where they do not matter.
         """
