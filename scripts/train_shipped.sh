@@ -6,6 +6,8 @@
 #   2. session 3 (2026-12-15, ~90 min): 2200 more full-network steps from run 1's result, on random 144x288 crops
 #      of 288x576 scenes with 10-28 layers (scene scale and disparity range of Scene Flow at half resolution);
 #   3. session 3 (19 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result.
+# (Session 6 continued this supernet in a Scene Flow-like world, scripts/train_experiment_thin.sh; the result was
+#  worse on the real pair for EASNet-L and -M and was not shipped: BENCHMARKS.md, "Session 6 training experiment".)
 # (The shipped run 2 started from the fp16 copy of run 1 that session 1 committed to easnet_search/assets/.)
 # Usage: scripts/train_shipped.sh [OUT_DIR]   (it writes the final supernet to easnet_search/assets/)
 set -euo pipefail
@@ -29,20 +31,10 @@ run "$out/2-large" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-
 run "$out/3-shrink" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 \
   --stages kernel,depth,width,scale --stage-steps 50 --lr-stage 2e-4 --seed 2 \
   --init "$out/2-large/supernet.safetensors"
-# 4-5. session 6 (2026-12-16): a Scene Flow-like world (thin structures: poles, wires, fences, 30 % of the layers,
-#    nearer than the rest; textureless surfaces, 10 %), 1600 more full-network steps at 5e-4 from run 3's result,
-#    then the four shrinking stages again, 40 steps each at 2e-4. (Session 6 started run 4 from the shipped fp16
-#    copy of run 3, whose fp32 file had not been kept.)
-world=(--synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 --synthetic-thin 0.3
-  --synthetic-plain 0.1)
-run "$out/4-large" "${world[@]}" --stages large --large-steps 1600 --lr-large 5e-4 --seed 3 \
-  --init "$out/3-shrink/supernet.safetensors"
-run "$out/5-shrink" "${world[@]}" --stages kernel,depth,width,scale --stage-steps 40 --lr-stage 2e-4 --seed 4 \
-  --init "$out/4-large/supernet.safetensors"
-# 6. Store EASNet-L's BN statistics (the 8 deployment calibration batches, rendered in the training world of
-#    runs 4-5: easnet_search/deploy.py) in the shipped file, so that the supernet run directly as EASNet-L is right;
-#    extract() recalibrates every sub-network from reset by default, so this changes no figure.
-python - "$out/5-shrink/supernet.safetensors" <<'PY'
+# 4. Store EASNet-L's BN statistics (the 8 deployment calibration batches, easnet_search/deploy.py) in the shipped
+#    file, so that the supernet run directly as EASNet-L is right; extract() recalibrates every sub-network from
+#    reset by default, so this changes no figure.
+python - "$out/3-shrink/supernet.safetensors" <<'PY'
 import sys
 
 import torch
