@@ -63,6 +63,19 @@ def _measure(net, table, archs, rounds: int) -> list[float]:  # type: ignore[no-
     return [statistics.median(t) for t in times]
 
 
+def _drift_row(name, busy, archs, ratio, predicted, measured) -> dict:  # type: ignore[no-untyped-def]
+    return {
+        "table": name,
+        "busy": busy,
+        "archs": [a.to_json() for a in archs],
+        "fingerprint_ratio_vs_table": ratio,
+        "measured_over_predicted": statistics.median(m / p for m, p in zip(measured, predicted)),
+        "figures": validation_figures(predicted, measured),
+        "measured_ms": measured,
+        "predicted_ms": predicted,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", action="append", required=True, help="table name (repeatable)")
@@ -70,6 +83,9 @@ def main() -> None:
     parser.add_argument("--busy", type=int, default=0, help="CPU-spinning processes beside the run")
     parser.add_argument(
         "--save-dir", default=None, help="write the recalibrated tables here (run again with EASNET_TABLES_DIR=it)"
+    )
+    parser.add_argument(
+        "--no-calibrate", action="store_true", help="only measure against the table as it is (drift points)"
     )
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
@@ -87,6 +103,14 @@ def main() -> None:
             )
             predicted = [table.predict(a) for a in archs]
             measured = _measure(net, table, archs, args.rounds)
+            if args.no_calibrate:
+                rows.append(_drift_row(name, args.busy, archs, fp_before.ratio, predicted, measured))
+                print(
+                    f"{name} (busy {args.busy}): fingerprint {fp_before.ratio or float('nan'):.2f}x, "
+                    f"measured/predicted {rows[-1]['measured_over_predicted']:.2f}",
+                    flush=True,
+                )
+                continue
             report = calibrate_table(table, net)
             new = report.table
             if args.save_dir:

@@ -71,8 +71,9 @@ def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, nam
 @pytest.mark.parametrize("name", list(ARCHS))
 def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EASNet, name: str, capsys):
     """On the real pair at 270x480, ``from_pretrained().extract(arch)`` scores what ``easnet eval`` (which
-    recalibrates) scores, and within BN-recalibration noise of 16 other batches (BENCHMARKS.md measures it:
-    0.2 px for EASNet-L), where the supernet's stored (EASNet-L) statistics were 13 px worse for EASNet-S."""
+    recalibrates) scores; it is within BN-recalibration noise of 16 other batches (BENCHMARKS.md, "BN
+    recalibration noise": up to ~0.8 px apart for EASNet-S between batch sets), and far better than the
+    supernet's stored (EASNet-L) statistics, which were 13 px worse for EASNet-S at full resolution."""
     from easnet_search.data import SceneFlowSample
 
     arch = ARCHS[name]
@@ -83,4 +84,7 @@ def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EA
     assert abs(json.loads(capsys.readouterr().out)["epe"] - default) <= 0.2
     other = shipped.extract(arch, calibration=calibration_batches(16, seed=11)).eval()
     independent = evaluate(other, pair, resolution=(270, 480)).metrics["epe"]
-    assert abs(default - independent) <= 0.5, (default, independent)
+    assert abs(default - independent) <= 1.0, (default, independent)
+    if name != "L":  # the stored statistics are EASNet-L's own: for every other sub-network they are wrong
+        raw = evaluate(shipped.extract(arch, calibration=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
+        assert raw > max(default, independent) + 1.0, (raw, default, independent)
