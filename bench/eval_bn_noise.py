@@ -21,7 +21,7 @@ import numpy as np
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
 from easnet_search.deploy import calibration_batches
-from easnet_search.evaluate import evaluate, synthetic_validation_set
+from easnet_search.evaluate import VALIDATION_SETS, evaluate
 
 
 def main() -> None:
@@ -30,24 +30,30 @@ def main() -> None:
     parser.add_argument("--counts", default="2,8")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--synthetic-pairs", type=int, default=8)
+    parser.add_argument("--val-set", default="synthetic", choices=sorted(VALIDATION_SETS))
+    parser.add_argument("--no-real", action="store_true", help="skip the real pair (synthetic set only)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     net = EASNet.load(args.supernet) if args.supernet else EASNet.from_pretrained()
     archs = {name: Arch.preset(name) for name in ("L", "M", "S")}
     archs.update({f"sampled{i}": Arch.sample(np.random.default_rng(100 + i)) for i in range(2)})
     real = SceneFlowSample()
-    synthetic = synthetic_validation_set(args.synthetic_pairs)
+    synthetic = VALIDATION_SETS[args.val_set](args.synthetic_pairs)
     rows = []
     for name, arch in archs.items():
         for count in (int(c) for c in args.counts.split(",")):
             real_epe, synth_epe = [], []
             for seed in range(args.seeds):
                 sub = net.extract(arch, calibration_batches(count, seed=1000 + seed)).eval()
-                real_epe.append(evaluate(sub, real, resolution=(270, 480)).metrics["epe"])
+                if not args.no_real:
+                    real_epe.append(evaluate(sub, real, resolution=(270, 480)).metrics["epe"])
                 synth_epe.append(evaluate(sub, (synthetic[i] for i in range(len(synthetic)))).metrics["epe"])
             row = {"arch": name, "summary": arch.summary(), "batches": count, "real": real_epe, "synthetic": synth_epe}
             for key in ("real", "synthetic"):
                 v = row[key]
+                if not v:  # --no-real
+                    row[f"{key}_mean"] = row[f"{key}_std"] = row[f"{key}_range"] = float("nan")
+                    continue
                 row[f"{key}_mean"], row[f"{key}_std"] = statistics.fmean(v), statistics.stdev(v)
                 row[f"{key}_range"] = max(v) - min(v)
             rows.append(row)

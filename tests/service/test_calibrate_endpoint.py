@@ -13,6 +13,8 @@ from service_fakes import FakeTable, default_tables, make_app, wait_ready
 
 from easnet_search.latency.catalog import machine_model
 
+OPS = ("gemm", "conv3x3", "grid_sample", "memcopy")
+
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 HERE = FakeTable("here-cpu", meta={"device": "cpu", "device_model": machine_model("cpu"), "backend": "torch"})
 
@@ -91,11 +93,13 @@ def test_calibrate_on_start_refits_this_machines_tables_in_the_background(tmp_pa
         assert calibrator.calls == ["here-cpu"]  # only the table of this machine
 
 
-def test_devices_show_how_far_this_machine_is_from_its_tables(tmp_path: Path) -> None:
-    from easnet_search.latency.fingerprint import measure_fingerprint
+def test_devices_show_how_far_this_machine_is_from_its_tables(tmp_path: Path, monkeypatch) -> None:
+    from easnet_search.latency import fingerprint as fp
 
-    fingerprint = measure_fingerprint((96, 192), "float32", repeats=2)
-    slow = {**fingerprint, "ops_ms": {k: v / 3 for k, v in fingerprint["ops_ms"].items()}}  # "measured" 3x faster
+    # the measurement is injected: a timed one would make the ratio depend on what else the machine runs
+    now = {**fp.measure_fingerprint((96, 192), "float32", repeats=1), "ops_ms": {k: 3.0 for k in OPS}}
+    monkeypatch.setattr(fp, "measure_fingerprint", lambda resolution, dtype="float32", repeats=7: now)
+    slow = {**now, "ops_ms": {k: 1.0 for k in OPS}}  # "measured" 3x faster when the table was made
     here = dataclasses.replace(HERE, meta={**HERE.meta, "fingerprint": slow})
     app = make_app(tmp_path, tables=[*default_tables(), here], api_token=TOKEN)[0]
     with TestClient(app, raise_server_exceptions=False) as client:
@@ -107,5 +111,6 @@ def test_devices_show_how_far_this_machine_is_from_its_tables(tmp_path: Path) ->
                 break
             time.sleep(0.05)
         machine = devices["here-cpu"]["machine"]
-        assert machine is not None and machine["ratio"] > 1.5 and machine["off"] and "slower" in machine["message"]
+        assert machine is not None and machine["ratio"] == pytest.approx(3.0)
+        assert machine["off"] and "200 % slower" in machine["message"]
         assert devices["cpu-fake"]["machine"] is None  # a table of another machine is not checked
