@@ -27,3 +27,7 @@ run "$out/4-large" "${world[@]}" --stages large --large-steps 1600 --lr-large 5e
   --init "$out/3-shrink/supernet.safetensors"
 run "$out/5-shrink" "${world[@]}" --stages kernel,depth,width,scale --stage-steps 40 --lr-stage 2e-4 --seed 4 \
   --init "$out/4-large/supernet.safetensors"
+# 6. session 7 (2026-12-16): run 4's result shrunk again with the sandwich rule (every shrinking step also trains
+#    EASNet-L), same world, stages and rate as run 5.
+run "$out/6-sandwich" "${world[@]}" --stages kernel,depth,width,scale --stage-steps 40 --lr-stage 2e-4 --seed 5 \
+  --sandwich --init "$out/4-large/supernet.safetensors"

@@ -50,6 +50,11 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--synthetic-plain", type=float, default=0.0, help="share of layers with a textureless surface (default 0)"
     )
+    parser.add_argument(
+        "--sandwich",
+        action="store_true",
+        help="shrinking stages also train the largest sub-network every step (keeps EASNet-L from dropping)",
+    )
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -109,6 +114,7 @@ def _train(args: argparse.Namespace) -> int:
         synthetic_layers=layers,
         synthetic_thin=_share(args.synthetic_thin, "--synthetic-thin"),
         synthetic_plain=_share(args.synthetic_plain, "--synthetic-plain"),
+        sandwich=args.sandwich,
         num_workers=args.workers,
         seed=args.seed,
         device=args.device,

@@ -18,6 +18,7 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from easnet_search.arch import Arch
 from easnet_search.supernet import EASNet
 from easnet_search.train.checkpoint import load_checkpoint, save_checkpoint
 from easnet_search.train.loss import multiscale_loss, valid_mask
@@ -45,6 +46,9 @@ class TrainConfig:
     #: shares of thin structures and of textureless layers in synthetic scenes (0: the original world)
     synthetic_thin: float = 0.0
     synthetic_plain: float = 0.0
+    #: the sandwich rule in the shrinking stages: every step also trains the largest sub-network (EASNet-L), so
+    #: shrinking does not pull it down; the step then holds at least two sub-networks
+    sandwich: bool = False
     num_workers: int = 1
     seed: int = 0
     device: str = "cpu"
@@ -68,6 +72,14 @@ class TrainConfig:
         d["synthetic_size"] = list(self.synthetic_size) if self.synthetic_size else None
         d["synthetic_layers"] = list(self.synthetic_layers)
         return d
+
+
+def stage_subnets(stage: StageConfig, sandwich: bool) -> int:
+    """Sub-networks per step of ``stage``: its own count, at least two in a shrinking stage under the sandwich rule
+    (the largest, plus the stage's sampled ones)."""
+    if sandwich and stage.name != "large":
+        return max(2, stage.subnets_per_step)
+    return stage.subnets_per_step
 
 
 class ResumableSampler(Sampler[int]):
@@ -249,9 +261,10 @@ def _run_stage(
         left, right, gt = _batch_to(batch, dev, cfg.channels_last)
         opt.zero_grad(set_to_none=True)
         total = 0.0
-        for k in range(stage.subnets_per_step):
-            arch = sample_stage_arch(stage.name, arch_rng)
-            last = k == stage.subnets_per_step - 1
+        subnets = stage_subnets(stage, cfg.sandwich)
+        for k in range(subnets):
+            arch = Arch.largest() if cfg.sandwich and k == 0 else sample_stage_arch(stage.name, arch_rng)
+            last = k == subnets - 1
             sync = model.no_sync() if (world > 1 and not last) else contextlib.nullcontext()
             with sync:
                 with amp:
@@ -275,7 +288,7 @@ def _run_stage(
                     "stage": stage.name,
                     "stage_index": si,
                     "step": done,
-                    "loss": total / stage.subnets_per_step,
+                    "loss": total / subnets,
                     "epe": epe,
                     "lr": sched.get_last_lr()[0],
                     "steps_per_s": rate,
@@ -285,7 +298,7 @@ def _run_stage(
                     f.write(json.dumps(record) + "\n")
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(loss=f"{total / stage.subnets_per_step:.3f}", epe=f"{epe:.2f}")
+                bar.set_postfix(loss=f"{total / subnets:.3f}", epe=f"{epe:.2f}")
             if done % cfg.checkpoint_every == 0 or done == stage.steps:
                 save_checkpoint(
                     out / CHECKPOINT,

@@ -100,3 +100,26 @@ def test_synthetic_scenes_rendered_larger_are_cropped_to_the_training_crop(tmp_p
 def test_synthetic_size_smaller_than_the_crop_is_refused(tmp_path):
     with pytest.raises(ValueError, match="must be at least the crop"):
         _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(48, 48))
+
+
+def test_the_sandwich_rule_trains_the_largest_first_in_every_shrinking_step(tmp_path, monkeypatch):
+    from easnet_search.arch import Arch
+    from easnet_search.train.trainer import stage_subnets
+
+    seen: list[Arch] = []
+    forward = EASNet.forward
+
+    def spy(self, left, right, arch=None, *args, **kw):  # noqa: ANN001, ANN202
+        seen.append(arch)
+        return forward(self, left, right, arch, *args, **kw)
+
+    monkeypatch.setattr(EASNet, "forward", spy)
+    stages = [StageConfig("large", 1, 1e-3, 10), StageConfig("kernel", 2, 5e-4, 10)]
+    train(_config(tmp_path, stages, sandwich=True), progress=False)
+    largest = Arch.largest()
+    # large: one step of the largest; kernel (1 sub-network per step alone): the largest, then a sampled one
+    assert len(seen) == 1 + 2 * 2
+    assert seen[0] == largest and seen[1] == largest and seen[3] == largest
+    assert seen[2] != largest and seen[4] != largest
+    assert stage_subnets(StageConfig("scale", 1, 1e-3, 10, subnets_per_step=6), True) == 6
+    assert stage_subnets(StageConfig("kernel", 1, 1e-3, 10), False) == 1
