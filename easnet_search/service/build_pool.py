@@ -47,6 +47,12 @@ def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dic
     return report.table.to_json(), report.figures()
 
 
+def _fingerprint(resolution: tuple[int, int], dtype: str) -> dict:
+    from easnet_search.latency.fingerprint import measure_fingerprint
+
+    return measure_fingerprint((int(resolution[0]), int(resolution[1])), dtype)
+
+
 def _ping() -> int:
     return os.getpid()
 
@@ -101,6 +107,11 @@ class ProcessSubnetBuilder:
 
         doc, figures = self._pool.submit(_calibrate, table.to_json(), table.name, repetitions).result()
         return LatencyTable.from_json(doc, f"calibrated {table.name}", name=table.name), figures
+
+    def fingerprint(self, resolution: tuple[int, int], dtype: str) -> dict[str, Any]:
+        """This machine's fingerprint at ``resolution`` and ``dtype``, measured in a worker (not the server
+        process: its torch work would hold the cores the event loop answers on)."""
+        return self._pool.submit(_fingerprint, tuple(resolution), dtype).result()
 
     def close(self) -> None:
         """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""

@@ -261,10 +261,12 @@ class ArtifactCache:
         """The entry of ``key``, built with ``build(folder)`` in ``executor`` if absent (once per key)."""
         if not KEY_RE.fullmatch(key):
             raise ValueError(f"cache key must be 24 hex digits, got {key!r}")
-        entry = self.lookup(key)
+        loop = asyncio.get_running_loop()
+        # off the event loop: the lookup reads entry.json, stats the files and touches the entry, which can wait
+        # behind a build's fsync on a busy disk, and every request in flight would wait with it
+        entry = await loop.run_in_executor(None, self.lookup, key)
         if entry is not None:
             return entry
-        loop = asyncio.get_running_loop()
 
         async def compute() -> Entry:
             return await loop.run_in_executor(executor, self._build_sync, key, build, meta)

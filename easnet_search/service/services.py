@@ -170,6 +170,8 @@ class Services:
     close: Callable[[], None] | None = None
     #: ``calibrate(table, repetitions) -> (table, figures)``: refits a table on this machine (None: not offered)
     calibrate: Callable[..., tuple[Any, dict[str, Any]]] | None = None
+    #: ``fingerprint(resolution, dtype)``: this machine's fingerprint (None: measured in the server process)
+    fingerprint: Callable[[tuple[int, int], str], dict[str, Any]] | None = None
 
 
 ServicesLoader = Callable[[Settings], Services]
@@ -197,10 +199,11 @@ def load_services(settings: Settings) -> Services:
             settings.supernet_weights, settings.recalibrate, settings.build_processes, settings.build_threads
         )
         pool.start()  # loads the supernet in the worker: a broken file fails loading here
-        build, close, calibrate = pool, pool.close, pool.calibrate
+        build, close, calibrate, fingerprint = pool, pool.close, pool.calibrate, pool.fingerprint
     else:
         net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
-        build, close, calibrate = SubnetBuilder(net, settings.recalibrate), None, InProcessCalibrator(net).calibrate
+        build, close = SubnetBuilder(net, settings.recalibrate), None
+        calibrate, fingerprint = InProcessCalibrator(net).calibrate, None
     log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
         catalog=catalog,
@@ -211,6 +214,7 @@ def load_services(settings: Settings) -> Services:
         info={"supernet": str(weights), "supernet_sha256": supernet_id},
         close=close,
         calibrate=calibrate,
+        fingerprint=fingerprint,
     )
 
 
@@ -281,9 +285,14 @@ class MachineChecks:
             and (t.name not in self._checks or now - self._checks[t.name][0] > self.max_age_s)
         ]
 
-    def refresh(self, tables: list[Any]) -> None:
-        """Check every stale table (one refresh at a time; a second caller returns at once)."""
+    def refresh(
+        self, tables: list[Any], measure: Callable[[tuple[int, int], str], dict[str, Any]] | None = None
+    ) -> None:
+        """Check every stale table (one refresh at a time; a second caller returns at once); ``measure(resolution,
+        dtype)`` takes the fingerprint (default: in this process)."""
         from easnet_search.latency.fingerprint import compare, measure_fingerprint
+
+        measure = measure if measure is not None else measure_fingerprint
 
         with self._lock:
             if self._running:
@@ -294,7 +303,7 @@ class MachineChecks:
             for table in self.stale(tables):
                 key = (tuple(table.resolution), str(table.meta.get("dtype", "float32")))
                 if key not in measured:
-                    measured[key] = measure_fingerprint(key[0], key[1])
+                    measured[key] = measure(key[0], key[1])
                 check = compare(table.name, table.meta.get("fingerprint"), measured[key])
                 self._checks[table.name] = (
                     time.monotonic(),

@@ -67,7 +67,9 @@ async def list_devices(request: Request, catalog: CatalogDep) -> DeviceList:
     entries = catalog.entries()
     tables = [e.table for e in entries]
     if checks.stale(tables):
-        request.app.state.executor.submit(checks.refresh, tables)
+        services = request.app.state.services
+        measure = services.fingerprint if services is not None else None  # in the build worker when there is one
+        request.app.state.executor.submit(checks.refresh, tables, measure)
     devices = []
     for entry in entries:
         try:
