@@ -53,6 +53,7 @@ class Shot:
     status: int  # 0: transport error
     seconds: float
     subnet_id: str | None
+    predicted_ms: float | None = None
 
 
 def free_port() -> int:
@@ -163,13 +164,14 @@ async def fire(
             t0 = time.perf_counter()
             try:
                 r = await client.post("/subnet", json={"device": device, "latency_ms": budget})
-                status, sid = r.status_code, r.json().get("subnet_id") if r.status_code == 200 else None
+                body = r.json() if r.status_code == 200 else {}
+                status, sid, predicted = r.status_code, body.get("subnet_id"), body.get("predicted_latency_ms")
                 if status != 200:
                     log.warning("%s %s ms on %s: %d %s", kind, budget, device, status, r.text[:200])
             except (httpx.HTTPError, ValueError) as exc:
-                status, sid = 0, None
+                status, sid, predicted = 0, None, None
                 log.warning("%s %s ms on %s failed: %s", kind, budget, device, exc)
-            shot = Shot(kind, device, budget, status, time.perf_counter() - t0, sid)
+            shot = Shot(kind, device, budget, status, time.perf_counter() - t0, sid, predicted)
             done += 1
             if done % 50 == 0:
                 log.info("%d / %d requests", done, len(requests))
@@ -198,6 +200,18 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
         warm_ids = {s.subnet_id for s in warm_shots if s.subnet_id}
         log.info("timed run: %d requests, concurrency %d", len(requests), args.concurrency)
         shots, seconds = await fire(client, requests, args.concurrency)
+        rebudget: list[Shot] = []
+        if args.rebudget:  # new budgets whose answer is a sub-network built already: lookup and cache, no build
+            rng = random.Random(args.seed + 1)
+            again = []
+            for w in warm_shots:
+                if w.predicted_ms is not None and w.budget > w.predicted_ms:
+                    again += [("rebudget", w.device, round(rng.uniform(w.predicted_ms, w.budget), 6))
+                              for _ in range(args.rebudget)]  # fmt: skip
+            rebudget, _ = await fire(client, again, args.concurrency)
+            bad = {s.subnet_id for s in rebudget} - warm_ids
+            if bad:
+                log.warning("%d rebudget answers were not warm sub-networks", len(bad))
         health = []
         for _ in range(20):  # what a cached-path request costs on the loaded server afterwards
             t0 = time.perf_counter()
@@ -211,6 +225,7 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
         "overall": summarise(shots, seconds),
         "cached": summarise([s for s in shots if s.kind == "cached"]),
         "new": summarise([s for s in shots if s.kind == "new"]),
+        "rebudget": summarise(rebudget) if rebudget else None,
         "warmup": {**summarise(warm_shots, warm_s), "distinct_subnets": len(warm_ids)},
         "new_subnets_built": len(new_ids),
         "status_codes": codes,
@@ -235,6 +250,12 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=3600.0, help="per-request timeout (s)")
     parser.add_argument("--startup-timeout", type=float, default=300.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--rebudget",
+        type=int,
+        default=0,
+        help="after the run, this many new budgets per warm-up budget that the same, cached sub-network answers",
+    )
     parser.add_argument("--json", default=str(RESULTS), help=f"report file (default: {RESULTS})")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
