@@ -20,13 +20,16 @@ T = TypeVar("T")
 
 bearer_scheme = HTTPBearer(auto_error=False, description="the EASNET_API_TOKEN setting")
 
+# The dependencies are ``async def`` although none awaits: FastAPI runs a plain ``def`` dependency in a worker
+# thread, and those hops were a tenth of a cached POST /subnet's time on the event loop (py-spy, session 7).
 
-def get_settings(request: Request) -> Settings:
+
+async def get_settings(request: Request) -> Settings:
     """The app's settings."""
     return request.app.state.settings
 
 
-def get_services(request: Request) -> Services:
+async def get_services(request: Request) -> Services:
     """The loaded services; 503 while they load or if loading failed."""
     services = request.app.state.services
     if services is None:
@@ -36,17 +39,17 @@ def get_services(request: Request) -> Services:
     return services
 
 
-def get_cache(request: Request) -> ArtifactCache:
+async def get_cache(request: Request) -> ArtifactCache:
     """The sub-network cache."""
     return request.app.state.cache
 
 
-def get_search_memo(request: Request) -> MemoLRU[Any, Any]:
+async def get_search_memo(request: Request) -> MemoLRU[Any, Any]:
     """The in-memory memo of search results."""
     return request.app.state.search_memo
 
 
-def get_executor(request: Request) -> Executor:
+async def get_executor(request: Request) -> Executor:
     """The thread pool for CPU-heavy work."""
     return request.app.state.executor
 
@@ -69,7 +72,7 @@ class Offload:
         return await asyncio.to_thread(fn, *args)
 
 
-def get_offload(executor: Annotated[Executor, Depends(get_executor)]) -> Offload:
+async def get_offload(executor: Annotated[Executor, Depends(get_executor)]) -> Offload:
     """A runner of blocking work in the app's thread pool."""
     return Offload(executor)
 
@@ -84,7 +87,7 @@ async def get_catalog(
     return catalog
 
 
-def require_upload_token(
+async def require_upload_token(
     settings: Annotated[Settings, Depends(get_settings)],
     credentials: Annotated[HTTPAuthorizationCredentials | None, Security(bearer_scheme)],
 ) -> None:
