@@ -5,17 +5,7 @@
 # Usage: scripts/train_experiment_thin.sh [OUT_DIR]   (needs OUT_DIR/3-shrink from scripts/train_shipped.sh)
 set -euo pipefail
 out=${1:-runs/shipped}
-common=(--data synthetic --crop 144x288 --batch-size 4 --recipe scaled --workers 1 --checkpoint-every 25
-  --log-every 10)
-
-run() {  # run DIR ARGS...: a training run that resumes when its checkpoint exists and is skipped when done
-  local dir=$1
-  shift
-  [ -f "$dir/supernet.safetensors" ] && return 0
-  local resume=()
-  [ -f "$dir/checkpoint.pt" ] && resume=(--resume)
-  easnet train --out "$dir" "${common[@]}" "$@" "${resume[@]}"
-}
+. "$(dirname "$0")/train_common.sh"
 
 # 4-5. session 6 (2026-12-16): a Scene Flow-like world (thin structures: poles, wires, fences, 30 % of the layers,
 #    nearer than the rest; textureless surfaces, 10 %), 1600 more full-network steps at 5e-4 from run 3's result,

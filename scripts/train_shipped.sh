@@ -12,17 +12,7 @@
 # Usage: scripts/train_shipped.sh [OUT_DIR]   (it writes the final supernet to easnet_search/assets/)
 set -euo pipefail
 out=${1:-runs/shipped}
-common=(--data synthetic --crop 144x288 --batch-size 4 --recipe scaled --workers 1 --checkpoint-every 25
-  --log-every 10)
-
-run() {  # run DIR ARGS...: a training run that resumes when its checkpoint exists and is skipped when done
-  local dir=$1
-  shift
-  [ -f "$dir/supernet.safetensors" ] && return 0
-  local resume=()
-  [ -f "$dir/checkpoint.pt" ] && resume=(--resume)
-  easnet train --out "$dir" "${common[@]}" "$@" "${resume[@]}"
-}
+. "$(dirname "$0")/train_common.sh"
 
 run "$out/1-first" --synthetic-max-disp 96 --large-steps 600 --stage-steps 40 --lr-large 1e-3 --lr-stage 5e-4 \
   --seed 0
