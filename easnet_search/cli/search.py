@@ -226,6 +226,12 @@ def build_search_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the sub-second check of how far this machine is from the table's measurements",
     )
+    parser.add_argument(
+        "--adjust-to-machine",
+        action="store_true",
+        help="time EASNet-M and -S end to end here first (a few seconds) and scale the table's predictions by how "
+        "much faster or slower this machine runs them now",
+    )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
     add_recalibrate_option(parser)
@@ -287,7 +293,12 @@ def _search(args: argparse.Namespace) -> int:
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
-    net = load_supernet(args.supernet) if any(path for path, _ in writes) else None  # fail before searching
+    needs_net = args.adjust_to_machine or any(path for path, _ in writes)
+    net = load_supernet(args.supernet) if needs_net else None  # fail before searching
+    level = None
+    if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
+        level = table.measure_level(net)
+        table = level.apply(table)
     predictor = AccuracyPredictor.default()
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
     looked_up = None
@@ -299,11 +310,11 @@ def _search(args: argparse.Namespace) -> int:
         choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
         how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
-    machine = None if args.no_machine_check else _machine_check(table)
-    if machine is not None and machine.off:
+    machine = level if level is not None else None if args.no_machine_check else _machine_check(table)
+    if level is None and machine is not None and machine.off:
         print(f"warning: {machine.message()}", file=sys.stderr)
     if args.json:
-        print(json.dumps(choice.to_json()))
+        print(json.dumps({**choice.to_json(), **({"level": level.to_json()} if level is not None else {})}))
     else:
         h, w = choice.resolution
         print_rows(
@@ -320,7 +331,7 @@ def _search(args: argparse.Namespace) -> int:
                 *([("machine", machine.message())] if machine is not None else []),
             ]
         )
-    if net is not None:
+    if net is not None and any(path for path, _ in writes):
         sub = net.extract(choice.arch, args.recalibrate).eval()
         for path, fmt in writes:
             if path:

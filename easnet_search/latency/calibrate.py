@@ -48,6 +48,37 @@ def calibration_archs(table: LatencyTable) -> list[Arch]:
     return unique
 
 
+def time_archs(
+    net: EASNet,
+    backend: Backend,
+    archs: Sequence[Arch],
+    resolution: tuple[int, int],
+    repetitions: int = 3,
+    clock: Callable[[], float] = time.perf_counter,
+) -> list[float]:
+    """Median end-to-end milliseconds of each of ``archs`` (extracted, fused) on ``backend``, after one warm-up
+    call each, timed in ``repetitions`` interleaved rounds."""
+    images = _image_pair(resolution, 0)
+    runs = []
+    for arch in archs:
+        run = backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
+        run()  # the first call of a new network pays one-off setup
+        runs.append(run)
+    times: list[list[float]] = [[] for _ in archs]
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repetitions):  # rounds: a drifting machine biases no sub-network against another
+            for i, run in enumerate(runs):
+                t0 = clock()
+                run()
+                times[i].append((clock() - t0) * 1e3)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return [statistics.median(t) for t in times]
+
+
 @dataclass(frozen=True)
 class CalibrationReport:
     """A refitted table, and the measurements behind it with the old and the new predictions."""
@@ -97,25 +128,7 @@ def calibrate_table(
     archs = list(archs) if archs is not None else calibration_archs(table)
     if not archs:
         raise ValueError("calibrate_table needs at least one sub-network to measure")
-    images = _image_pair(table.resolution, 0)
-    runs = []
-    for arch in archs:
-        run = backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
-        run()  # the first call of a new network pays one-off setup
-        runs.append(run)
-    times: list[list[float]] = [[] for _ in archs]
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(repetitions):  # rounds: a drifting machine biases no sub-network against another
-            for i, run in enumerate(runs):
-                t0 = clock()
-                run()
-                times[i].append((clock() - t0) * 1e3)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-    measured = [statistics.median(t) for t in times]
+    measured = time_archs(net, backend, archs, table.resolution, repetitions, clock)
     fingerprint = None
     if fingerprint_machine and meta.get("device") == "cpu":
         from easnet_search.latency.fingerprint import measure_fingerprint

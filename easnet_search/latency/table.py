@@ -253,6 +253,11 @@ class LatencyTable:
             isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res
         ):
             raise TableError(f"{source}: meta.resolution must be [H, W] with ints in 48..{MAX_SIDE}, got {res!r}")
+        level = meta.get("level")
+        if level is not None and not (
+            isinstance(level, dict) and _number(source, "meta.level.ratio", level.get("ratio")) > 0
+        ):
+            raise TableError(f"{source}: meta.level must be an object with a ratio > 0 (a table scaled by a level)")
         entries = data.get("entries")
         if not isinstance(entries, dict):
             raise TableError(f"{source}: 'entries' must be an object")
@@ -312,6 +317,45 @@ class LatencyTable:
         from easnet_search.latency.fingerprint import check_machine
 
         return check_machine(self)
+
+    def measure_level(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> Any:
+        """How fast this machine runs this table's sub-networks now, against its predictions (``LevelCheck``; EASNet-M
+        and -S timed end to end, a few seconds: see ``easnet_search.latency.level``)."""
+        from easnet_search.latency.level import measure_level
+
+        return measure_level(self, net, backend, repetitions=repetitions)
+
+    def adjust_to_machine(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> LatencyTable:
+        """This table with its predictions scaled by the level this machine measures now (``measure_level``)."""
+        return self.measure_level(net, backend, repetitions).apply(self)
+
+    def scaled(self, ratio: float, level: dict[str, Any] | None = None) -> LatencyTable:
+        """A copy whose every prediction is ``ratio`` times this table's base prediction (its unscaled one); meta
+        ``level`` records the factor (and ``level``, what measured it). The entries are untouched, so a stored
+        Pareto front still answers it."""
+        from easnet_search.latency.level import scaled_calibration
+
+        base = self.unscaled()
+        record = {**(level or {}), "ratio": float(ratio)}
+        return LatencyTable(
+            {**base.meta, "level": record},
+            base.entries,
+            scaled_calibration(base.calibration, ratio),
+            base.validation,
+            base.name,
+            base.path,
+        )
+
+    def unscaled(self) -> LatencyTable:
+        """This table without a level it was scaled by (itself when it has none)."""
+        level = self.meta.get("level")
+        if not isinstance(level, dict):
+            return self
+        from easnet_search.latency.level import scaled_calibration
+
+        meta = {k: v for k, v in self.meta.items() if k != "level"}
+        calibration = scaled_calibration(self.calibration, 1.0 / float(level["ratio"]))
+        return LatencyTable(meta, self.entries, calibration, self.validation, self.name, self.path)
 
     def with_meta(self, **changes: Any) -> LatencyTable:
         """A copy whose meta has ``changes`` applied."""

@@ -123,3 +123,21 @@ def test_nsga2_builds_a_valid_front_from_the_fastest(table: LatencyTable, predic
     assert other.method == "nsga2" and other.points[0].arch == table.fastest()[0] and len(other.points) > 5
     budget = (table.fastest()[1] + table.slowest()[1]) / 2
     assert other.lookup(table, budget).predicted_latency_ms <= budget * (1 + 1e-9)
+
+
+def test_a_table_scaled_by_a_level_is_answered_by_its_stored_front(
+    front: Front, table: LatencyTable, predictor, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    """``easnet-search --adjust-to-machine`` scales the calibration, not the entries: the stored front is found and
+    answers each budget with the brute-force best of its points under the scaled predictions."""
+    from easnet_search.search.find import lookup_subnet
+
+    monkeypatch.setenv("EASNET_FRONTS_DIR", str(tmp_path / "fronts"))
+    save_front(front)
+    adjusted = table.scaled(1.7)
+    for budget in np.linspace(adjusted.fastest()[1], adjusted.slowest()[1], 9):
+        got = lookup_subnet(adjusted, float(budget), predictor)
+        expected = _brute_force(front, adjusted, float(budget))
+        assert got is not None and expected is not None and got.arch == expected.arch
+        assert got.predicted_latency_ms == pytest.approx(1.7 * table.predict(got.arch))
+        assert got.predicted_latency_ms <= budget * (1 + 1e-9)

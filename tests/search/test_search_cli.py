@@ -218,3 +218,30 @@ def test_accuracy_predictor_fit_command(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["accuracy-predictor", "fit", "--data", str(csv), "--models", "forest", "-o", str(out_path)]) == 2
     assert main(["accuracy-predictor"]) == 2
     assert np.isfinite(loaded.y_mean)
+
+
+def test_adjust_to_machine_scales_the_predictions_by_the_measured_level(
+    tables: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--adjust-to-machine times EASNet-M and -S first; here they run twice as long as predicted, so every
+    prediction doubles and a budget that fitted everything now fits only part of the space."""
+    from easnet_search.latency import resolve_table
+
+    table = resolve_table("fakecpu-96x192")
+    monkeypatch.setattr(search_cli, "load_supernet", lambda path: EASNet().eval())
+    monkeypatch.setattr(
+        "easnet_search.latency.level.time_archs",
+        lambda net, backend, archs, resolution, repetitions, clock: [2.0 * table.predict(a) for a in archs],
+    )
+    budget = table.slowest()[1]
+    plain = _search_json(capsys, ["--budget", f"{budget}ms", "--device", "fakecpu-96x192", "--refine"])
+    out = _search_json(
+        capsys, ["--budget", f"{budget}ms", "--device", "fakecpu-96x192", "--refine", "--adjust-to-machine"]
+    )
+    arch = Arch.from_json(out["arch"])
+    assert set(out) == CHOICE_KEYS | {"level"} and out["level"]["ratio"] == pytest.approx(2.0)
+    assert out["predicted_latency_ms"] == pytest.approx(2.0 * table.predict(arch))
+    assert out["predicted_latency_ms"] <= budget
+    assert plain["predicted_epe"] < out["predicted_epe"] and "level" not in plain
+    assert search_main(["--budget", f"{budget}ms", "--device", "fakecpu-96x192", "--adjust-to-machine"]) == 0
+    assert "slower than fakecpu-96x192 predicts now" in capsys.readouterr().out
