@@ -19,16 +19,15 @@ import json
 import multiprocessing
 import platform
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
 from easnet_search import Arch, EASNet
 from easnet_search.latency import TableCatalog, make_backend
-from easnet_search.latency.calibrate import calibrate_table, calibration_archs
+from easnet_search.latency.calibrate import calibrate_table, calibration_archs, time_archs
 from easnet_search.latency.fingerprint import compare, measure_fingerprint
-from easnet_search.latency.profile import _image_pair, device_model, validation_figures
+from easnet_search.latency.profile import device_model, validation_figures
 
 
 def _spin() -> None:
@@ -48,19 +47,11 @@ def _archs(table) -> list[Arch]:  # type: ignore[no-untyped-def]
 
 
 def _measure(net, table, archs, rounds: int) -> list[float]:  # type: ignore[no-untyped-def]
+    """Steady-state latency as a user's long-running process sees it: ``calibrate.time_archs`` (its warm-up rounds,
+    then ``rounds`` interleaved timed rounds, medians)."""
     meta = table.meta
     backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
-    images = _image_pair(table.resolution, 0)
-    runs = [backend.prepare(net.extract(a, calibration=None).fuse().eval(), images) for a in archs]
-    for run in runs:
-        run()
-    times: list[list[float]] = [[] for _ in runs]
-    for _ in range(rounds):
-        for i, run in enumerate(runs):
-            t0 = time.perf_counter()
-            run()
-            times[i].append((time.perf_counter() - t0) * 1e3)
-    return [statistics.median(t) for t in times]
+    return time_archs(net, backend, archs, table.resolution, rounds)
 
 
 def _drift_row(name, busy, archs, ratio, predicted, measured) -> dict:  # type: ignore[no-untyped-def]

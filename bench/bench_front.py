@@ -39,9 +39,7 @@ def main() -> None:
     parser.add_argument("--device", action="append", help="table name (repeatable; default: every shipped table)")
     parser.add_argument("--build", action="store_true", help="build the fronts and write them to latency_tables/fronts")
     parser.add_argument("--budgets", type=int, default=12)
-    parser.add_argument(
-        "--method", default="evolution-sweep", choices=("evolution-sweep", "nsga2"), help="how --build builds"
-    )
+    parser.add_argument("--method", default="evolution-sweep", choices=tuple(FRONT_METHODS), help="how --build builds")
     parser.add_argument("--compare-nsga2", action="store_true", help="also build an NSGA-II front and compare it")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()

@@ -118,11 +118,12 @@ def _front_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--method",
         default="evolution-sweep",
-        choices=("evolution-sweep", "nsga2"),
-        help="evolution-sweep (the per-budget search swept over the range; default) or nsga2 (pymoo)",
+        choices=("evolution-sweep", "nsga2", "union"),
+        help="evolution-sweep (the per-budget search swept over the range; default), nsga2 (pymoo) or union (the "
+        "sweep over twice the budgets with two seeds, and NSGA-II when pymoo is installed: slower, never worse)",
     )
     parser.add_argument(
-        "--budgets", type=int, default=None, help="evolution-sweep: budgets it is swept over (default 24)"
+        "--budgets", type=int, default=None, help="evolution-sweep and union: budgets swept over (default 24, 48)"
     )
     parser.add_argument("-o", "--output-dir", default=None, help="fronts folder (default: the user's front cache)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -138,8 +139,10 @@ def _front(args: argparse.Namespace) -> int:
     from easnet_search.search.front import FRONT_METHODS, save_front
     from easnet_search.search.predictor import AccuracyPredictor
 
-    if args.budgets is not None and (args.budgets < 1 or args.method != "evolution-sweep"):
-        raise ValueError(f"--budgets takes a count >= 1 and applies to --method evolution-sweep, got {args.budgets}")
+    if args.budgets is not None and (args.budgets < 1 or args.method == "nsga2"):
+        raise ValueError(
+            f"--budgets takes a count >= 1 and applies to --method evolution-sweep and union, got {args.budgets}"
+        )
     options = {"budgets": args.budgets} if args.budgets is not None else {}
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table

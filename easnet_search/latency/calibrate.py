@@ -31,6 +31,10 @@ log = logging.getLogger(__name__)
 
 #: calibrations kept in a table's history (older ones are dropped)
 HISTORY_LIMIT = 20
+#: untimed rounds before the timed ones: an OpenVINO network runs its first three calls after compiling 25-60 %
+#: slow (torch only its first), and one warm-up round left calibrations and level checks biased slow
+#: (BENCHMARKS.md, "The level check")
+WARMUP_ROUNDS = 3
 
 
 def calibration_archs(table: LatencyTable) -> list[Arch]:
@@ -55,15 +59,15 @@ def time_archs(
     resolution: tuple[int, int],
     repetitions: int = 3,
     clock: Callable[[], float] = time.perf_counter,
+    warmup: int = WARMUP_ROUNDS,
 ) -> list[float]:
-    """Median end-to-end milliseconds of each of ``archs`` (extracted, fused) on ``backend``, after one warm-up
-    call each, timed in ``repetitions`` interleaved rounds."""
+    """Median end-to-end milliseconds of each of ``archs`` (extracted, fused) on ``backend``, after ``warmup``
+    interleaved untimed rounds, timed in ``repetitions`` interleaved rounds."""
     images = _image_pair(resolution, 0)
-    runs = []
-    for arch in archs:
-        run = backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
-        run()  # the first call of a new network pays one-off setup
-        runs.append(run)
+    runs = [backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images) for arch in archs]
+    for _ in range(max(warmup, 1)):  # a new network's first calls pay one-off setup
+        for run in runs:
+            run()
     times: list[list[float]] = [[] for _ in archs]
     gc_was_enabled = gc.isenabled()
     gc.disable()

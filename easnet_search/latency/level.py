@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 
 #: the level is the geometric mean of measured / predicted over these (a mid-size and the smallest preset)
 LEVEL_PRESETS = ("M", "S")
+#: timed rounds of a level check (after ``calibrate.WARMUP_ROUNDS`` untimed ones)
+LEVEL_REPETITIONS = 5
 #: bounds on a level a table may be scaled by: outside them the measurement itself is suspect
 LEVEL_RANGE = (0.05, 20.0)
 
@@ -91,7 +93,7 @@ def measure_level(
     net: EASNet | None = None,
     backend: Backend | None = None,
     archs: Sequence[Arch] | None = None,
-    repetitions: int = 3,
+    repetitions: int = LEVEL_REPETITIONS,
     clock: Callable[[], float] = time.perf_counter,
 ) -> LevelCheck:
     """Time ``archs`` (default ``level_archs``) end to end on ``backend`` (default: the table's backend, device and

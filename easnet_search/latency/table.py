@@ -318,14 +318,14 @@ class LatencyTable:
 
         return check_machine(self)
 
-    def measure_level(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> Any:
+    def measure_level(self, net: Any = None, backend: Any = None, repetitions: int = 5) -> Any:
         """How fast this machine runs this table's sub-networks now, against its predictions (``LevelCheck``; EASNet-M
         and -S timed end to end, a few seconds: see ``easnet_search.latency.level``)."""
         from easnet_search.latency.level import measure_level
 
         return measure_level(self, net, backend, repetitions=repetitions)
 
-    def adjust_to_machine(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> LatencyTable:
+    def adjust_to_machine(self, net: Any = None, backend: Any = None, repetitions: int = 5) -> LatencyTable:
         """This table with its predictions scaled by the level this machine measures now (``measure_level``)."""
         return self.measure_level(net, backend, repetitions).apply(self)
 

@@ -150,6 +150,35 @@ def sweep_budgets(table: Any, n: int = SWEEP_BUDGETS) -> list[float]:
     return [float(b) for b in np.geomspace(lo * 1.001, hi, n)] if n > 1 else [float(hi)]
 
 
+def _with_fastest(table: Any, predictor: Any, pool: dict[str, Candidate]) -> dict[str, Candidate]:
+    fastest = table.fastest()[0]
+    if fastest.id not in pool:  # so that the front answers every feasible budget
+        epe = float(np.asarray(predictor.predict([fastest]))[0])
+        pool[fastest.id] = Candidate(fastest, epe, table.predict_raw(fastest))
+    return pool
+
+
+def _front_of(table: Any, predictor: Any, pool: dict[str, Candidate], method: str, started: float) -> Front:
+    front = pareto_front(list(_with_fastest(table, predictor, pool).values()))  # raw latency: same set as calibrated
+    points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
+    seconds = time.perf_counter() - started
+    log.info(
+        "%s front of %s: %d points from %d candidates in %.1f s", method, table.name, len(points), len(pool), seconds
+    )
+    return Front(table.name, entries_id(table), predictor_id(predictor), points, method, seconds)
+
+
+def _sweep_pool(
+    table: Any, predictor: AccuracyModel, budgets: int, seed: int, config: EvolutionConfig | None
+) -> dict[str, Candidate]:
+    pool: dict[str, Candidate] = {}
+    for k, budget in enumerate(sweep_budgets(table, budgets)):
+        result = evolutionary_search(table, predictor, budget, config, np.random.default_rng([seed, k]))
+        for c in result.pareto:
+            pool.setdefault(c.arch.id, Candidate(c.arch, c.predicted_epe, table.predict_raw(c.arch)))
+    return pool
+
+
 def build_front(
     table: Any,
     predictor: AccuracyModel,
@@ -160,30 +189,10 @@ def build_front(
     """The front of everything the evolution evaluates over ``budgets`` budgets across the table's range, plus the
     table's fastest sub-network (so the front answers every feasible budget)."""
     started = time.perf_counter()
-    fastest = table.fastest()[0]
-    pool: dict[str, Candidate] = {}
-    epe = float(np.asarray(predictor.predict([fastest]))[0])
-    pool[fastest.id] = Candidate(fastest, epe, table.predict_raw(fastest))
-    for k, budget in enumerate(sweep_budgets(table, budgets)):
-        result = evolutionary_search(table, predictor, budget, config, np.random.default_rng([seed, k]))
-        for c in result.pareto:
-            pool.setdefault(c.arch.id, Candidate(c.arch, c.predicted_epe, table.predict_raw(c.arch)))
-    front = pareto_front(list(pool.values()))  # over raw latency: the same set as over calibrated latency
-    points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
-    seconds = time.perf_counter() - started
-    log.info("front of %s: %d points from %d candidates in %.1f s", table.name, len(points), len(pool), seconds)
-    return Front(table.name, entries_id(table), predictor_id(predictor), points, "evolution-sweep", seconds)
+    return _front_of(table, predictor, _sweep_pool(table, predictor, budgets, seed, config), "evolution-sweep", started)
 
 
-def build_front_nsga2(
-    table: Any,
-    predictor: Any,
-    population: int = 200,
-    generations: int = 150,
-    seed: int = 0,
-) -> Front:
-    """The front NSGA-II (pymoo) finds over (raw latency, predicted EPE) on the 38 integer genes, plus the table's
-    fastest sub-network; needs ``pip install pymoo`` (``easnet-search[nsga2]``)."""
+def _nsga2_pool(table: Any, predictor: Any, population: int, generations: int, seed: int) -> dict[str, Candidate]:
     try:
         from pymoo.algorithms.moo.nsga2 import NSGA2
         from pymoo.core.problem import Problem
@@ -197,7 +206,6 @@ def build_front_nsga2(
 
     from easnet_search.search.encoding import GENE_SIZES, NUM_GENES, arch_from_genes, canonical_genes
 
-    started = time.perf_counter()
     pool: dict[str, Candidate] = {}
 
     class FrontProblem(Problem):  # type: ignore[misc]
@@ -222,19 +230,57 @@ def build_front_nsga2(
         eliminate_duplicates=True,
     )
     minimize(FrontProblem(), algorithm, ("n_gen", generations), seed=seed, verbose=False)
-    fastest = table.fastest()[0]
-    if fastest.id not in pool:
-        epe0 = float(np.asarray(predictor.predict([fastest]))[0])
-        pool[fastest.id] = Candidate(fastest, epe0, table.predict_raw(fastest))
-    front = pareto_front(list(pool.values()))  # of everything evaluated, as the sweep's
-    points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
-    seconds = time.perf_counter() - started
-    log.info("NSGA-II front of %s: %d points from %d candidates in %.1f s", table.name, len(points), len(pool), seconds)
-    return Front(table.name, entries_id(table), predictor_id(predictor), points, "nsga2", seconds)
+    return pool
+
+
+def build_front_nsga2(
+    table: Any,
+    predictor: Any,
+    population: int = 200,
+    generations: int = 150,
+    seed: int = 0,
+) -> Front:
+    """The front NSGA-II (pymoo) finds over (raw latency, predicted EPE) on the 38 integer genes, plus the table's
+    fastest sub-network; needs ``pip install pymoo`` (``easnet-search[nsga2]``)."""
+    started = time.perf_counter()
+    return _front_of(table, predictor, _nsga2_pool(table, predictor, population, generations, seed), "nsga2", started)
+
+
+#: the union front's sweep: twice the budgets of the plain sweep, each searched with two seeds
+UNION_BUDGETS, UNION_SEEDS = 2 * SWEEP_BUDGETS, 2
+
+
+def build_front_union(
+    table: Any,
+    predictor: Any,
+    budgets: int = UNION_BUDGETS,
+    seeds: int = UNION_SEEDS,
+    config: EvolutionConfig | None = None,
+    nsga2: bool = True,
+) -> Front:
+    """The front of everything found by the evolution swept over ``budgets`` budgets with each of ``seeds`` seeds,
+    and (``nsga2``, when pymoo is installed) by NSGA-II: a point any of them found and nothing beats is kept, so it
+    is at least as good as each of them at every budget."""
+    if budgets < 1 or seeds < 1:
+        raise ValueError(f"the union front needs budgets >= 1 and seeds >= 1, got {budgets} and {seeds}")
+    started = time.perf_counter()
+    pool: dict[str, Candidate] = {}
+    for seed in range(seeds):
+        for arch_id, c in _sweep_pool(table, predictor, budgets, seed, config).items():
+            pool.setdefault(arch_id, c)
+    if nsga2:
+        try:
+            extra = _nsga2_pool(table, predictor, 200, 150, 0)
+        except ValueError:  # pymoo is optional: the sweep alone
+            log.info("pymoo is not installed: the union front of %s is the sweep's alone", table.name)
+        else:
+            for arch_id, c in extra.items():
+                pool.setdefault(arch_id, c)
+    return _front_of(table, predictor, pool, "union", started)
 
 
 #: how a front is built, by name (``easnet front --method``)
-FRONT_METHODS = {"evolution-sweep": build_front, "nsga2": build_front_nsga2}
+FRONT_METHODS = {"evolution-sweep": build_front, "nsga2": build_front_nsga2, "union": build_front_union}
 
 
 # storage ----------------------------------------------------------------------------------------------------------

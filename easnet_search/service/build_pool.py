@@ -86,32 +86,36 @@ class ProcessSubnetBuilder:
         pid = self._pool.submit(_ping).result(timeout=timeout)
         log.info("build worker process %d ready", pid)
 
-    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
-        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
+    def _run(self, fn: Any, *args: Any) -> Any:
+        """``fn(*args)`` in a worker; a dead worker (killed, out of memory) is replaced and the call made once more."""
         for attempt in (1, 2):
             pool = self._pool
             try:
-                pool.submit(_build, arch.to_json(), tuple(resolution), str(folder)).result()
-                return
+                return pool.submit(fn, *args).result()
             except BrokenProcessPool:
                 if attempt == 2:
                     raise
-                log.warning("a build worker process died; starting a new pool and building again")
+                log.warning("a build worker process died; starting a new pool and running %s again", fn.__name__)
                 with self._lock:
                     if self._pool is pool:
                         self._pool = self._new_pool()
+        raise AssertionError("unreachable")
+
+    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
+        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
+        self._run(_build, arch.to_json(), tuple(resolution), str(folder))
 
     def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
         """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""
         from easnet_search.latency import LatencyTable
 
-        doc, figures = self._pool.submit(_calibrate, table.to_json(), table.name, repetitions).result()
+        doc, figures = self._run(_calibrate, table.to_json(), table.name, repetitions)
         return LatencyTable.from_json(doc, f"calibrated {table.name}", name=table.name), figures
 
     def fingerprint(self, resolution: tuple[int, int], dtype: str) -> dict[str, Any]:
         """This machine's fingerprint at ``resolution`` and ``dtype``, measured in a worker (not the server
         process: its torch work would hold the cores the event loop answers on)."""
-        return self._pool.submit(_fingerprint, tuple(resolution), dtype).result()
+        return self._run(_fingerprint, tuple(resolution), dtype)
 
     def close(self) -> None:
         """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""

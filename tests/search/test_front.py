@@ -141,3 +141,16 @@ def test_a_table_scaled_by_a_level_is_answered_by_its_stored_front(
         assert got is not None and expected is not None and got.arch == expected.arch
         assert got.predicted_latency_ms == pytest.approx(1.7 * table.predict(got.arch))
         assert got.predicted_latency_ms <= budget * (1 + 1e-9)
+
+
+def test_the_union_front_is_never_worse_than_the_sweeps_it_pools(table: LatencyTable, predictor) -> None:  # type: ignore[no-untyped-def]
+    from easnet_search.search.front import build_front_union
+
+    union = build_front_union(table, predictor, budgets=3, seeds=2, config=QUICK, nsga2=False)
+    parts = [build_front(table, predictor, budgets=3, seed=s, config=QUICK) for s in (0, 1)]
+    assert union.method == "union" and union.points[0].arch == table.fastest()[0]
+    for budget in np.linspace(table.fastest()[1], table.slowest()[1], 25):
+        best = union.lookup(table, float(budget)).predicted_epe
+        assert all(best <= part.lookup(table, float(budget)).predicted_epe + 1e-12 for part in parts)
+    with pytest.raises(ValueError, match="budgets >= 1"):
+        build_front_union(table, predictor, budgets=0)

@@ -34,7 +34,9 @@ def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_wor
             assert set(got) == set(expected) and all(torch.equal(got[k], expected[k]) for k in got)
             if attempt == "first":
                 os.kill(pool._pool.submit(_ping).result(), signal.SIGKILL)
-        # the machine check's fingerprint is taken in the worker too, with the worker's torch threads
+        # the machine check's fingerprint is taken in the worker too, with the worker's torch threads, and like
+        # every call into the pool (calibrate too) it survives a killed worker
+        os.kill(pool._pool.submit(_ping).result(), signal.SIGKILL)
         fingerprint = pool.fingerprint((48, 96), "float32")
         assert set(fingerprint["ops_ms"]) == {"gemm", "conv3x3", "grid_sample", "memcopy"}
         assert fingerprint["resolution"] == [48, 96] and fingerprint["threads"] == 1
