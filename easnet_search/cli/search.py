@@ -117,13 +117,13 @@ def _front_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", default=None, help="with --device a family or device: its table at HxW")
     parser.add_argument(
         "--method",
-        default="evolution-sweep",
-        choices=("evolution-sweep", "nsga2", "union"),
-        help="evolution-sweep (the per-budget search swept over the range; default), nsga2 (pymoo) or union (the "
-        "sweep over twice the budgets with two seeds, and NSGA-II when pymoo is installed: slower, never worse)",
+        default="union",
+        choices=("union", "evolution-sweep", "nsga2"),
+        help="union (default: the evolution swept over 48 budgets with 2 seeds, and NSGA-II when pymoo is "
+        "installed; about a minute), evolution-sweep (one seed, 24 budgets) or nsga2 (pymoo alone)",
     )
     parser.add_argument(
-        "--budgets", type=int, default=None, help="evolution-sweep and union: budgets swept over (default 24, 48)"
+        "--budgets", type=int, default=None, help="union and evolution-sweep: budgets swept over (default 48 and 24)"
     )
     parser.add_argument("-o", "--output-dir", default=None, help="fronts folder (default: the user's front cache)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
