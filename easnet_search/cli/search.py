@@ -302,6 +302,8 @@ def _search(args: argparse.Namespace) -> int:
     if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
         level = table.measure_level(net)
         table = level.apply(table)
+        # said before the search, so that a budget nothing fits is read against the adjusted predictions
+        print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
     predictor = AccuracyPredictor.default()
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
     looked_up = None

@@ -245,3 +245,11 @@ def test_adjust_to_machine_scales_the_predictions_by_the_measured_level(
     assert plain["predicted_epe"] < out["predicted_epe"] and "level" not in plain
     assert search_main(["--budget", f"{budget}ms", "--device", "fakecpu-96x192", "--adjust-to-machine"]) == 0
     assert "slower than fakecpu-96x192 predicts now" in capsys.readouterr().out
+    # a budget only the unadjusted table meets: the error follows the note of how predictions were scaled
+    fastest = table.fastest()[1]
+    assert search_main(["--budget", f"{1.5 * fastest}ms", "--device", "fakecpu-96x192", "--adjust-to-machine"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "predictions scaled by 2.00" in err
+        and f"fastest predicted latency on fakecpu-96x192 is {2 * fastest:.3f}" in err
+    )
