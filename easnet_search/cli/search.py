@@ -232,7 +232,7 @@ def build_search_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--adjust-to-machine",
         action="store_true",
-        help="time EASNet-M and -S end to end here first (a few seconds) and scale the table's predictions by how "
+        help="time EASNet-M and -S end to end here first (4-40 s) and scale the table's predictions by how "
         "much faster or slower this machine runs them now",
     )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")

@@ -123,6 +123,7 @@ def calibrate_table(
     if repetitions < 1:
         raise ValueError(f"repetitions must be >= 1, got {repetitions}")
     started = clock()
+    table = table.unscaled()  # a level is for one search: the refit replaces the calibration it scaled
     if net is None:
         from easnet_search.supernet import EASNet
 

@@ -1,13 +1,13 @@
 """This machine's level now: two real sub-networks timed end to end through a table's own backend, against the
 table's predictions, and the table's predictions scaled by it (``easnet-search --adjust-to-machine``).
 
-On a VM the level of every sub-network moves together: page reclaim, a neighbour's load and the clock slow all of
-them by about the same factor, while the table's ratios between sub-networks hold (BENCHMARKS.md, "Quick
-calibration against this machine": eight sub-networks measured in one minute had measured/predicted within a few
-per cent of one another, while that common factor moved from 0.7 to 1.3 between minutes). A micro-benchmark of
-four operations (``fingerprint``) did not follow that factor; two whole sub-networks through the same backend do,
-in a few seconds. A calibration refits slope and intercept on seven sub-networks and is kept in the file; a level
-is one factor for now, and is not written anywhere.
+On a VM the level of every sub-network moves together: load, page reclaim and slow spells slow all of them by
+about the same factor, while the table's ratios between sub-networks hold better (BENCHMARKS.md, "The level
+check": within one measurement the 8 sub-networks' measured/predicted stay within 5-15 % of one another, while
+their common factor moved from 0.85 to 3.7 between runs). A micro-benchmark of four operations (``fingerprint``)
+did not follow that factor; two whole sub-networks through the same backend do, in 4-40 s. A calibration refits
+slope and intercept on seven sub-networks and is kept in the file; a level is one factor, for one search, and is
+not written anywhere.
 """
 
 from __future__ import annotations

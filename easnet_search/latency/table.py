@@ -320,7 +320,7 @@ class LatencyTable:
 
     def measure_level(self, net: Any = None, backend: Any = None, repetitions: int = 5) -> Any:
         """How fast this machine runs this table's sub-networks now, against its predictions (``LevelCheck``; EASNet-M
-        and -S timed end to end, a few seconds: see ``easnet_search.latency.level``)."""
+        and -S timed end to end, 4-40 s: see ``easnet_search.latency.level``)."""
         from easnet_search.latency.level import measure_level
 
         return measure_level(self, net, backend, repetitions=repetitions)
@@ -330,8 +330,8 @@ class LatencyTable:
         return self.measure_level(net, backend, repetitions).apply(self)
 
     def scaled(self, ratio: float, level: dict[str, Any] | None = None) -> LatencyTable:
-        """A copy whose every prediction is ``ratio`` times this table's base prediction (its unscaled one); meta
-        ``level`` records the factor (and ``level``, what measured it). The entries are untouched, so a stored
+        """A copy whose every prediction is ``ratio`` times this table's base (unscaled) prediction; ``meta["level"]``
+        holds the factor and what the ``level`` argument says measured it. The entries are untouched, so a stored
         Pareto front still answers it."""
         from easnet_search.latency.level import scaled_calibration
 

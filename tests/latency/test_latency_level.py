@@ -89,3 +89,13 @@ def test_a_level_far_outside_any_machine_is_an_error_naming_the_table(table, net
         measure_level(table, net, backend, repetitions=1, clock=clock)
     with pytest.raises(ValueError, match="repetitions"):
         measure_level(table, net, backend, repetitions=0, clock=clock)
+
+
+def test_calibrating_an_adjusted_table_refits_the_base_and_drops_the_level(table, net) -> None:
+    from easnet_search.latency.calibrate import calibrate_table
+
+    backend, clock = _machine(table, 2.0)
+    report = calibrate_table(table.scaled(3.0), net, backend, 1, clock=clock, fingerprint_machine=False)
+    assert "level" not in report.table.meta
+    assert report.table.calibration.history[0]["slope"] == pytest.approx(table.calibration.slope)
+    assert report.table.predict(Arch.preset("M")) == pytest.approx(2.0 * table.predict(Arch.preset("M")))
