@@ -1,7 +1,7 @@
 """Does recalibrating each accuracy-dataset row on more BN batches make a better predictor? (not a test)
 
-    python bench/eval_predictor_labels.py --noisy easnet_search/data/accuracy.csv \
-        --clean bench/results/accuracy_recal8.csv --json bench/results/predictor_labels.json
+    python bench/eval_predictor_labels.py --noisy bench/results/accuracy_recal2.csv \
+        --clean easnet_search/data/accuracy.csv --json bench/results/predictor_labels.json
 
 Both CSVs hold the same sub-networks measured the same way but for the BN recalibration batches (2 and 8). On
 the rows both have, in the clean file's order: the agreement of the two label sets (Kendall tau, mean absolute

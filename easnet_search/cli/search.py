@@ -119,7 +119,7 @@ def _front_arguments(parser: argparse.ArgumentParser) -> None:
         "--method",
         default="union",
         choices=("union", "evolution-sweep", "nsga2"),
-        help="union (default: the evolution swept over 48 budgets with 2 seeds, and NSGA-II when pymoo is "
+        help="union (default: the evolution swept over 48 budgets with 3 seeds, and NSGA-II when pymoo is "
         "installed; about a minute), evolution-sweep (one seed, 24 budgets) or nsga2 (pymoo alone)",
     )
     parser.add_argument(

@@ -246,8 +246,8 @@ def build_front_nsga2(
     return _front_of(table, predictor, _nsga2_pool(table, predictor, population, generations, seed), "nsga2", started)
 
 
-#: the union front's sweep: twice the budgets of the plain sweep, each searched with two seeds
-UNION_BUDGETS, UNION_SEEDS = 2 * SWEEP_BUDGETS, 2
+#: the union front's sweep: twice the budgets of the plain sweep, each searched with three seeds
+UNION_BUDGETS, UNION_SEEDS = 2 * SWEEP_BUDGETS, 3
 
 
 def build_front_union(
