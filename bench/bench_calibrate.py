@@ -67,6 +67,21 @@ def _drift_row(name, busy, archs, ratio, predicted, measured) -> dict:  # type: 
     }
 
 
+def write_report(path: str, args: argparse.Namespace, rows: list) -> None:  # type: ignore[type-arg]
+    """The bench's JSON report (date, machine, arguments, rows), written atomically."""
+    doc = {
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{device_model('cpu')}, {platform.machine()}",
+        "args": vars(args),
+        "rows": rows,
+    }
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=2))
+    tmp.replace(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", action="append", required=True, help="table name (repeatable)")
@@ -142,14 +157,7 @@ def main() -> None:
         for b in burners:
             b.terminate()
     if args.json:
-        doc = {
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-            "machine": f"{device_model('cpu')}, {platform.machine()}",
-            "args": vars(args),
-            "rows": rows,
-        }
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(doc, indent=2))
+        write_report(args.json, args, rows)
 
 
 if __name__ == "__main__":

@@ -13,19 +13,15 @@ the process (the level is re-measured each time, as each ``easnet-search --adjus
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import multiprocessing
-import platform
 import statistics
-from pathlib import Path
 
-from bench_calibrate import _archs, _measure, _spin
+from bench_calibrate import _archs, _measure, _spin, write_report
 
 from easnet_search import EASNet
 from easnet_search.latency import TableCatalog
 from easnet_search.latency.fingerprint import compare, measure_fingerprint
-from easnet_search.latency.profile import device_model, validation_figures
+from easnet_search.latency.profile import validation_figures
 
 
 def main() -> None:
@@ -81,17 +77,7 @@ def main() -> None:
         for b in burners:
             b.terminate()
     if args.json:
-        doc = {
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-            "machine": f"{device_model('cpu')}, {platform.machine()}",
-            "args": vars(args),
-            "rows": rows,
-        }
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(doc, indent=2))
-        tmp.replace(path)
+        write_report(args.json, args, rows)
 
 
 if __name__ == "__main__":
