@@ -228,6 +228,8 @@ def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str) -> 
         (["--synthetic-layers", "a-b"], "MIN-MAX"),
         (["--synthetic-size", "96x192"], "at least the crop"),
         (["--crop", "100x200"], "multiple of 48"),
+        (["--synthetic-scales", "1,x"], "--synthetic-scales"),
+        (["--synthetic-scales", "0.5"], "in [1, 8]"),
     ],
 )
 def test_train_option_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], needle: str) -> None:

@@ -51,6 +51,12 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         "--synthetic-plain", type=float, default=0.0, help="share of layers with a textureless surface (default 0)"
     )
     parser.add_argument(
+        "--synthetic-scales",
+        default="1",
+        help="zoom factors of the synthetic world, comma-separated: scenes alternate between them, rendered at "
+        "--synthetic-size and --synthetic-max-disp times the factor (default 1; 1,1.875 adds full Scene Flow scale)",
+    )
+    parser.add_argument(
         "--sandwich",
         action="store_true",
         help="shrinking stages also train the largest sub-network every step (keeps EASNet-L from dropping)",
@@ -77,6 +83,17 @@ def _parse_range(text: str, option: str) -> tuple[int, int]:
     if not 0 <= lo <= hi <= 250:
         raise ValueError(f"{option}: {text!r} needs 0 <= MIN <= MAX <= 250")
     return lo, hi
+
+
+def _scales(text: str) -> tuple[float, ...]:
+    """``"1,1.875"`` -> (1.0, 1.875); a clear error otherwise."""
+    try:
+        scales = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise ValueError(f"--synthetic-scales: {text!r} is not comma-separated numbers (e.g. 1,1.875)") from None
+    if any(not 1.0 <= z <= 8.0 for z in scales):
+        raise ValueError(f"--synthetic-scales: {text!r} needs every factor in [1, 8]")
+    return scales
 
 
 def _share(value: float, option: str) -> float:
@@ -114,6 +131,7 @@ def _train(args: argparse.Namespace) -> int:
         synthetic_layers=layers,
         synthetic_thin=_share(args.synthetic_thin, "--synthetic-thin"),
         synthetic_plain=_share(args.synthetic_plain, "--synthetic-plain"),
+        synthetic_scales=_scales(args.synthetic_scales),
         sandwich=args.sandwich,
         num_workers=args.workers,
         seed=args.seed,

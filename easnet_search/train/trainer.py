@@ -46,6 +46,10 @@ class TrainConfig:
     #: shares of thin structures and of textureless layers in synthetic scenes (0: the original world)
     synthetic_thin: float = 0.0
     synthetic_plain: float = 0.0
+    #: zoom factors of the synthetic world: scenes alternate between them, each rendered at ``synthetic_size`` (or
+    #: the crop) times the factor with ``synthetic_max_disp`` times the factor, i.e. the same world seen nearer;
+    #: (1, 1.875) covers Scene Flow at half scale (288x576, 96 px) and at full scale (540x1080, 180 px)
+    synthetic_scales: tuple[float, ...] = (1.0,)
     #: the sandwich rule in the shrinking stages: every step also trains the largest sub-network (EASNet-L), so
     #: shrinking does not pull it down; the step then holds at least two sub-networks
     sandwich: bool = False
@@ -62,6 +66,8 @@ class TrainConfig:
         size = self.synthetic_size
         if size is not None and (size[0] < self.crop[0] or size[1] < self.crop[1]):
             raise ValueError(f"synthetic_size {tuple(size)} must be at least the crop {tuple(self.crop)}")
+        if not self.synthetic_scales or any(not (1.0 <= z <= 8.0) for z in self.synthetic_scales):
+            raise ValueError(f"synthetic_scales must be factors in [1, 8], got {tuple(self.synthetic_scales)!r}")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable view (for the checkpoint and the metrics log)."""
@@ -71,6 +77,7 @@ class TrainConfig:
         d["crop"] = list(self.crop)
         d["synthetic_size"] = list(self.synthetic_size) if self.synthetic_size else None
         d["synthetic_layers"] = list(self.synthetic_layers)
+        d["synthetic_scales"] = list(self.synthetic_scales)
         return d
 
 
@@ -114,20 +121,42 @@ def build_train_set(cfg: TrainConfig) -> Dataset:
     from easnet_search.data import EvalTransform, SyntheticStereo, TrainAugment, make_dataset
 
     if cfg.data == "synthetic":
-        size = tuple(cfg.synthetic_size or cfg.crop)
-        synthetic = SyntheticStereo(
-            length=10**9,
-            size=size,
-            max_disp=cfg.synthetic_max_disp,
-            seed=cfg.seed,
-            layers=cfg.synthetic_layers,
-            thin=cfg.synthetic_thin,
-            plain=cfg.synthetic_plain,
-        )
-        if size == tuple(cfg.crop):
-            return EvalTransform().wrap(synthetic)
-        return TrainAugment(synthetic, crop=cfg.crop, seed=cfg.seed)
+        base = tuple(cfg.synthetic_size or cfg.crop)
+        worlds = []
+        for k, zoom in enumerate(cfg.synthetic_scales):
+            size = (round(base[0] * zoom), round(base[1] * zoom))
+            synthetic = SyntheticStereo(
+                length=10**9,
+                size=size,
+                max_disp=cfg.synthetic_max_disp * zoom,
+                # the first world keeps the run's seed, so a single-scale run renders what it always did
+                seed=cfg.seed if k == 0 else cfg.seed + 7919 * k,
+                layers=cfg.synthetic_layers,
+                thin=cfg.synthetic_thin,
+                plain=cfg.synthetic_plain,
+            )
+            if size == tuple(cfg.crop):
+                worlds.append(EvalTransform().wrap(synthetic))
+            else:
+                worlds.append(TrainAugment(synthetic, crop=cfg.crop, seed=cfg.seed + k))
+        return worlds[0] if len(worlds) == 1 else Interleaved(worlds)
     return TrainAugment(make_dataset(cfg.data), crop=cfg.crop, seed=cfg.seed)
+
+
+class Interleaved(Dataset):
+    """Several datasets taken in turn: index ``i`` is item ``i // n`` of dataset ``i % n``."""
+
+    def __init__(self, datasets: list[Dataset]) -> None:
+        if not datasets:
+            raise ValueError("Interleaved needs at least one dataset")
+        self.datasets = datasets
+
+    def __len__(self) -> int:
+        return len(self.datasets) * min(len(d) for d in self.datasets)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        n = len(self.datasets)
+        return self.datasets[index % n][index // n]
 
 
 def _dist_setup(device: str) -> tuple[int, int, torch.device]:

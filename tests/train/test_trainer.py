@@ -97,6 +97,26 @@ def test_synthetic_scenes_rendered_larger_are_cropped_to_the_training_crop(tmp_p
     assert not torch.equal(at_crop[3]["left"], a["left"])
 
 
+def test_a_zoomed_world_alternates_with_the_base_world(tmp_path):
+    from easnet_search.train.trainer import build_train_set
+
+    stages = [StageConfig("large", 1, 1e-3, 1)]
+    base = build_train_set(_config(tmp_path, stages, synthetic_size=(48, 96)))
+    mixed = build_train_set(_config(tmp_path, stages, synthetic_size=(48, 96), synthetic_scales=(1.0, 2.0)))
+    # even indices are the base world, unchanged; odd ones are crops of scenes rendered 2x larger, disparity 2x
+    assert torch.equal(mixed[0]["left"], base[0]["left"]) and torch.equal(mixed[2]["disp"], base[1]["disp"])
+    odd = [mixed[i]["disp"] for i in (1, 3, 5, 7)]
+    assert all(d.shape == (48, 96) for d in odd)
+    assert max(float(d.max()) for d in odd) > 24.0 and all(float(d.max()) <= 48.0 for d in odd)
+    assert all(float(base[i]["disp"].max()) <= 24.0 for i in range(4))
+
+
+@pytest.mark.parametrize("scales", [(), (0.5,), (1.0, 9.0)])
+def test_synthetic_scales_out_of_range_are_refused(tmp_path, scales):
+    with pytest.raises(ValueError, match="synthetic_scales"):
+        _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_scales=scales)
+
+
 def test_synthetic_size_smaller_than_the_crop_is_refused(tmp_path):
     with pytest.raises(ValueError, match="must be at least the crop"):
         _config(tmp_path, [StageConfig("large", 1, 1e-3, 1)], synthetic_size=(48, 48))
