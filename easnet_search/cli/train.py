@@ -61,6 +61,12 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="shrinking stages also train the largest sub-network every step (keeps EASNet-L from dropping)",
     )
+    parser.add_argument(
+        "--sandwich-smallest",
+        action="store_true",
+        help="shrinking stages also train the stage's smallest sub-network every step (with --sandwich: BigNAS's "
+        "full sandwich rule, largest + smallest + sampled)",
+    )
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -133,6 +139,7 @@ def _train(args: argparse.Namespace) -> int:
         synthetic_plain=_share(args.synthetic_plain, "--synthetic-plain"),
         synthetic_scales=_scales(args.synthetic_scales),
         sandwich=args.sandwich,
+        sandwich_smallest=args.sandwich_smallest,
         num_workers=args.workers,
         seed=args.seed,
         device=args.device,

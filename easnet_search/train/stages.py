@@ -24,6 +24,13 @@ _DIMENSIONS: dict[str, Callable[[Arch, np.random.Generator], Arch]] = {
     "width": lambda a, rng: replace(a, e=tuple(int(e) for e in rng.choice(EXPAND_CHOICES, NUM_BLOCKS))),
     "scale": lambda a, rng: replace(a, s=int(rng.choice(SCALE_CHOICES))),
 }
+# Each elastic dimension at its smallest setting.
+_SMALLEST: dict[str, Callable[[Arch], Arch]] = {
+    "kernel": lambda a: replace(a, ks=(min(KERNEL_CHOICES),) * NUM_BLOCKS),
+    "depth": lambda a: replace(a, d=(min(DEPTH_CHOICES),) * NUM_UNITS),
+    "width": lambda a: replace(a, e=(min(EXPAND_CHOICES),) * NUM_BLOCKS),
+    "scale": lambda a: replace(a, s=min(SCALE_CHOICES)),
+}
 #: stage order of the paper (section 3.2): each stage unlocks one more elastic dimension
 STAGE_ORDER: tuple[str, ...] = ("large", "kernel", "depth", "width", "scale")
 #: sub-networks sampled (and gradients summed) per step in each stage, as in the reference
@@ -42,6 +49,14 @@ def sample_stage_arch(stage: str, rng: np.random.Generator) -> Arch:
     arch = Arch.largest()
     for dim in unlocked(stage):
         arch = _DIMENSIONS[dim](arch, rng)
+    return arch
+
+
+def stage_smallest(stage: str) -> Arch:
+    """The smallest sub-network ``stage`` samples: the largest net with every unlocked dimension at its minimum."""
+    arch = Arch.largest()
+    for dim in unlocked(stage):
+        arch = _SMALLEST[dim](arch)
     return arch
 
 

@@ -22,7 +22,7 @@ from easnet_search.arch import Arch
 from easnet_search.supernet import EASNet
 from easnet_search.train.checkpoint import load_checkpoint, save_checkpoint
 from easnet_search.train.loss import multiscale_loss, valid_mask
-from easnet_search.train.stages import StageConfig, sample_stage_arch
+from easnet_search.train.stages import StageConfig, sample_stage_arch, stage_smallest
 
 log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint.pt"
@@ -53,6 +53,9 @@ class TrainConfig:
     #: the sandwich rule in the shrinking stages: every step also trains the largest sub-network (EASNet-L), so
     #: shrinking does not pull it down; the step then holds at least two sub-networks
     sandwich: bool = False
+    #: the full sandwich rule (BigNAS): every shrinking step also trains the stage's smallest sub-network, after
+    #: the largest when ``sandwich`` is on; the step then holds at least one sampled sub-network besides
+    sandwich_smallest: bool = False
     num_workers: int = 1
     seed: int = 0
     device: str = "cpu"
@@ -81,12 +84,15 @@ class TrainConfig:
         return d
 
 
-def stage_subnets(stage: StageConfig, sandwich: bool) -> int:
-    """Sub-networks per step of ``stage``: its own count, at least two in a shrinking stage under the sandwich rule
-    (the largest, plus the stage's sampled ones)."""
-    if sandwich and stage.name != "large":
-        return max(2, stage.subnets_per_step)
-    return stage.subnets_per_step
+def step_archs(stage: StageConfig, sandwich: bool, smallest: bool, rng: np.random.Generator) -> list[Arch]:
+    """The sub-networks of one training step of ``stage``, in order: the largest (``sandwich``), the stage's
+    smallest (``smallest``), then sampled ones up to the stage's count, at least one (none fixed in ``large``)."""
+    fixed = []
+    if stage.name != "large":
+        fixed += [Arch.largest()] if sandwich else []
+        fixed += [stage_smallest(stage.name)] if smallest else []
+    n_sampled = max(1, stage.subnets_per_step - len(fixed)) if fixed else stage.subnets_per_step
+    return fixed + [sample_stage_arch(stage.name, rng) for _ in range(n_sampled)]
 
 
 class ResumableSampler(Sampler[int]):
@@ -290,10 +296,9 @@ def _run_stage(
         left, right, gt = _batch_to(batch, dev, cfg.channels_last)
         opt.zero_grad(set_to_none=True)
         total = 0.0
-        subnets = stage_subnets(stage, cfg.sandwich)
-        for k in range(subnets):
-            arch = Arch.largest() if cfg.sandwich and k == 0 else sample_stage_arch(stage.name, arch_rng)
-            last = k == subnets - 1
+        archs = step_archs(stage, cfg.sandwich, cfg.sandwich_smallest, arch_rng)
+        for k, arch in enumerate(archs):
+            last = k == len(archs) - 1
             sync = model.no_sync() if (world > 1 and not last) else contextlib.nullcontext()
             with sync:
                 with amp:
@@ -317,7 +322,7 @@ def _run_stage(
                     "stage": stage.name,
                     "stage_index": si,
                     "step": done,
-                    "loss": total / subnets,
+                    "loss": total / len(archs),
                     "epe": epe,
                     "lr": sched.get_last_lr()[0],
                     "steps_per_s": rate,
@@ -327,7 +332,7 @@ def _run_stage(
                     f.write(json.dumps(record) + "\n")
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(loss=f"{total / subnets:.3f}", epe=f"{epe:.2f}")
+                bar.set_postfix(loss=f"{total / len(archs):.3f}", epe=f"{epe:.2f}")
             if done % cfg.checkpoint_every == 0 or done == stage.steps:
                 save_checkpoint(
                     out / CHECKPOINT,

@@ -28,9 +28,10 @@ def test_fit_report(fitted: tuple[P.AccuracyPredictor, P.PredictorReport, Path])
     """The report holds the held-out 20 %, the CV comparison and the FLOPs baseline; the synthetic EPE is learnable."""
     predictor, report, csv = fitted
     assert (report.n_train, report.n_test) == (64, 16)
-    assert report.model in ("ridge", "kernel_ridge")
+    assert report.model in ("ridge", "kernel_ridge", "gradient_boosting")
+    assert report.model == max(report.cv, key=lambda s: (s.kendall_tau, -s.rmse)).name
     assert [s.name for s in report.cv] == ["ridge", "kernel_ridge", "gradient_boosting"]
-    assert [s.serializable for s in report.cv] == [True, True, False]
+    assert all(s.serializable for s in report.cv)
     assert report.kendall_tau > 0.7 and report.spearman_rho > 0.85 and report.rmse < 0.5
     assert -1 <= report.flops_kendall_tau <= 1 and report.flops_rmse > 0
     assert report.meets_bar == (
@@ -89,6 +90,25 @@ def test_fitted_file_round_trip(fitted: tuple[P.AccuracyPredictor, P.PredictorRe
     assert back.report == fitted[1]
 
 
+def test_fit_never_chooses_a_model_it_cannot_save(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A candidate no model kind represents is scored but not chosen; with no other, fit says so."""
+    from easnet_search.search.predictor import fitting
+
+    real = fitting.candidates
+
+    def gb_unsaveable(seed: int, n_features: int) -> dict[str, P.Candidate]:
+        out = real(seed, n_features)
+        out["gradient_boosting"] = out["gradient_boosting"]._replace(serializable=False)
+        return out
+
+    monkeypatch.setattr(fitting, "candidates", gb_unsaveable)
+    csv = write_accuracy_csv(tmp_path / "a.csv", 40)
+    _, report = P.fit(csv, models=["ridge", "gradient_boosting"])
+    assert report.model == "ridge" and [s.serializable for s in report.cv] == [True, False]
+    with pytest.raises(ValueError, match="no serializable"):
+        P.fit(csv, models=["gradient_boosting"])
+
+
 def test_fit_arguments_are_checked(tmp_path: Path) -> None:
     """Unknown models, a bad split or a negative seed are ValueErrors."""
     csv = write_accuracy_csv(tmp_path / "a.csv", 12)
@@ -98,8 +118,6 @@ def test_fit_arguments_are_checked(tmp_path: Path) -> None:
         P.fit(csv, test_fraction=0.9)
     with pytest.raises(ValueError, match="seed"):
         P.fit(csv, seed=-1)
-    with pytest.raises(ValueError, match="no serializable"):
-        P.fit(csv, models=["gradient_boosting"])
 
 
 @pytest.mark.slow  # the module's fitted predictor takes seconds to fit

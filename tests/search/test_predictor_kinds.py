@@ -35,11 +35,22 @@ def _mlp(rng: np.random.Generator) -> P.PredictorModel:
     )
 
 
+def _trees(rng: np.random.Generator) -> P.PredictorModel:
+    # two trees: a depth-2 one (5 nodes) and a stump padded to the same length
+    feature = np.array([[3, 7, -1, -1, -1], [F - 1, -1, -1, -1, -1]])
+    threshold = rng.standard_normal((2, 5)) * 0.3
+    left = np.array([[1, 3, -1, -1, -1], [1, -1, -1, -1, -1]])
+    right = np.array([[2, 4, -1, -1, -1], [2, -1, -1, -1, -1]])
+    return P.TreeEnsembleModel(feature, threshold, left, right, rng.standard_normal((2, 5)), 0.1)
+
+
 #: one small example per registered kind (test_every_kind_has_an_example keeps this complete)
 EXAMPLES: dict[str, Callable[[np.random.Generator], P.PredictorModel]] = {
     "linear": _linear,
     "rbf_kernel": _rbf,
     "mlp": _mlp,
+    "tree_ensemble": _trees,
+    "mean": lambda rng: P.MeanModel((_linear(rng), _trees(rng))),
 }
 
 
@@ -146,6 +157,16 @@ def test_a_new_kind_is_one_class(tmp_path: Path) -> None:
         ("mlp", lambda d: d["coefs"][1].pop(), "model layer 1"),
         ("mlp", lambda d: (d["coefs"].pop(), d["intercepts"].pop()), "1 output"),
         ("mlp", lambda d: d["coefs"][0][0].pop(), "rectangular"),
+        ("tree_ensemble", lambda d: d["value"].pop(), "must all be"),
+        ("tree_ensemble", lambda d: d["feature"][0].__setitem__(0, F), "index the"),
+        ("tree_ensemble", lambda d: d["feature"][0].__setitem__(0, 0.5), "whole numbers"),
+        ("tree_ensemble", lambda d: d["left"][0].__setitem__(1, 1), "later node"),
+        ("tree_ensemble", lambda d: d["right"][1].__setitem__(0, 5), "later node"),
+        ("tree_ensemble", lambda d: d.update(threshold=[]), "model.threshold"),
+        ("mean", lambda d: d.update(models=[]), "at least one model"),
+        ("mean", lambda d: d.update(models={"kind": "linear"}), "list of model objects"),
+        ("mean", lambda d: d["models"][0].update(coef=d["models"][0]["coef"][:-1]), "model.coef must have"),
+        ("mean", lambda d: d["models"][1].update(kind="forest"), "unknown model kind"),
     ],
 )
 def test_bad_models_say_what_is_wrong(kind: str, mutate: Callable[[dict], Any], match: str) -> None:
@@ -156,7 +177,7 @@ def test_bad_models_say_what_is_wrong(kind: str, mutate: Callable[[dict], Any], 
         P.AccuracyPredictor(P.model_from_json(doc), np.zeros(F), np.ones(F), 0.0, 1.0)
 
 
-@pytest.mark.parametrize("name", [n for n in P.CANDIDATE_NAMES if n != "gradient_boosting"])
+@pytest.mark.parametrize("name", P.CANDIDATE_NAMES)
 def test_from_sklearn_matches_scikit_learn(name: str) -> None:
     """Every selectable candidate predicts identically from its arrays and in scikit-learn."""
     rng = np.random.default_rng(0)
@@ -180,15 +201,30 @@ def test_from_sklearn_matches_scikit_learn(name: str) -> None:
     assert np.allclose(model.predict(x), est.predict(x), atol=1e-8)
 
 
+def test_tree_walk_follows_the_splits() -> None:
+    """A hand-built tree sends each row to the leaf its feature values select (ties go left)."""
+    feature = np.array([[0, -1, 1, -1, -1]])
+    threshold = np.array([[0.0, 0.0, 1.0, 0.0, 0.0]])
+    left, right = np.array([[1, -1, 3, -1, -1]]), np.array([[2, -1, 4, -1, -1]])
+    value = np.array([[0.0, 10.0, 0.0, 20.0, 30.0]])
+    model = P.TreeEnsembleModel(feature, threshold, left, right, value, 1.0)
+    model.check(2)
+    x = np.array([[-1.0, 5.0], [0.0, 9.0], [0.5, 1.0], [0.5, 1.5]])
+    assert model.predict(x).tolist() == [11.0, 11.0, 21.0, 31.0]
+    doubled = P.TreeEnsembleModel(feature, threshold, left, right, 2 * value, 2.0)
+    assert P.MeanModel((model, doubled)).predict(x).tolist() == [16.5, 16.5, 31.5, 46.5]
+
+
 def test_unserializable_estimators() -> None:
-    """Gradient boosting (the reference-only candidate) and a non-RBF kernel ridge have no kind."""
+    """Estimators no kind represents: a non-RBF kernel ridge, gradient boosting from another model's estimate."""
     from sklearn.ensemble import GradientBoostingRegressor
     from sklearn.kernel_ridge import KernelRidge
+    from sklearn.linear_model import LinearRegression
 
     x = _x(12)
     y = x[:, 0]
-    assert not P.candidates(0, F)["gradient_boosting"].serializable
-    for est in (GradientBoostingRegressor(n_estimators=2), KernelRidge(kernel="linear")):
+    assert all(c.serializable for c in P.candidates(0, F).values())
+    for est in (GradientBoostingRegressor(n_estimators=2, init=LinearRegression()), KernelRidge(kernel="linear")):
         with pytest.raises(ValueError, match="cannot serialize"):
             P.model_from_sklearn(est.fit(x, y))
 

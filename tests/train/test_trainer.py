@@ -124,7 +124,6 @@ def test_synthetic_size_smaller_than_the_crop_is_refused(tmp_path):
 
 def test_the_sandwich_rule_trains_the_largest_first_in_every_shrinking_step(tmp_path, monkeypatch):
     from easnet_search.arch import Arch
-    from easnet_search.train.trainer import stage_subnets
 
     seen: list[Arch] = []
     forward = EASNet.forward
@@ -141,5 +140,40 @@ def test_the_sandwich_rule_trains_the_largest_first_in_every_shrinking_step(tmp_
     assert len(seen) == 1 + 2 * 2
     assert seen[0] == largest and seen[1] == largest and seen[3] == largest
     assert seen[2] != largest and seen[4] != largest
-    assert stage_subnets(StageConfig("scale", 1, 1e-3, 10, subnets_per_step=6), True) == 6
-    assert stage_subnets(StageConfig("kernel", 1, 1e-3, 10), False) == 1
+
+
+@pytest.mark.parametrize(
+    ("stage", "count", "sandwich", "smallest", "expect"),
+    [
+        ("kernel", 1, False, False, ["sampled"]),
+        ("kernel", 1, True, False, ["largest", "sampled"]),
+        ("kernel", 1, True, True, ["largest", "smallest", "sampled"]),
+        ("depth", 2, False, True, ["smallest", "sampled"]),
+        ("scale", 6, True, False, ["largest"] + ["sampled"] * 5),
+        ("scale", 6, True, True, ["largest", "smallest"] + ["sampled"] * 4),
+        ("large", 1, True, True, ["largest"]),
+    ],
+)
+def test_step_archs_follow_the_sandwich_rule(stage, count, sandwich, smallest, expect):
+    import dataclasses
+
+    import numpy as np
+
+    from easnet_search.arch import Arch
+    from easnet_search.train.stages import stage_smallest
+    from easnet_search.train.trainer import step_archs
+
+    archs = step_archs(
+        StageConfig(stage, 1, 1e-3, 10, subnets_per_step=count), sandwich, smallest, np.random.default_rng(0)
+    )
+    assert len(archs) == len(expect)
+    for arch, kind in zip(archs, expect):
+        if kind == "largest":
+            assert arch == Arch.largest()
+        elif kind == "smallest":
+            assert arch == stage_smallest(stage)
+    if stage == "scale":
+        # all four dimensions unlocked: the smallest is EASNet-S
+        assert stage_smallest("scale") == Arch.preset("S")
+    if stage == "kernel":
+        assert stage_smallest("kernel") == dataclasses.replace(Arch.largest(), ks=(3,) * 16)

@@ -2,7 +2,7 @@
 
 ``fit`` reads the accuracy dataset (``easnet accuracy-dataset``), holds out a fixed 20 % split, compares a few
 scikit-learn models by cross-validation on the rest, keeps the best one whose parameters are plain arrays
-(ridge, RBF kernel ridge, RBF SVR, MLP; gradient boosting is scored for reference only) and reports it on the
+(ridge, RBF kernel ridge, RBF SVR, MLP, gradient boosting, the mean of SVR and gradient boosting) and reports it on the
 held-out split next to the "rank by FLOPs" baseline. The model is saved as JSON (never pickled) and predicts with
 numpy alone, so loading and predicting need no scikit-learn.
 
@@ -14,7 +14,14 @@ lazily, so importing this package does not).
 from easnet_search.search.predictor.candidates import CANDIDATE_NAMES, Candidate, candidates
 from easnet_search.search.predictor.dataset import DEFAULT_DATA, MIN_ROWS, PACKAGE_DIR, AccuracyData, read_accuracy_csv
 from easnet_search.search.predictor.fitting import TEST_FRACTION, fit, rank_metrics
-from easnet_search.search.predictor.kinds import ACTIVATIONS, LinearModel, MlpModel, RbfKernelModel
+from easnet_search.search.predictor.kinds import (
+    ACTIVATIONS,
+    LinearModel,
+    MeanModel,
+    MlpModel,
+    RbfKernelModel,
+    TreeEnsembleModel,
+)
 from easnet_search.search.predictor.registry import (
     MODELS,
     PredictorModel,
@@ -46,11 +53,13 @@ __all__ = [
     "AccuracyPredictor",
     "Candidate",
     "LinearModel",
+    "MeanModel",
     "MlpModel",
     "ModelScore",
     "PredictorModel",
     "PredictorReport",
     "RbfKernelModel",
+    "TreeEnsembleModel",
     "candidates",
     "fit",
     "known_kinds",

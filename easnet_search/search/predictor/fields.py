@@ -9,11 +9,13 @@ import numpy as np
 
 
 def to_list(v: Any) -> Any:
-    """``v`` with numpy arrays (also inside lists) turned into nested lists, ready for ``json.dumps``."""
+    """``v`` with numpy arrays (also inside lists and dicts) turned into nested lists, ready for ``json.dumps``."""
     if isinstance(v, np.ndarray):
         return v.tolist()
     if isinstance(v, (list, tuple)):
         return [to_list(x) for x in v]
+    if isinstance(v, dict):  # a member model of an ensemble
+        return {k: to_list(x) for k, x in v.items()}
     return v
 
 
