@@ -26,3 +26,7 @@ run "$out/8-shrink" "${world[@]}" --stages kernel,depth,width,scale --stage-step
 #    at 270x480 against the shipped 9.27) while L gained.
 run "$out/9-sandwich" "${world[@]}" --stages scale --stage-steps 40 --lr-stage 1e-4 --seed 9 \
   --sandwich --sandwich-smallest --init "$out/8-shrink/supernet.safetensors"
+# 10. more of run 9's stage: 240 full-space steps at 1e-4 (halved every 96) with the full sandwich rule, to see
+#     whether the mid-size and sampled sub-networks follow L with more steps (session 9, not evaluated for shipping).
+run "$out/10-sandwich" "${world[@]}" --stages scale --stage-steps 240 --lr-stage 1e-4 --seed 10 \
+  --sandwich --sandwich-smallest --init "$out/9-sandwich/supernet.safetensors"
