@@ -4,8 +4,9 @@
 # scenes, disparities to 96 px) and got better at 270x480 but worse at 540x960, where the real pair's disparities
 # (to 153 px) and thin bars are twice as large as anything it had seen. Here every other scene is the same world
 # zoomed 1.875x (540x1080, disparities to 180 px).
-# Result (BENCHMARKS.md, "Session 9 training experiment"): EASNet-L gained at every resolution (3.47 px at
-# 540x960), but 12 of 16 sampled sub-networks lost at 270x480, so easnet_search/assets/ keeps run 3's supernet.
+# Result (BENCHMARKS.md, "Session 9 training experiment"): after run 9, EASNet-L gained at every resolution (3.47 px
+# at 540x960), but 12 of 16 sampled sub-networks lost at 270x480. After run 10, 12 of 16 gained; it is the next
+# supernet to ship (bench/candidates/run10_fp16.safetensors) once the accuracy dataset is re-measured on it.
 # Resumable like train_shipped.sh.
 # Usage: scripts/train_experiment_zoom.sh [OUT_DIR]   (needs OUT_DIR/4-large from scripts/train_experiment_thin.sh)
 set -euo pipefail
