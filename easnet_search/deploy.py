@@ -17,8 +17,8 @@ CALIBRATION_LAYERS = (10, 28)
 #: the disparity range the shipped supernet was trained on (scripts/train_shipped.sh: --synthetic-max-disp 96)
 CALIBRATION_MAX_DISP = 96.0
 #: its shares of thin structures and textureless layers (scripts/train_shipped.sh: --synthetic-thin/--synthetic-plain)
-CALIBRATION_THIN = 0.0
-CALIBRATION_PLAIN = 0.0
+CALIBRATION_THIN = 0.3
+CALIBRATION_PLAIN = 0.1
 
 
 def calibration_batches(

@@ -4,6 +4,7 @@ from easnet_search.data.augment import EvalTransform, TrainAugment, denormalize,
 from easnet_search.data.datasets import (
     KITTI2012,
     KITTI2015,
+    Interleaved,
     SceneFlow,
     SceneFlowSample,
     Sintel,
@@ -25,6 +26,7 @@ from easnet_search.data.synthetic import MIN_DISP, SyntheticSample, SyntheticSte
 __all__ = [
     "DATASETS",
     "KITTI2012",
+    "Interleaved",
     "KITTI2015",
     "MIN_DISP",
     "EvalTransform",

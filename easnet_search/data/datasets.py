@@ -21,6 +21,7 @@ from easnet_search.data.readers import read_disparity, read_image, read_kitti_di
 __all__ = [
     "KITTI2012",
     "KITTI2015",
+    "Interleaved",
     "SceneFlow",
     "SceneFlowSample",
     "Sintel",
@@ -363,3 +364,19 @@ class SceneFlowSample(StereoDataset):
         left, right, disp = (_require(folder / f, "SceneFlowSample", "file") for f in self.FILES)
         super().__init__([(left, right, disp)], read_disparity)
         self.root = folder
+
+
+class Interleaved(Dataset):
+    """Several datasets taken in turn: index ``i`` is item ``i // n`` of dataset ``i % n``."""
+
+    def __init__(self, datasets: list[Dataset]) -> None:
+        if not datasets:
+            raise ValueError("Interleaved needs at least one dataset")
+        self.datasets = datasets
+
+    def __len__(self) -> int:
+        return len(self.datasets) * min(len(d) for d in self.datasets)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        n = len(self.datasets)
+        return self.datasets[index % n][index // n]

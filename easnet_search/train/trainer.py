@@ -124,7 +124,7 @@ class ResumableSampler(Sampler[int]):
 def build_train_set(cfg: TrainConfig) -> Dataset:
     """Normalised training samples: synthetic scenes (rendered at crop size, or larger and randomly cropped, as
     real training crops a larger image), or a user dataset with random crops."""
-    from easnet_search.data import EvalTransform, SyntheticStereo, TrainAugment, make_dataset
+    from easnet_search.data import EvalTransform, Interleaved, SyntheticStereo, TrainAugment, make_dataset
 
     if cfg.data == "synthetic":
         base = tuple(cfg.synthetic_size or cfg.crop)
@@ -147,22 +147,6 @@ def build_train_set(cfg: TrainConfig) -> Dataset:
                 worlds.append(TrainAugment(synthetic, crop=cfg.crop, seed=cfg.seed + k))
         return worlds[0] if len(worlds) == 1 else Interleaved(worlds)
     return TrainAugment(make_dataset(cfg.data), crop=cfg.crop, seed=cfg.seed)
-
-
-class Interleaved(Dataset):
-    """Several datasets taken in turn: index ``i`` is item ``i // n`` of dataset ``i % n``."""
-
-    def __init__(self, datasets: list[Dataset]) -> None:
-        if not datasets:
-            raise ValueError("Interleaved needs at least one dataset")
-        self.datasets = datasets
-
-    def __len__(self) -> int:
-        return len(self.datasets) * min(len(d) for d in self.datasets)  # type: ignore[arg-type]
-
-    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
-        n = len(self.datasets)
-        return self.datasets[index % n][index // n]
 
 
 def _dist_setup(device: str) -> tuple[int, int, torch.device]:

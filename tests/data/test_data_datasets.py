@@ -12,6 +12,7 @@ from stereo_fakes import H, W, disparity, make_folder, make_kitti, make_sceneflo
 from easnet_search.data import (
     KITTI2012,
     KITTI2015,
+    Interleaved,
     SceneFlow,
     SceneFlowSample,
     Sintel,
@@ -176,3 +177,30 @@ def test_make_dataset(tmp_path: Path) -> None:
 
 def test_make_dataset_sample(sample_dir: Path) -> None:
     assert isinstance(make_dataset("sceneflow-sample"), SceneFlowSample)
+
+
+class _Items(torch.utils.data.Dataset):
+    """A dataset whose items name themselves."""
+
+    def __init__(self, name: str, n: int) -> None:
+        self.name, self.n = name, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> str:
+        if not 0 <= i < self.n:
+            raise IndexError(i)
+        return f"{self.name}{i}"
+
+
+def test_interleaved_takes_datasets_in_turn_up_to_the_shortest() -> None:
+    """Item i is item i // n of dataset i % n, and the length stops where the shortest dataset ends."""
+    mixed = Interleaved([_Items("a", 3), _Items("b", 5)])
+    assert len(mixed) == 6
+    assert [mixed[i] for i in range(len(mixed))] == ["a0", "b0", "a1", "b1", "a2", "b2"]
+
+
+def test_interleaved_needs_a_dataset() -> None:
+    with pytest.raises(ValueError, match="at least one dataset"):
+        Interleaved([])
