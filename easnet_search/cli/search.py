@@ -28,7 +28,9 @@ SEARCH_PROG = "easnet-search"
 # easnet accuracy-dataset ---------------------------------------------------------------------------
 def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     add_supernet_option(parser)
-    parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400)")
+    # the defaults reproduce the shipped dataset: AccuracyConfig's (a test keeps them equal; literals here, since
+    # building the parser must not import torch)
+    parser.add_argument("--n", type=int, default=600, help="sub-networks in the dataset (default: 600, as shipped)")
     parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
@@ -37,12 +39,12 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
     )
-    add_recalibrate_option(parser, default=2)
+    add_recalibrate_option(parser, default=8)
     parser.add_argument(
         "--val-set",
-        default="synthetic",
+        default="synthetic-detail",
         choices=("synthetic", "synthetic-detail"),
-        help="the fixed validation set that scores each sub-network (default: synthetic)",
+        help="the fixed validation set that scores each sub-network (default: synthetic-detail)",
     )
     parser.add_argument("--no-progress", action="store_true")
 

@@ -42,12 +42,12 @@ class AccuracyConfig:
     val_pairs: int = 4
     #: the resolution the sub-network runs at (its disparity is rescaled to the scenes' 288x576)
     resolution: tuple[int, int] = (288, 576)
-    #: synthetic training batches (4 crops of 144x288 each) for BN recalibration
-    recalibrate: int = 2
+    #: synthetic training batches (4 crops of 144x288 each) for BN recalibration (the deployment default)
+    recalibrate: int = 8
     #: torch threads per worker process
     threads: int = 1
     #: which fixed validation set scores the sub-networks (``easnet_search.evaluate.VALIDATION_SETS``)
-    val_set: str = "synthetic"
+    val_set: str = "synthetic-detail"
 
     def __post_init__(self) -> None:
         if self.val_pairs < 1:

@@ -253,3 +253,29 @@ def test_adjust_to_machine_scales_the_predictions_by_the_measured_level(
         "predictions scaled by 2.00" in err
         and f"fastest predicted latency on fakecpu-96x192 is {2 * fastest:.3f}" in err
     )
+
+
+def test_accuracy_dataset_defaults_are_the_measurement_protocol_of_the_shipped_dataset() -> None:
+    """``easnet accuracy-dataset`` with no options measures as ``AccuracyConfig()`` does, which the shipped dataset
+    used (8 BN batches, 4 scenes of synthetic-detail at 288x576; BENCHMARKS.md), and as many rows as it holds."""
+    import argparse
+    import csv
+
+    from easnet_search.evaluate import VALIDATION_SETS
+    from easnet_search.search.accuracy_dataset import AccuracyConfig
+    from easnet_search.search.predictor import DEFAULT_DATA
+
+    parser = argparse.ArgumentParser()
+    search_cli._accuracy_dataset_arguments(parser)
+    args = parser.parse_args([])
+    shipped = AccuracyConfig()
+    assert (args.val_pairs, args.recalibrate, args.threads, args.val_set) == (
+        shipped.val_pairs,
+        shipped.recalibrate,
+        shipped.threads,
+        shipped.val_set,
+    )
+    assert args.resolution == "{}x{}".format(*shipped.resolution)
+    assert set(parser._option_string_actions["--val-set"].choices) == set(VALIDATION_SETS)
+    with open(DEFAULT_DATA, newline="") as f:
+        assert sum(1 for _ in csv.DictReader(f)) == args.n
