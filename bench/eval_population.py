@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -21,13 +20,14 @@ import easnet_search.deploy as deploy
 from easnet_search import Arch, EASNet
 from easnet_search.data import SceneFlowSample
 from easnet_search.evaluate import evaluate
+from easnet_search.io import atomic_write_bytes
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("supernet")
-    parser.add_argument("--thin", type=float, default=0.0)
-    parser.add_argument("--plain", type=float, default=0.0)
+    parser.add_argument("--thin", type=float, default=deploy.CALIBRATION_THIN)
+    parser.add_argument("--plain", type=float, default=deploy.CALIBRATION_PLAIN)
     parser.add_argument("--n", type=int, default=16)
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
@@ -40,8 +40,7 @@ def main() -> None:
         rows[f"sampled{i}"] = {"arch": str(arch), **m}
         print(f"sampled{i}: EPE {m['epe']:.3f} px, bad-3 {m['bad3']:.1f} %", flush=True)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
+        atomic_write_bytes(args.json, json.dumps({"args": vars(args), "rows": rows}, indent=2).encode())
 
 
 if __name__ == "__main__":
