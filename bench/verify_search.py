@@ -5,7 +5,8 @@
 For ``--n`` budgets spread over the table's range (or ``--budgets 300,400,...`` in ms), runs ``find_subnet``,
 then measures the found sub-network end to end on this machine with the table's backend, dtype and resolution
 (median of ``--repetitions`` runs after one warm-up) and scores its true EPE exactly as the accuracy dataset does
-(``easnet_search.search.accuracy_dataset.measure_epe``).
+(``easnet_search.search.accuracy_dataset.measure_terms`` and ``target_value``: the row's target, in the
+predictor's unit), and its EPE on the real pair's half ``b``, which no row is scored on.
 """
 
 from __future__ import annotations
@@ -19,7 +20,13 @@ import numpy as np
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import make_backend, measure_arch, resolve_table
 from easnet_search.latency.profile import device_model
-from easnet_search.search.accuracy_dataset import AccuracyConfig, measure_epe, validation_samples
+from easnet_search.search.accuracy_dataset import (
+    AccuracyConfig,
+    measure_terms,
+    real_sample,
+    target_value,
+    validation_samples,
+)
 from easnet_search.search.find import find_subnet
 from easnet_search.supernet import EASNet
 
@@ -46,11 +53,12 @@ def main() -> None:
     backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
     config = AccuracyConfig()
     samples = validation_samples(config)
+    real = real_sample(config)
     rows = []
     for budget in budgets:
         choice, _ = find_subnet(table, budget, seed=args.seed)
         timing = measure_arch(net, choice.arch, backend, table.resolution, args.repetitions, warmup=1)
-        metrics = measure_epe(net, choice.arch, samples, config)
+        terms = measure_terms(net, choice.arch, samples, config, real)
         rows.append(
             {
                 "budget_ms": budget,
@@ -60,7 +68,8 @@ def main() -> None:
                 "measured_latency_ms": timing.median_ms,
                 "over_budget_pct": max(0.0, 100 * (timing.median_ms - budget) / budget),
                 "predicted_epe": choice.predicted_epe,
-                "true_epe": metrics["epe"],
+                "true_epe": target_value(config, terms),
+                "real_half_b": {k: v for k, v in terms.items() if k.endswith("_b")},
             }
         )
         r = rows[-1]
@@ -82,6 +91,7 @@ def main() -> None:
                 "val_pairs": config.val_pairs,
                 "resolution": list(config.resolution),
                 "recalibrate": config.recalibrate,
+                "target": config.target,
             },
             "rows": rows,
         }

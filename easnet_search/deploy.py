@@ -28,25 +28,37 @@ def calibration_batches(
     seed: int = 7,
     scene: tuple[int, int] | None = CALIBRATION_SCENE,
     layers: tuple[int, int] = CALIBRATION_LAYERS,
+    zoom: float = 1.0,
 ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
     """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``): random
-    ``crop`` windows of scenes rendered at ``scene`` (None: rendered at the crop size) with ``layers`` layers."""
+    ``crop`` windows of scenes rendered at ``scene`` (None: rendered at the crop size) with ``layers`` layers;
+    ``zoom`` renders the same world ``zoom`` times larger (scene size and disparities), as training's
+    ``--synthetic-scales`` does."""
     if n < 0:
         raise ValueError(f"calibration batch count must be >= 0, got {n}")
-    yield from _rendered(n, batch_size, tuple(crop), seed, tuple(scene) if scene else None, tuple(layers))
+    if not 1.0 <= zoom <= 8.0:
+        raise ValueError(f"calibration zoom must be in [1, 8], got {zoom}")
+    yield from _rendered(n, batch_size, tuple(crop), seed, tuple(scene) if scene else None, tuple(layers), zoom)
 
 
 @lru_cache(maxsize=4)
 def _rendered(
-    n: int, batch_size: int, crop: tuple[int, int], seed: int, scene: tuple[int, int] | None, layers: tuple[int, int]
+    n: int,
+    batch_size: int,
+    crop: tuple[int, int],
+    seed: int,
+    scene: tuple[int, int] | None,
+    layers: tuple[int, int],
+    zoom: float = 1.0,
 ) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
     # Rendering the scenes costs as much as the recalibration passes; every extract of a process reuses them
     # (8 batches of 4 at 144x288 are 32 MB; recalibration only reads them).
     size = scene or crop
+    size = (round(size[0] * zoom), round(size[1] * zoom))
     ds: Dataset = SyntheticStereo(
         length=n * batch_size,
         size=size,
-        max_disp=CALIBRATION_MAX_DISP,
+        max_disp=CALIBRATION_MAX_DISP * zoom,
         seed=seed,
         layers=layers,
         thin=CALIBRATION_THIN,

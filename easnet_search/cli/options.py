@@ -153,6 +153,35 @@ def add_supernet_option(parser: argparse.ArgumentParser, old_spelling: bool = Tr
         )
 
 
+def add_predictor_option(parser: argparse.ArgumentParser) -> None:
+    """``--predictor PATH``: the accuracy predictor (``easnet accuracy-predictor fit``); default: the shipped one."""
+    parser.add_argument(
+        "--predictor",
+        default=None,
+        metavar="PATH",
+        help="accuracy predictor JSON (easnet accuracy-predictor fit); default: the shipped one, fitted on the "
+        "shipped supernet (another --supernet needs its own)",
+    )
+
+
+def load_predictor(path: str | None, supernet: str | None) -> Any:
+    """The accuracy predictor in ``path`` (else the shipped one), checked to describe the supernet ``supernet``
+    (else the shipped one): ``PredictorMismatch`` (a ``ValueError`` saying how to make the right one) if not."""
+    from easnet_search.io import sha256_file
+    from easnet_search.search.predictor import AccuracyPredictor
+    from easnet_search.supernet import pretrained_path
+
+    predictor = AccuracyPredictor.load(path) if path is not None else AccuracyPredictor.default()
+    if path is None and supernet is None:
+        return predictor  # the shipped pair (tests/search/test_shipped_predictor.py keeps them matched)
+    try:
+        sha = sha256_file(supernet if supernet is not None else pretrained_path())
+    except FileNotFoundError:
+        raise CommandError(f"--supernet: no such file {supernet!r}") from None
+    predictor.check_supernet(sha, f"--supernet {supernet}" if supernet is not None else "the shipped supernet")
+    return predictor
+
+
 def add_recalibrate_option(parser: argparse.ArgumentParser, default: int = 8) -> None:
     """``--recalibrate N``: BN recalibration batches of the deployment recipe."""
     parser.add_argument(

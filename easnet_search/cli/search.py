@@ -12,10 +12,12 @@ from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
 from easnet_search.cli.options import (
     DeprecatedAlias,
+    add_predictor_option,
     add_recalibrate_option,
     add_supernet_option,
     check_suffix,
     export_subnet,
+    load_predictor,
     load_supernet,
     non_negative,
     parse_resolution_option,
@@ -35,7 +37,9 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
-    parser.add_argument("--val-pairs", type=int, default=4, help="validation scenes per sub-network (default: 4)")
+    parser.add_argument(
+        "--val-pairs", type=int, default=0, help="synthetic validation scenes per sub-network (default: 0)"
+    )
     parser.add_argument(
         "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
     )
@@ -45,6 +49,19 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
         default="synthetic-detail",
         choices=("synthetic", "synthetic-detail"),
         help="the fixed validation set that scores each sub-network (default: synthetic-detail)",
+    )
+    parser.add_argument(
+        "--target",
+        default="real-pair",
+        help="what a row's epe is (easnet_search.search.accuracy_target.TARGETS): real-pair (default, needs the "
+        "Scene Flow sample pair) or synthetic-detail-4 (synthetic scenes only)",
+    )
+    parser.add_argument(
+        "--real-pair",
+        default=None,
+        metavar="DIR",
+        help="folder of the real pair (left.png, right.png, disp.pfm); default: $EASNET_SAMPLE_DIR or "
+        "../shared/data/sceneflow-sample beside the repository",
     )
     parser.add_argument("--no-progress", action="store_true")
 
@@ -63,6 +80,8 @@ def _accuracy_dataset(args: argparse.Namespace) -> int:
         recalibrate=args.recalibrate,
         threads=args.threads,
         val_set=args.val_set,
+        target=args.target,
+        real_pair=args.real_pair,
     )
     progress = None
     if not args.no_progress:
@@ -95,6 +114,12 @@ def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"comma-separated candidates to compare (default: all of {','.join(CANDIDATE_NAMES)})",
     )
+    fit.add_argument(
+        "--target",
+        default=None,
+        help="recompute each row's target from its terms (easnet_search.search.accuracy_target.TARGETS); "
+        "default: the CSV's own",
+    )
     fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
@@ -103,7 +128,7 @@ def _accuracy_predictor(args: argparse.Namespace) -> int:
     from easnet_search.search.predictor import fit
 
     models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
-    predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models)
+    predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models, target=args.target)
     predictor.save(args.output)
     if args.json:
         print(json.dumps({**report.to_json(), "output": args.output}))
@@ -128,6 +153,7 @@ def _front_arguments(parser: argparse.ArgumentParser) -> None:
         "--budgets", type=int, default=None, help="union and evolution-sweep: budgets swept over (default 48 and 24)"
     )
     parser.add_argument("-o", "--output-dir", default=None, help="fronts folder (default: the user's front cache)")
+    add_predictor_option(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -148,7 +174,9 @@ def _front(args: argparse.Namespace) -> int:
     options = {"budgets": args.budgets} if args.budgets is not None else {}
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
-    front = FRONT_METHODS[args.method](table, AccuracyPredictor.default(), **options)
+    # a front belongs to a (table, predictor) pair: no supernet to check it against here
+    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
+    front = FRONT_METHODS[args.method](table, predictor, **options)
     path = save_front(front, Path(args.output_dir) if args.output_dir else None)
     out = {"table": table.name, "points": len(front.points), "seconds": round(front.seconds, 1), "path": str(path)}
     if args.json:
@@ -239,6 +267,7 @@ def build_search_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
+    add_predictor_option(parser)
     add_recalibrate_option(parser)
     parser.set_defaults(_run=_search)
     return parser
@@ -283,7 +312,6 @@ def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency import TableCatalog
     from easnet_search.search.find import find_subnet, lookup_subnet
-    from easnet_search.search.predictor import AccuracyPredictor
 
     if args.list_devices:
         return _list_devices(args.json)
@@ -297,6 +325,7 @@ def _search(args: argparse.Namespace) -> int:
     check_suffix("--plot", args.plot, ".png")
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
+    predictor = load_predictor(args.predictor, args.supernet)  # before anything slow: a mismatch is an input error
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     needs_net = args.adjust_to_machine or any(path for path, _ in writes)
     net = load_supernet(args.supernet) if needs_net else None  # fail before searching
@@ -306,7 +335,6 @@ def _search(args: argparse.Namespace) -> int:
         table = level.apply(table)
         # said before the search, so that a budget nothing fits is read against the adjusted predictions
         print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
-    predictor = AccuracyPredictor.default()
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
     looked_up = None
     if not (args.refine or args.plot or args.min_refinement or args.seed):
@@ -331,6 +359,7 @@ def _search(args: argparse.Namespace) -> int:
                 ("arch", choice.arch.summary()),
                 ("arch JSON", json.dumps(choice.arch.to_json())),
                 ("predicted EPE", f"{choice.predicted_epe:.3f} px"),
+                ("EPE scale", choice.epe_unit),
                 ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
                 ("params", f"{choice.params / 1e6:.3f} M"),
                 ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),

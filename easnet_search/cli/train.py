@@ -152,3 +152,33 @@ def _train(args: argparse.Namespace) -> int:
     result = train(cfg, resume=args.resume, progress=not args.no_progress)
     print(f"wrote {result.weights}")
     return EXIT_OK
+
+
+# easnet import-reference ---------------------------------------------------------------------------
+def _import_reference_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", help="the authors' checkpoint (their torch.save .pth/.tar, or safetensors)")
+    parser.add_argument("-o", "--output", required=True, help="supernet file to write (.safetensors, + .json)")
+
+
+@register(
+    "import-reference",
+    "convert the authors' EASNet checkpoint into a supernet file (--supernet for every other command)",
+    _import_reference_arguments,
+)
+def _import_reference(args: argparse.Namespace) -> int:
+    from easnet_search.cli.core import CommandError
+    from easnet_search.io import sha256_file
+    from easnet_search.supernet import EASNet
+
+    if Path(args.output).suffix.lower() != ".safetensors":
+        raise ValueError(f"-o/--output writes a .safetensors file, got {args.output!r}")
+    try:
+        net = EASNet.from_reference_checkpoint(args.checkpoint)
+    except FileNotFoundError:
+        raise CommandError(f"no such checkpoint {args.checkpoint!r}") from None
+    net.save(args.output)
+    print(
+        f"wrote {args.output} (sha256 {sha256_file(args.output)[:12]}); next: easnet accuracy-dataset --supernet "
+        f"{args.output} -o rows.csv, then easnet accuracy-predictor fit --data rows.csv -o predictor.json"
+    )
+    return EXIT_OK

@@ -1,11 +1,14 @@
-"""Measured sub-network errors: the training data of the accuracy predictor.
+"""Measured sub-networks: the training data of the accuracy predictor.
 
-Each row is one sub-network: extracted from the supernet, BN-recalibrated on synthetic training batches
-(``easnet_search.deploy.calibration_batches``), and scored on the fixed synthetic validation set
-(``easnet_search.evaluate.synthetic_validation_set``: seed 1000003, 288x576, disparities up to 96 px), run at
-its native 288x576 in fp32, the scale the shipped supernet was trained at (an earlier protocol ran it at 144x288,
-which shows the network a world at half the scale it learned and ranked EASNet-L below EASNet-M).
-The CSV is rewritten atomically after every row, so an interrupted run resumes where it stopped.
+Each row is one sub-network, extracted from the supernet with the deployment recipe (BN-recalibrated on the
+synthetic batches of ``easnet_search.deploy.calibration_batches``) and measured on the *terms* of
+``easnet_search.search.accuracy_terms``: the EPE on each of the first ``val_pairs`` scenes of a fixed synthetic
+validation set (run at ``resolution``, 288x576 by default, the scale the supernet was trained at) and, when the
+target reads it, on half ``a`` and half ``b`` of the real Scene Flow sample pair run at 270x480 and 540x960.
+The row's ``epe`` is its target (``easnet_search.search.accuracy_target``) computed from those terms; the terms
+themselves are kept in the ``terms`` column, and the SHA-256 of the supernet file in ``supernet``, so that rows of
+another supernet are never mixed in. The CSV is rewritten atomically after every row, so an interrupted run
+resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -25,22 +28,27 @@ import numpy as np
 import torch
 
 from easnet_search.arch import UNIFORM_SETTINGS, Arch
-from easnet_search.io import atomic_write_bytes
-from easnet_search.supernet import EASNet
+from easnet_search.io import atomic_write_bytes, sha256_file
+from easnet_search.search.accuracy_target import get_target
+from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_terms, scene_terms
+from easnet_search.supernet import EASNet, pretrained_path
 
 log = logging.getLogger(__name__)
 
-COLUMNS: tuple[str, ...] = ("arch", "arch_id", "source", "epe", "d1", "bad3", "seconds")
+COLUMNS: tuple[str, ...] = ("arch", "arch_id", "source", "epe", "target", "supernet", "terms", "seconds")
 SOURCES: tuple[str, ...] = ("preset", "uniform", "random")
+#: the target of the shipped dataset and of ``easnet accuracy-dataset`` without ``--target``
+DEFAULT_TARGET = "real-pair"
 
 
 @dataclass(frozen=True)
 class AccuracyConfig:
     """How each sub-network is measured (the defaults are what the shipped dataset used)."""
 
-    #: scenes of the synthetic validation set scored per sub-network
-    val_pairs: int = 4
-    #: the resolution the sub-network runs at (its disparity is rescaled to the scenes' 288x576)
+    #: scenes of the synthetic validation set scored per sub-network (at least the target's; the shipped
+    #: target reads none: on the protocol study, synthetic terms lowered the agreement with the real pair)
+    val_pairs: int = 0
+    #: the resolution the sub-network runs the scenes at (its disparity is rescaled to the scenes' 288x576)
     resolution: tuple[int, int] = (288, 576)
     #: synthetic training batches (4 crops of 144x288 each) for BN recalibration (the deployment default)
     recalibrate: int = 8
@@ -48,10 +56,16 @@ class AccuracyConfig:
     threads: int = 1
     #: which fixed validation set scores the sub-networks (``easnet_search.evaluate.VALIDATION_SETS``)
     val_set: str = "synthetic-detail"
+    #: the row's ``epe``: a registered ``easnet_search.search.accuracy_target.Target``
+    target: str = DEFAULT_TARGET
+    #: the folder of the real pair (``SceneFlowSample``); None: ``$EASNET_SAMPLE_DIR`` or ``../shared`` beside the repo
+    real_pair: str | None = None
+    #: the run resolutions the real pair is scored at (the target reads the first two; tests use tiny ones)
+    real_resolutions: tuple[tuple[int, int], ...] = REAL_RESOLUTIONS
 
     def __post_init__(self) -> None:
-        if self.val_pairs < 1:
-            raise ValueError(f"val_pairs must be >= 1, got {self.val_pairs}")
+        if self.val_pairs < 0:
+            raise ValueError(f"val_pairs must be >= 0, got {self.val_pairs}")
         if self.recalibrate < 0:
             raise ValueError(f"recalibrate must be >= 0, got {self.recalibrate}")
         if self.threads < 1:
@@ -60,6 +74,16 @@ class AccuracyConfig:
 
         if self.val_set not in VALIDATION_SETS:
             raise ValueError(f"val_set must be one of {sorted(VALIDATION_SETS)}, got {self.val_set!r}")
+        target = get_target(self.target)
+        if self.val_pairs < target.scenes:
+            raise ValueError(f"target {target.name!r} reads {target.scenes} scenes; val_pairs is {self.val_pairs}")
+        if target.real and len(self.real_resolutions) != len(REAL_RESOLUTIONS):
+            raise ValueError(f"target {target.name!r} reads the real pair at {len(REAL_RESOLUTIONS)} resolutions")
+
+    @property
+    def measures_real(self) -> bool:
+        """Whether rows run the real pair (the target reads it)."""
+        return get_target(self.target).real
 
 
 def dataset_archs(n: int, seed: int = 0) -> list[tuple[str, Arch]]:
@@ -90,7 +114,10 @@ def read_rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         if tuple(reader.fieldnames or ()) != COLUMNS:
-            raise ValueError(f"{path}: not an accuracy dataset: header {reader.fieldnames}, expected {list(COLUMNS)}")
+            raise ValueError(
+                f"{path}: not an accuracy dataset of this version: header {reader.fieldnames}, expected "
+                f"{list(COLUMNS)} (write the new rows to another file)"
+            )
         return list(reader)
 
 
@@ -110,38 +137,73 @@ def validation_samples(config: AccuracyConfig) -> list[dict[str, torch.Tensor]]:
     """The first ``config.val_pairs`` scenes of the configured fixed validation set."""
     from easnet_search.evaluate import VALIDATION_SETS
 
+    if config.val_pairs == 0:
+        return []
     val = VALIDATION_SETS[config.val_set](config.val_pairs)
     return [val[i] for i in range(config.val_pairs)]
 
 
-def measure_epe(
-    net: EASNet, arch: Arch, samples: list[dict[str, torch.Tensor]], config: AccuracyConfig
-) -> dict[str, float]:
-    """EPE, D1 and bad-k of ``arch``: extracted, BN-recalibrated and scored as every dataset row is."""
-    from easnet_search.evaluate import evaluate
+def real_sample(config: AccuracyConfig) -> dict[str, torch.Tensor] | None:
+    """The real pair the rows are scored on, or None when the target does not read it (``FileNotFoundError``
+    saying where to put it when it is missing)."""
+    if not config.measures_real:
+        return None
+    from easnet_search.data import SceneFlowSample
 
-    sub = net.extract(arch, config.recalibrate).eval()
-    return evaluate(sub.fuse(), samples, resolution=config.resolution).metrics
+    return SceneFlowSample(config.real_pair)[0]
+
+
+def measure_terms(
+    net: EASNet,
+    arch: Arch,
+    samples: list[dict[str, torch.Tensor]],
+    config: AccuracyConfig,
+    real: dict[str, torch.Tensor] | None = None,
+) -> dict[str, float]:
+    """The terms of ``arch``: extracted, BN-recalibrated and scored as every dataset row is."""
+    sub = net.extract(arch, config.recalibrate).eval().fuse()
+    terms = scene_terms(sub, samples, config.resolution)
+    if real is not None:
+        terms.update(real_terms(sub, real, config.real_resolutions))
+    return terms
+
+
+def target_value(config: AccuracyConfig, terms: dict[str, float]) -> float:
+    """The row's ``epe`` from its terms; tiny test resolutions stand in for ``REAL_RESOLUTIONS`` in order."""
+    rename = {f"real{r[0]}_": f"real{s[0]}_" for r, s in zip(config.real_resolutions, REAL_RESOLUTIONS)}
+    named = dict(terms)
+    for key, v in terms.items():
+        for old, new in rename.items():
+            if key.startswith(old):
+                named[new + key[len(old) :]] = v
+    return get_target(config.target).value(named)
+
+
+def supernet_sha256(weights: str | os.PathLike[str] | None) -> str:
+    """SHA-256 of the supernet file the rows are measured on (None: the shipped one)."""
+    return sha256_file(Path(weights) if weights is not None else pretrained_path())
 
 
 def _init_worker(weights: str | None, config: AccuracyConfig) -> None:
     torch.set_num_threads(config.threads)
     net = EASNet.load(weights) if weights else EASNet.from_pretrained()
-    _WORKER.update(net=net.eval(), val=validation_samples(config), config=config)
+    _WORKER.update(net=net.eval(), val=validation_samples(config), real=real_sample(config), config=config)
 
 
-def _measure(item: tuple[str, dict]) -> dict[str, str]:
-    source, arch_json = item
+def _measure(item: tuple[str, dict, str]) -> dict[str, str]:
+    source, arch_json, supernet = item
     arch = Arch.from_json(arch_json)
+    config: AccuracyConfig = _WORKER["config"]  # type: ignore[assignment]
     t0 = time.perf_counter()
-    metrics = measure_epe(_WORKER["net"], arch, _WORKER["val"], _WORKER["config"])  # type: ignore[arg-type]
+    terms = measure_terms(_WORKER["net"], arch, _WORKER["val"], config, _WORKER["real"])  # type: ignore[arg-type]
     return {
         "arch": json.dumps(arch.canonical().to_json()),
         "arch_id": arch.id,
         "source": source,
-        "epe": f"{metrics['epe']:.5f}",
-        "d1": f"{metrics['d1']:.5f}",
-        "bad3": f"{metrics['bad3']:.5f}",
+        "epe": f"{target_value(config, terms):.5f}",
+        "target": config.target,
+        "supernet": supernet,
+        "terms": json.dumps({k: round(v, 5) for k, v in terms.items()}, separators=(",", ":")),
         "seconds": f"{time.perf_counter() - t0:.3f}",
     }
 
@@ -161,8 +223,16 @@ def build_accuracy_dataset(
         raise ValueError(f"workers must be >= 1, got {workers}")
     path = Path(out)
     rows = read_rows(path)
+    supernet = supernet_sha256(weights)
+    for r in rows:
+        if (r["supernet"], r["target"]) != (supernet, config.target):
+            raise ValueError(
+                f"{path} holds rows of another supernet or target (supernet {r['supernet'][:12]}, target "
+                f"{r['target']!r}; this run: {supernet[:12]}, {config.target!r}); write to another file"
+            )
+    real_sample(config)  # a missing real pair fails here, not in every worker
     done = {r["arch_id"] for r in rows}
-    todo = [(src, a.to_json()) for src, a in dataset_archs(n, seed) if a.id not in done]
+    todo = [(src, a.to_json(), supernet) for src, a in dataset_archs(n, seed) if a.id not in done]
     log.info("%d sub-networks already measured, %d to go", len(done), len(todo))
     if not todo:
         return rows

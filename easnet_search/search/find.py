@@ -11,7 +11,7 @@ import numpy as np
 from easnet_search.arch import REFINE_CHOICES, Arch
 from easnet_search.search.encoding import arch_flops, arch_params
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
-from easnet_search.search.scoring import AccuracyModel, SearchResult
+from easnet_search.search.scoring import AccuracyModel, SearchResult, accuracy_at
 
 if TYPE_CHECKING:
     from easnet_search.latency.catalog import Table
@@ -30,12 +30,16 @@ class SubnetChoice:
     flops: int
     table_name: str
     resolution: tuple[int, int]
+    #: what ``predicted_epe`` measures (the predictor's target, ``AccuracyPredictor.unit``)
+    epe_unit: str = "px"
 
     def to_json(self) -> dict[str, Any]:
-        """``{"arch", "predicted_epe", "predicted_latency_ms", "params", "flops", "device", "resolution": "HxW"}``."""
+        """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops", "device",
+        "resolution": "HxW"}``."""
         return {
             "arch": self.arch.to_json(),
             "predicted_epe": self.predicted_epe,
+            "predicted_epe_unit": self.epe_unit,
             "predicted_latency_ms": self.predicted_latency_ms,
             "params": self.params,
             "flops": self.flops,
@@ -76,7 +80,15 @@ def subnet_cost(arch: Arch, resolution: tuple[int, int]) -> tuple[int, int]:
     return arch_params(arch), arch_flops(arch, resolution)
 
 
-def choice_of(table: Table, arch: Arch, predicted_epe: float, predicted_latency_ms: float) -> SubnetChoice:
+def epe_unit(predictor: Any) -> str:
+    """What ``predictor``'s EPEs measure (its ``unit``; "px" for a model that does not say)."""
+    unit = getattr(predictor, "unit", None)
+    return unit if isinstance(unit, str) and unit else "px"
+
+
+def choice_of(
+    table: Table, arch: Arch, predicted_epe: float, predicted_latency_ms: float, unit: str = "px"
+) -> SubnetChoice:
     """The ``SubnetChoice`` of ``arch`` on ``table`` (exact parameters and FLOPs at its resolution)."""
     resolution = tuple(int(v) for v in table.resolution)
     params, flops = subnet_cost(arch, resolution)  # type: ignore[arg-type]
@@ -88,6 +100,7 @@ def choice_of(table: Table, arch: Arch, predicted_epe: float, predicted_latency_
         flops=flops,
         table_name=table.name,
         resolution=(resolution[0], resolution[1]),
+        epe_unit=unit,
     )
 
 
@@ -104,7 +117,8 @@ def lookup_subnet(table: Table, budget_ms: float, predictor: AccuracyModel | Non
     if front is None:
         return None
     best = front.lookup(table, budget_ms)
-    return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
+    unit = epe_unit(accuracy_at(predictor, table.resolution))
+    return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms, unit)
 
 
 def find_subnet(
@@ -129,10 +143,11 @@ def find_subnet(
         from easnet_search.search.predictor import AccuracyPredictor
 
         predictor = AccuracyPredictor.default()
+    predictor = accuracy_at(predictor, table.resolution)
     latency = _TableLatency(table, int(min_refinement))
     result = evolutionary_search(latency, predictor, budget_ms, config, np.random.default_rng(int(seed)))
     best = result.best
-    choice = choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
+    choice = choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms, epe_unit(predictor))
     log.info(
         "%s within %.3f ms on %s: EPE %.3f px, %.3f ms, %d evaluations",
         best.arch.summary(),

@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes
 from easnet_search.search.budget import NoFeasibleArch, check_budget
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
-from easnet_search.search.scoring import AccuracyModel, Candidate, pareto_front
+from easnet_search.search.scoring import AccuracyModel, Candidate, accuracy_at, pareto_front
 
 log = logging.getLogger(__name__)
 
@@ -37,9 +38,18 @@ SWEEP_BUDGETS = 24
 
 
 def entries_id(table: Any) -> str:
-    """SHA-256 of what a front depends on in a table: its entries and resolution (not its calibration)."""
+    """SHA-256 of what a front depends on in a table: its entries and resolution (not its calibration); kept on
+    the table after the first call (tables are frozen: a changed table is a new object)."""
+    cached = getattr(table, "_entries_sha256", None)
+    if isinstance(cached, str):
+        return cached
     doc = {"resolution": list(table.resolution), "entries": table.entries}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+    digest = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+    try:
+        object.__setattr__(table, "_entries_sha256", digest)
+    except (AttributeError, TypeError):  # a table type with __slots__: hashed again next time
+        pass
+    return digest
 
 
 def predictor_id(predictor: Any) -> str:
@@ -153,7 +163,7 @@ def sweep_budgets(table: Any, n: int = SWEEP_BUDGETS) -> list[float]:
 def _with_fastest(table: Any, predictor: Any, pool: dict[str, Candidate]) -> dict[str, Candidate]:
     fastest = table.fastest()[0]
     if fastest.id not in pool:  # so that the front answers every feasible budget
-        epe = float(np.asarray(predictor.predict([fastest]))[0])
+        epe = float(np.asarray(accuracy_at(predictor, table.resolution).predict([fastest]))[0])
         pool[fastest.id] = Candidate(fastest, epe, table.predict_raw(fastest))
     return pool
 
@@ -172,6 +182,7 @@ def _sweep_pool(
     table: Any, predictor: AccuracyModel, budgets: int, seed: int, config: EvolutionConfig | None
 ) -> dict[str, Candidate]:
     pool: dict[str, Candidate] = {}
+    predictor = accuracy_at(predictor, table.resolution)
     for k, budget in enumerate(sweep_budgets(table, budgets)):
         result = evolutionary_search(table, predictor, budget, config, np.random.default_rng([seed, k]))
         for c in result.pareto:
@@ -207,6 +218,7 @@ def _nsga2_pool(table: Any, predictor: Any, population: int, generations: int, s
     from easnet_search.search.encoding import GENE_SIZES, NUM_GENES, arch_from_genes, canonical_genes
 
     pool: dict[str, Candidate] = {}
+    predictor = accuracy_at(predictor, table.resolution)
 
     class FrontProblem(Problem):  # type: ignore[misc]
         def __init__(self) -> None:
@@ -297,9 +309,21 @@ def user_fronts_dir() -> Path:
     return Path(base) / "easnet" / "fronts"
 
 
+#: the default folders' index of each predictor object, so that repeated lookups from Python hash nothing
+_INDEXES: weakref.WeakKeyDictionary[Any, FrontIndex] = weakref.WeakKeyDictionary()
+
+
 def stored_front(table: Any, predictor: Any, dirs: Sequence[Path] | None = None) -> Front | None:
     """The stored front of ``table``'s entries and ``predictor``, or None (an unreadable file is skipped)."""
-    return FrontIndex(predictor, dirs).get(table)
+    if dirs is not None:
+        return FrontIndex(predictor, dirs).get(table)
+    try:
+        index = _INDEXES.get(predictor)
+    except TypeError:  # not weakly referenceable
+        return FrontIndex(predictor).get(table)
+    if index is None or index.dirs != [shipped_fronts_dir(), user_fronts_dir()]:  # $EASNET_FRONTS_DIR changed
+        index = _INDEXES[predictor] = FrontIndex(predictor)
+    return index.get(table)
 
 
 class FrontIndex:
@@ -351,6 +375,7 @@ def front_quality(
 ) -> list[dict[str, float]]:
     """Per budget: the front's answer against a fresh per-budget evolution (predicted EPE of both, and the gap)."""
     rows = []
+    predictor = accuracy_at(predictor, table.resolution)
     for k, budget in enumerate(budgets):
         looked = front.lookup(table, budget)
         searched = evolutionary_search(table, predictor, budget, None, np.random.default_rng([seed, 1000 + k])).best

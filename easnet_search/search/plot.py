@@ -54,14 +54,21 @@ def plot_pareto(
     )
     ax.axvline(result.budget_ms, color="tab:red", linestyle="--", linewidth=1, label=f"budget {result.budget_ms:g} ms")
     if latency is not None and accuracy is not None:
+        from easnet_search.search.scoring import accuracy_at
+
         archs = [Arch.preset(p) for p in PRESETS]
-        epes = [float(v) for v in accuracy.predict(archs)]
+        resolution = getattr(latency, "resolution", None)
+        model = accuracy_at(accuracy, resolution) if resolution is not None else accuracy
+        epes = [float(v) for v in model.predict(archs)]
         lats = [float(latency(a)) for a in archs]
         ax.scatter(lats, epes, s=40, marker="s", color="tab:green", zorder=3, label="EASNet-L/M/S")
         for name, x, y in zip(PRESETS, lats, epes):
             ax.annotate(name, (x, y), textcoords="offset points", xytext=(5, 4), fontsize=9, color="tab:green")
     ax.set_xlabel("predicted latency (ms)")
     ax.set_ylabel("predicted EPE (px)")
+    unit = getattr(model if latency is not None and accuracy is not None else accuracy, "unit", None)
+    if isinstance(unit, str):  # the scale the EPEs are on (the predictor's target)
+        fig.text(0.01, 0.005, f"EPE scale: {unit}", fontsize=7, color="0.3", va="bottom")
     ax.set_title(title or f"{result.method} search, budget {result.budget_ms:g} ms")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")

@@ -56,6 +56,13 @@ class SearchResult:
     method: str = "evolution"
 
 
+def accuracy_at(accuracy: AccuracyModel, resolution: Sequence[int]) -> AccuracyModel:
+    """``accuracy`` answering for sub-networks run at ``resolution``: ``accuracy.at(resolution)`` for a model
+    conditioned on the run resolution (``AccuracyPredictor``), else ``accuracy`` itself."""
+    at = getattr(accuracy, "at", None)
+    return at(resolution) if callable(at) else accuracy
+
+
 def table_fastest(latency: LatencyModel) -> tuple[Arch, float] | None:
     """``latency.fastest()`` if the model has it."""
     fastest = getattr(latency, "fastest", None)

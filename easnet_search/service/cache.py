@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from easnet_search.io import atomic_write_bytes
+from easnet_search.io import atomic_write_bytes, sha256_file
 
 log = logging.getLogger(__name__)
 
@@ -135,15 +135,6 @@ class Entry:
     def sha256(self, name: str) -> str:
         """The SHA-256 of built file ``name``."""
         return str(self.files[name]["sha256"])
-
-
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _tree_bytes(path: Path) -> int:

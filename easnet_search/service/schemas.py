@@ -57,6 +57,9 @@ class SubnetRecord(BaseModel):
     subnet_id: str = Field(description="id for GET /subnet/{id}, /weights and /onnx")
     arch: ArchModel
     predicted_epe: float = Field(description="end-point error the accuracy predictor expects (pixels)")
+    predicted_epe_unit: str = Field(
+        "px", description="what predicted_epe measures: the accuracy predictor's target (which pair, which runs)"
+    )
     predicted_latency_ms: float = Field(description="latency the device's table predicts (milliseconds)")
     params: int = Field(description="parameter count")
     flops: int = Field(description="FLOPs (2 x multiply-adds) at the resolution")

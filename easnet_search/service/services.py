@@ -22,8 +22,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 from fastapi.exceptions import RequestValidationError
 
 from easnet_search.arch import Arch
+from easnet_search.io import sha256_file
 from easnet_search.latency.catalog import Table, TableCatalog, TableEntry, format_resolution
-from easnet_search.service.cache import ArtifactCache, MemoLRU, sha256_file
+from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.settings import Settings
 
 if TYPE_CHECKING:
@@ -128,12 +129,12 @@ class SearchAdapter:
 
     def __call__(self, table: Table, budget_ms: float) -> Choice:
         """The best sub-network of ``table`` within ``budget_ms``."""
-        from easnet_search.search.find import choice_of, find_subnet
+        from easnet_search.search.find import choice_of, epe_unit, find_subnet
 
         front = self.fronts.get(table) if self.seed == 0 else None  # fronts are built with seed 0
         if front is not None:
             best = front.lookup(table, budget_ms)
-            return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms)
+            return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms, epe_unit(self.predictor))
         choice, _ = find_subnet(table, budget_ms, predictor=self.predictor, seed=self.seed)
         return choice
 
@@ -186,7 +187,13 @@ def load_services(settings: Settings) -> Services:
     supernet_id = sha256_file(Path(weights))
     catalog = TableCatalog(local_dirs=settings.extra_tables_dirs, upload_dir=settings.resolved_upload_dir)
     catalog.load()
-    predictor = AccuracyPredictor.default()
+    predictor = (
+        AccuracyPredictor.load(settings.accuracy_predictor)
+        if settings.accuracy_predictor is not None
+        else AccuracyPredictor.default()
+    )
+    what = f"EASNET_SUPERNET_WEIGHTS {weights}" if settings.supernet_weights is not None else "the shipped supernet"
+    predictor.check_supernet(supernet_id, what)  # the ranking must describe the supernet the service extracts from
     search = SearchAdapter(predictor, settings.search_seed, settings.data_dir / "fronts")
     if settings.build_fronts and settings.search_seed == 0:
         # budgets are answered by the per-budget search until a table's front is ready, then by lookup
@@ -361,6 +368,7 @@ async def choose_subnet(
     record: dict[str, Any] = {
         "arch": choice.arch.to_json(),
         "predicted_epe": float(choice.predicted_epe),
+        "predicted_epe_unit": str(getattr(choice, "epe_unit", "px")),
         "predicted_latency_ms": float(choice.predicted_latency_ms),
         "params": int(choice.params),
         "flops": int(choice.flops),

@@ -40,6 +40,11 @@ class Settings(BaseSettings):
     cache_max_bytes: int = Field(2048 * MIB, gt=0, description="size bound of the sub-network cache (LRU eviction)")
     max_latency_ms: float = Field(60_000.0, gt=0, allow_inf_nan=False, description="largest accepted latency_ms")
     supernet_weights: Path | None = Field(None, description="supernet file (EASNet.save); default: the shipped one")
+    accuracy_predictor: Path | None = Field(
+        None,
+        description="accuracy predictor JSON fitted on the supernet's own sub-networks (easnet accuracy-predictor "
+        "fit); default: the shipped one, which describes the shipped supernet only",
+    )
     worker_threads: int = Field(2, gt=0, le=256, description="threads for search, extraction and export")
     build_processes: int = Field(
         1, ge=0, le=64, description="processes that extract and export sub-networks (0: threads of the server)"

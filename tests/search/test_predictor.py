@@ -32,9 +32,14 @@ def test_shipped_predictor_file_is_stable() -> None:
         pytest.skip(f"no shipped predictor at {P.DEFAULT_PATH}")
     predictor = P.AccuracyPredictor.default()
     archs = [Arch.sample(np.random.default_rng(i)) for i in range(20)]
-    pred = predictor.predict(archs)
-    assert pred.shape == (20,) and np.all(np.isfinite(pred)) and np.all(pred > 0)
-    assert np.allclose(predictor.predict_genes(genes_batch(archs)), pred)
+    for res in predictor.resolutions or [(288, 576)]:
+        model = predictor.at(res)
+        pred = model.predict(archs)
+        assert pred.shape == (20,) and np.all(np.isfinite(pred)) and np.all(pred > 0)
+        assert np.allclose(model.predict_genes(genes_batch(archs)), pred)
+    if predictor.resolutions:
+        with pytest.raises(ValueError, match="conditioned on the run resolution"):
+            predictor.predict(archs)
     text = json.dumps(predictor.to_json(), allow_nan=False, separators=(",", ":")).encode()
     assert text == P.DEFAULT_PATH.read_bytes()
 
@@ -116,3 +121,45 @@ def test_default_missing_says_how_to_fit(tmp_path: Path, monkeypatch: pytest.Mon
         P.AccuracyPredictor.default()
     linear_predictor(n=60).save(tmp_path / "none.json")
     assert P.AccuracyPredictor.default().model.kind == "linear"
+
+
+def test_the_shipped_predictor_describes_the_shipped_supernet_and_dataset() -> None:
+    """The predictor, the supernet and the dataset are shipped together: the predictor records the supernet file
+    its rows were measured on, and the target and bytes of the shipped dataset."""
+    from easnet_search.io import sha256_file
+    from easnet_search.search.accuracy_dataset import DEFAULT_TARGET
+    from easnet_search.search.predictor import DEFAULT_DATA
+    from easnet_search.supernet import pretrained_path
+
+    predictor = P.AccuracyPredictor.default()
+    assert predictor.supernet_sha256 == sha256_file(pretrained_path())
+    assert predictor.target == DEFAULT_TARGET
+    assert predictor.data_sha256 == sha256_file(DEFAULT_DATA)
+    predictor.check_supernet(sha256_file(pretrained_path()))
+    with pytest.raises(P.PredictorMismatch, match="easnet accuracy-dataset --supernet"):
+        predictor.check_supernet("f" * 64, "--supernet other.safetensors")
+
+
+def test_the_predictor_records_supernet_and_target(tmp_path: Path) -> None:
+    predictor = P.AccuracyPredictor(
+        **{**vars(linear_predictor(n=60)), "supernet_sha256": "ab" * 32, "target": "synthetic-detail-4"}
+    )
+    predictor.save(tmp_path / "p.json")
+    back = P.AccuracyPredictor.load(tmp_path / "p.json")
+    assert (back.supernet_sha256, back.target) == ("ab" * 32, "synthetic-detail-4")
+    assert "synthetic-detail" in back.unit
+    assert "unrecorded" in linear_predictor(n=60).unit
+
+
+def test_default_is_read_once_per_file_version(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Repeated ``default()`` calls give the same object (so the fronts' index is kept); a new file is re-read."""
+    path = tmp_path / "p.json"
+    linear_predictor(n=60).save(path)
+    monkeypatch.setattr(P, "DEFAULT_PATH", path)
+    first = P.AccuracyPredictor.default()
+    assert P.AccuracyPredictor.default() is first
+    P.AccuracyPredictor(**{**vars(linear_predictor(n=60, seed=1))}).save(path)
+    import os
+
+    os.utime(path, ns=(1, 1))
+    assert P.AccuracyPredictor.default() is not first

@@ -16,7 +16,16 @@ from easnet_search.search import predictor as P
 from easnet_search.search.encoding import arch_flops
 from easnet_search.search.find import SubnetChoice, find_subnet
 
-CHOICE_KEYS = {"arch", "predicted_epe", "predicted_latency_ms", "params", "flops", "device", "resolution"}
+CHOICE_KEYS = {
+    "arch",
+    "predicted_epe",
+    "predicted_epe_unit",
+    "predicted_latency_ms",
+    "params",
+    "flops",
+    "device",
+    "resolution",
+}
 
 
 @pytest.fixture()
@@ -257,7 +266,8 @@ def test_adjust_to_machine_scales_the_predictions_by_the_measured_level(
 
 def test_accuracy_dataset_defaults_are_the_measurement_protocol_of_the_shipped_dataset() -> None:
     """``easnet accuracy-dataset`` with no options measures as ``AccuracyConfig()`` does, which the shipped dataset
-    used (8 BN batches, 4 scenes of synthetic-detail at 288x576; BENCHMARKS.md), and as many rows as it holds."""
+    used (8 BN batches, the real pair's halves at 270x480 and 540x960; BENCHMARKS.md), and as many rows as it
+    holds."""
     import argparse
     import csv
 
@@ -269,13 +279,60 @@ def test_accuracy_dataset_defaults_are_the_measurement_protocol_of_the_shipped_d
     search_cli._accuracy_dataset_arguments(parser)
     args = parser.parse_args([])
     shipped = AccuracyConfig()
-    assert (args.val_pairs, args.recalibrate, args.threads, args.val_set) == (
+    assert (args.val_pairs, args.recalibrate, args.threads, args.val_set, args.target, args.real_pair) == (
         shipped.val_pairs,
         shipped.recalibrate,
         shipped.threads,
         shipped.val_set,
+        shipped.target,
+        shipped.real_pair,
     )
     assert args.resolution == "{}x{}".format(*shipped.resolution)
     assert set(parser._option_string_actions["--val-set"].choices) == set(VALIDATION_SETS)
     with open(DEFAULT_DATA, newline="") as f:
         assert sum(1 for _ in csv.DictReader(f)) == args.n
+
+
+def test_another_supernet_needs_its_own_predictor(
+    tables: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The shipped (here: the default) predictor describes one supernet: searching another stops with how to make
+    its predictor, and its own predictor (the file's sha256 recorded) answers."""
+    from easnet_search.io import sha256_file
+
+    other = tmp_path / "other.safetensors"
+    other.write_bytes(b"a supernet the search never loads unless it exports")
+    argv = ["--budget", "4ms", "--device", "fakecpu-96x192", "--supernet", str(other)]
+    assert search_main(argv) == 2
+    err = capsys.readouterr().err
+    assert "easnet accuracy-dataset --supernet" in err and "--predictor" in err
+    own = tmp_path / "own.json"
+    P.AccuracyPredictor(**{**vars(linear_predictor()), "supernet_sha256": sha256_file(other)}).save(own)
+    out = _search_json(capsys, [*argv, "--predictor", str(own)])
+    assert out["predicted_latency_ms"] <= 4.0
+    assert search_main([*argv, "--predictor", str(tmp_path / "absent.json")]) == 2
+    assert "no such accuracy predictor" in capsys.readouterr().err
+
+
+REFERENCE = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "reference-random-weights.safetensors"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.skipif(not REFERENCE.is_file(), reason=f"no reference checkpoint at {REFERENCE}")
+def test_from_the_authors_checkpoint_to_answers(tables: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    """The README's path for a user holding the authors' checkpoint: import it, measure a (tiny) dataset on it, fit
+    its predictor, search with both; the shipped predictor refuses it."""
+    ref, rows, pred = tmp_path / "ref.safetensors", tmp_path / "rows.csv", tmp_path / "pred.json"
+    assert main(["import-reference", str(REFERENCE), "-o", str(ref)]) == 0
+    dataset = ["accuracy-dataset", "--supernet", str(ref), "--target", "synthetic-detail-4", "--val-pairs", "4"]
+    dataset += ["--n", "10"]
+    dataset += ["--resolution", "96x192", "--recalibrate", "1", "-o", str(rows), "--no-progress"]
+    assert main(dataset) == 0
+    assert main(["accuracy-predictor", "fit", "--data", str(rows), "-o", str(pred), "--models", "ridge"]) == 0
+    capsys.readouterr()
+    argv = ["--budget", "4ms", "--device", "fakecpu-96x192", "--supernet", str(ref)]
+    out = _search_json(capsys, [*argv, "--predictor", str(pred), "--save-weights", str(tmp_path / "sub.safetensors")])
+    assert "synthetic-detail" in out["predicted_epe_unit"]
+    assert load_subnet(tmp_path / "sub.safetensors").arch == Arch.from_json(out["arch"])
+    assert search_main(argv) == 2  # the fixture's default predictor records no supernet: refused for this one

@@ -32,7 +32,7 @@ from easnet_search.search.predictor.registry import (
     register_model,
 )
 from easnet_search.search.predictor.report import TAU_BAR, ModelScore, PredictorReport
-from easnet_search.search.predictor.runtime import DEFAULT_PATH, PREDICTOR_FORMAT, AccuracyPredictor
+from easnet_search.search.predictor.runtime import DEFAULT_PATH, PREDICTOR_FORMAT, AccuracyPredictor, PredictorMismatch
 
 #: the kinds registered by this package (``known_kinds()`` also lists kinds registered later)
 MODEL_KINDS: tuple[str, ...] = known_kinds()
@@ -56,6 +56,7 @@ __all__ = [
     "MeanModel",
     "MlpModel",
     "ModelScore",
+    "PredictorMismatch",
     "PredictorModel",
     "PredictorReport",
     "RbfKernelModel",

@@ -10,6 +10,7 @@ import logging
 import os
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -48,8 +49,11 @@ def fit(
     seed: int = 0,
     models: Sequence[str] | None = None,
     test_fraction: float = TEST_FRACTION,
+    target: str | None = None,
 ) -> tuple[AccuracyPredictor, PredictorReport]:
-    """Fit the predictor on an accuracy CSV; the chosen model and its held-out report (see this module's docstring)."""
+    """Fit the predictor on an accuracy CSV; the chosen model and its held-out report (see this module's docstring).
+
+    ``target`` recomputes every row's target from its terms (default: the CSV's own ``target``)."""
     names = tuple(models) if models is not None else CANDIDATE_NAMES
     unknown = [m for m in names if m not in CANDIDATE_NAMES]
     if unknown or not names:
@@ -59,6 +63,8 @@ def fit(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
     data = read_accuracy_csv(csv_path)
+    if target is not None and target != data.target:
+        data = _retarget(data, target)
     from threadpoolctl import threadpool_limits  # a scikit-learn dependency
 
     # one BLAS thread: these matrices are small, and threads make lbfgs many times slower on a busy machine
@@ -69,37 +75,95 @@ def fit(
         return _fit(data, int(seed), names, test_fraction)
 
 
+def _retarget(data: AccuracyData, name: str) -> AccuracyData:
+    """``data`` with each row's target recomputed from its terms as target ``name``."""
+    from easnet_search.search.accuracy_target import get_target
+
+    target = get_target(name)
+    if not all(data.terms):
+        raise ValueError(f"{data.path}: rows without terms cannot be re-targeted (target {name!r})")
+    try:
+        epe = np.array([target.value(t) for t in data.terms])
+    except ValueError as exc:
+        raise ValueError(f"{data.path}: {exc}") from None
+    return replace(data, target=name, epe=epe)
+
+
+@dataclass(frozen=True)
+class _Design:
+    """The fitting matrix: one sample per (row, run resolution) for a conditioned target, else one per row."""
+
+    x: np.ndarray
+    y: np.ndarray
+    #: the dataset row of each sample (splits and folds keep a row's samples together)
+    row: np.ndarray
+    #: the run resolution of each sample (index into ``resolutions``; all 0 when not conditioned)
+    res: np.ndarray
+    resolutions: tuple[tuple[int, int], ...]
+
+    def of_rows(self, rows: np.ndarray) -> np.ndarray:
+        """Sample indices of dataset ``rows``."""
+        return np.flatnonzero(np.isin(self.row, rows))
+
+
+def _design(data: AccuracyData) -> _Design:
+    """The design of ``data``: conditioned on the run resolution when its target is and its rows hold terms."""
+    from easnet_search.search.accuracy_target import TARGETS
+
+    base = features(data.archs)
+    n = len(data.archs)
+    target = TARGETS.get(data.target)
+    if target is None or not target.resolutions or not all(data.terms):
+        return _Design(base, data.epe, np.arange(n), np.zeros(n, dtype=int), ())
+    xs, ys = [], []
+    for res in target.resolutions:
+        xs.append(np.column_stack([base, np.full(n, float(res[0]))]))
+        ys.append([target.at(t, res) for t in data.terms])
+    k = len(target.resolutions)
+    return _Design(
+        np.vstack(xs), np.concatenate(ys), np.tile(np.arange(n), k), np.repeat(np.arange(k), n), target.resolutions
+    )
+
+
+def _ranked(pred: np.ndarray, y: np.ndarray, res: np.ndarray) -> tuple[float, float, float]:
+    """``rank_metrics`` within each run resolution: overall RMSE, mean tau and rho (rankings are per table)."""
+    rmse = float(np.sqrt(np.mean((pred - y) ** 2)))
+    per = [rank_metrics(pred[res == r], y[res == r]) for r in np.unique(res)]
+    return rmse, float(np.mean([p[1] for p in per])), float(np.mean([p[2] for p in per]))
+
+
 def _fit(
     data: AccuracyData, seed: int, names: tuple[str, ...], test_fraction: float
 ) -> tuple[AccuracyPredictor, PredictorReport]:
     """``fit`` on parsed data."""
     from sklearn.model_selection import KFold
 
-    x_all = features(data.archs)
-    y_all = data.epe
-    train, test = _split(len(y_all), seed, test_fraction)
+    d = _design(data)
+    rows_train, rows_test = _split(len(data.archs), seed, test_fraction)
+    train, test = d.of_rows(rows_train), d.of_rows(rows_test)
 
-    x_mean = x_all[train].mean(0)
-    x_scale = x_all[train].std(0)
+    x_mean = d.x[train].mean(0)
+    x_scale = d.x[train].std(0)
     x_scale = np.where(x_scale > 1e-12, x_scale, 1.0)
-    y_mean = float(y_all[train].mean())
-    y_scale = float(y_all[train].std()) or 1.0
-    xs = (x_all - x_mean) / x_scale
-    ys = (y_all - y_mean) / y_scale
+    y_mean = float(d.y[train].mean())
+    y_scale = float(d.y[train].std()) or 1.0
+    xs = (d.x - x_mean) / x_scale
+    ys = (d.y - y_mean) / y_scale
 
-    factories = candidates(seed, x_all.shape[1])
-    folds = min(5, len(train) // 4)
+    factories = candidates(seed, d.x.shape[1])
+    folds = min(5, len(rows_train) // 4)
     if folds < 2:
-        raise ValueError(f"{data.path}: too few rows for cross-validation ({len(train)} in the training split)")
+        raise ValueError(f"{data.path}: too few rows for cross-validation ({len(rows_train)} in the training split)")
     kfold = KFold(folds, shuffle=True, random_state=seed)
     scores = []
     for name in names:
         make, serializable = factories[name]
-        pred = np.empty(len(train))
-        for tr, va in kfold.split(train):
-            est = make().fit(xs[train[tr]], ys[train[tr]])
-            pred[va] = est.predict(xs[train[va]])
-        rmse, tau, _rho = rank_metrics(pred * y_scale + y_mean, y_all[train])
+        pred = np.empty(len(d.y))
+        for tr, va in kfold.split(rows_train):
+            fit_idx, val_idx = d.of_rows(rows_train[tr]), d.of_rows(rows_train[va])
+            est = make().fit(xs[fit_idx], ys[fit_idx])
+            pred[val_idx] = est.predict(xs[val_idx])
+        rmse, tau, _rho = _ranked(pred[train] * y_scale + y_mean, d.y[train], d.res[train])
         scores.append(ModelScore(name, rmse, tau, serializable))
         log.info("cv %s: RMSE %.4f tau %.3f", name, rmse, tau)
     usable = [s for s in scores if s.serializable]
@@ -111,28 +175,53 @@ def _fit(
     estimator = factories[best.name].make().fit(xs[train], ys[train])
     model = model_from_sklearn(estimator)
 
-    predictor = AccuracyPredictor(model, x_mean, x_scale, y_mean, y_scale, data.sha256)
-    pred_test = predictor.predict([data.archs[i] for i in test])
-    rmse, tau, rho = rank_metrics(pred_test, y_all[test])
+    recorded = {"supernet_sha256": data.supernet_sha256, "target": data.target, "resolutions": d.resolutions}
+    predictor = AccuracyPredictor(model, x_mean, x_scale, y_mean, y_scale, data.sha256, **recorded)
+    test_archs = [data.archs[i] for i in d.row[test]]
+    pred_test = np.empty(len(test))
+    for k, res in enumerate(d.resolutions or [None]):
+        at = d.res[test] == k
+        model_at = predictor.at(res) if res is not None else predictor
+        pred_test[at] = model_at.predict([a for a, m in zip(test_archs, at) if m])
+    rmse, tau, rho = _ranked(pred_test, d.y[test], d.res[test])
 
-    flops = np.array([arch_flops(a, REFERENCE_RESOLUTION) for a in data.archs], dtype=float) / 1e9
-    slope, intercept = np.polyfit(flops[train], y_all[train], 1)
-    f_rmse, _, _ = rank_metrics(slope * flops[test] + intercept, y_all[test])
-    _, f_tau, f_rho = rank_metrics(-flops[test], y_all[test])
+    # the FLOPs baseline at each run resolution (its FLOPs there; the reference resolution when not conditioned)
+    f_rmses, f_taus, f_rhos = [], [], []
+    per_resolution: dict[str, dict[str, float]] = {}
+    for k, res in enumerate(d.resolutions or [REFERENCE_RESOLUTION]):
+        tr, te = train[d.res[train] == k], test[d.res[test] == k]
+        flops = np.array([arch_flops(data.archs[i], tuple(res)) for i in d.row], dtype=float) / 1e9
+        slope, intercept = np.polyfit(flops[tr], d.y[tr], 1)
+        f_rmse, _, _ = rank_metrics(slope * flops[te] + intercept, d.y[te])
+        _, f_tau, f_rho = rank_metrics(-flops[te], d.y[te])
+        f_rmses.append(f_rmse)
+        f_taus.append(f_tau)
+        f_rhos.append(f_rho)
+        if d.resolutions:
+            at = d.res[test] == k
+            r_rmse, r_tau, r_rho = rank_metrics(pred_test[at], d.y[test][at])
+            per_resolution[f"{res[0]}x{res[1]}"] = {
+                "rmse": r_rmse,
+                "kendall_tau": r_tau,
+                "spearman_rho": r_rho,
+                "flops_kendall_tau": f_tau,
+            }
 
     report = PredictorReport(
         model=best.name,
         seed=seed,
-        n_train=len(train),
-        n_test=len(test),
+        n_train=len(rows_train),
+        n_test=len(rows_test),
         rmse=rmse,
         kendall_tau=tau,
         spearman_rho=rho,
-        flops_rmse=f_rmse,
-        flops_kendall_tau=f_tau,
-        flops_spearman_rho=f_rho,
+        flops_rmse=float(np.mean(f_rmses)),
+        flops_kendall_tau=float(np.mean(f_taus)),
+        flops_spearman_rho=float(np.mean(f_rhos)),
         cv=tuple(scores),
+        per_resolution=per_resolution,
     )
     if not report.meets_bar:
-        log.warning("the accuracy predictor misses the bar: %s", report.summary().splitlines()[3].strip())
-    return AccuracyPredictor(model, x_mean, x_scale, y_mean, y_scale, data.sha256, report), report
+        bar = next(line for line in report.summary().splitlines() if "bar (" in line)
+        log.warning("the accuracy predictor misses the bar: %s", bar.strip())
+    return AccuracyPredictor(model, x_mean, x_scale, y_mean, y_scale, data.sha256, report, **recorded), report

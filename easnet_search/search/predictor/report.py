@@ -44,6 +44,8 @@ class PredictorReport:
     flops_kendall_tau: float
     flops_spearman_rho: float
     cv: tuple[ModelScore, ...] = field(default_factory=tuple)
+    #: held-out figures at each run resolution, for a predictor conditioned on it (the headline is their mean)
+    per_resolution: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def meets_bar(self) -> bool:
@@ -69,6 +71,7 @@ class PredictorReport:
             "flops_spearman_rho": self.flops_spearman_rho,
             "meets_bar": self.meets_bar,
             "cv": [s.to_json() for s in self.cv],
+            **({"per_resolution": self.per_resolution} if self.per_resolution else {}),
         }
 
     @classmethod
@@ -93,8 +96,12 @@ class PredictorReport:
                 flops_kendall_tau=float(data["flops_kendall_tau"]),
                 flops_spearman_rho=float(data["flops_spearman_rho"]),
                 cv=cv,
+                per_resolution={
+                    str(k): {str(m): float(v) for m, v in d.items()}
+                    for k, d in (data.get("per_resolution") or {}).items()
+                },
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"{where}: malformed report ({type(exc).__name__}: {exc})") from exc
 
     def summary(self) -> str:
@@ -105,8 +112,14 @@ class PredictorReport:
             f"  FLOPs rank  RMSE {self.flops_rmse:.4f} px  Kendall tau {self.flops_kendall_tau:.3f}  "
             f"Spearman rho {self.flops_spearman_rho:.3f}",
             f"  bar (tau >= {TAU_BAR} and better than FLOPs): {'met' if self.meets_bar else 'NOT met'}",
-            "  cross-validation on the training split:",
         ]
+        for res, d in self.per_resolution.items():
+            lines.insert(
+                2 + len(lines) - 4,
+                f"    run at {res}: RMSE {d['rmse']:.4f} px  Kendall tau {d['kendall_tau']:.3f}  "
+                f"(FLOPs tau {d['flops_kendall_tau']:.3f})",
+            )
+        lines.append("  cross-validation on the training split:")
         for s in self.cv:
             note = "" if s.serializable else "  (reference only: not serializable)"
             lines.append(f"    {s.name:<13} RMSE {s.rmse:.4f}  tau {s.kendall_tau:.3f}{note}")

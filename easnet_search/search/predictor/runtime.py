@@ -8,8 +8,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import weakref
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,26 @@ from easnet_search.search.predictor.registry import PredictorModel, model_from_d
 from easnet_search.search.predictor.report import PredictorReport
 
 PREDICTOR_FORMAT = "easnet-accuracy-predictor/1"
+
+
+class PredictorMismatch(ValueError):
+    """The accuracy predictor was fitted on rows of another supernet than the one being searched."""
+
+    def __init__(self, fitted_on: str, supernet: str, what: str = "the supernet") -> None:
+        self.fitted_on, self.supernet = fitted_on, supernet
+        on = f"supernet {fitted_on[:12]}" if fitted_on else "an unrecorded supernet"
+        super().__init__(
+            f"the accuracy predictor was fitted on sub-networks of {on}, not of {what} (sha256 {supernet[:12]}); "
+            "its ranking says nothing about this supernet. Make its own: `easnet accuracy-dataset --supernet "
+            "FILE -o rows.csv`, then `easnet accuracy-predictor fit --data rows.csv -o predictor.json`, and pass "
+            "`--predictor predictor.json` (the service: EASNET_ACCURACY_PREDICTOR)"
+        )
+
+
+class ResolutionRequired(ValueError):
+    """A predictor conditioned on the run resolution was asked for EPEs without one."""
+
+
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "assets" / "accuracy_predictor.json"
 
 
@@ -44,9 +65,18 @@ class AccuracyPredictor:
     y_scale: float
     data_sha256: str = ""
     report: PredictorReport | None = None
+    #: SHA-256 of the supernet file its rows were measured on ("": not recorded, an older file)
+    supernet_sha256: str = ""
+    #: the rows' target (``easnet_search.search.accuracy_target``), the unit of every prediction
+    target: str = ""
+    #: the run resolutions its rows were measured at, when the model takes the run height as a last feature;
+    #: empty: one EPE per sub-network whatever the resolution
+    resolutions: tuple[tuple[int, int], ...] = ()
+    #: the run resolution this predictor answers for (``at``); needed when ``resolutions`` is not empty
+    resolution: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
-        n = len(FEATURE_NAMES)
+        n = len(FEATURE_NAMES) + (1 if self.resolutions else 0)
         if self.x_mean.shape != (n,) or self.x_scale.shape != (n,):
             raise ValueError(f"scaler must have {n} entries (one per feature), got {self.x_mean.shape}")
         if not (np.all(np.isfinite(self.x_mean)) and np.all(np.isfinite(self.x_scale)) and np.all(self.x_scale > 0)):
@@ -57,6 +87,24 @@ class AccuracyPredictor:
             # models used to be plain dicts; callers that build one by hand keep working
             object.__setattr__(self, "model", model_from_dict(self.model))
         self.model.check(n)
+
+    @property
+    def conditioned(self) -> bool:
+        """Whether predictions depend on the run resolution (``at`` chooses it)."""
+        return bool(self.resolutions)
+
+    def at(self, resolution: Sequence[int]) -> AccuracyPredictor:
+        """This predictor answering for sub-networks run at ``resolution`` (itself when it is not conditioned);
+        one object per resolution, so that indexes kept per predictor object stay warm."""
+        if not self.resolutions:
+            return self
+        res = (int(resolution[0]), int(resolution[1]))
+        if res == self.resolution:
+            return self
+        bound = _BOUND.setdefault(self, {})
+        if res not in bound:
+            bound[res] = replace(self, resolution=res)
+        return bound[res]
 
     def predict(self, archs: Sequence[Arch]) -> np.ndarray:
         """``[N]`` predicted EPE (px) of ``archs``."""
@@ -69,11 +117,34 @@ class AccuracyPredictor:
         return self._predict_features(features_genes(g))
 
     def _predict_features(self, x: np.ndarray) -> np.ndarray:
+        if self.resolutions:
+            if self.resolution is None:
+                raise ResolutionRequired(
+                    "this accuracy predictor is conditioned on the run resolution (measured at "
+                    f"{', '.join(f'{h}x{w}' for h, w in self.resolutions)}); ask predictor.at((H, W)) for EPEs"
+                )
+            x = np.column_stack([x, np.full(len(x), float(self.resolution[0]))])
         return self.model.predict((x - self.x_mean) / self.x_scale) * self.y_scale + self.y_mean
 
     def __call__(self, archs: Sequence[Arch]) -> np.ndarray:
         """Same as ``predict``."""
         return self.predict(archs)
+
+    @property
+    def unit(self) -> str:
+        """What a prediction measures, as said to users: its target's unit."""
+        from easnet_search.search.accuracy_target import TARGETS
+
+        known = TARGETS.get(self.target)
+        unit = known.unit if known is not None else f"px ({self.target or 'an unrecorded'} target)"
+        if self.resolution is not None:
+            unit = unit.replace("{resolution}", f"{self.resolution[0]}x{self.resolution[1]}")
+        return unit
+
+    def check_supernet(self, sha256: str, what: str = "the supernet") -> None:
+        """``PredictorMismatch`` unless this predictor's rows were measured on the supernet file of ``sha256``."""
+        if self.supernet_sha256 != sha256:
+            raise PredictorMismatch(self.supernet_sha256, sha256, what)
 
     # persistence ------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
@@ -84,11 +155,16 @@ class AccuracyPredictor:
                 "version": FEATURE_VERSION,
                 "names": list(FEATURE_NAMES),
                 "reference_resolution": list(REFERENCE_RESOLUTION),
+                **({"run_resolutions": [list(r) for r in self.resolutions]} if self.resolutions else {}),
             },
             "scaler": {"mean": self.x_mean.tolist(), "scale": self.x_scale.tolist()},
             "target": {"mean": self.y_mean, "scale": self.y_scale},
             "model": self.model.to_json(),
-            "training_data": {"sha256": self.data_sha256},
+            "training_data": {
+                "sha256": self.data_sha256,
+                "supernet_sha256": self.supernet_sha256,
+                "target": self.target,
+            },
             "report": self.report.to_json() if self.report is not None else None,
         }
 
@@ -132,6 +208,11 @@ class AccuracyPredictor:
                 f"its feature spec differs from this version's (feature version {FEATURE_VERSION}, "
                 f"{len(FEATURE_NAMES)} features); refit it with `easnet accuracy-predictor fit`"
             )
+        runs = spec.get("run_resolutions", [])
+        if not isinstance(runs, list) or not all(
+            isinstance(r, list) and len(r) == 2 and all(isinstance(v, int) and v > 0 for v in r) for r in runs
+        ):
+            raise ValueError(f"feature_spec.run_resolutions must be [[H, W], ...] of positive ints, got {runs!r}")
         scaler, target = doc["scaler"], doc["target"]
         if not isinstance(scaler, dict) or not isinstance(target, dict):
             raise ValueError("scaler and target must be objects")
@@ -146,6 +227,9 @@ class AccuracyPredictor:
             y_scale=number(target.get("scale"), "target.scale"),
             data_sha256=str(training.get("sha256", "")) if isinstance(training, dict) else "",
             report=PredictorReport.from_json(report) if report is not None else None,
+            supernet_sha256=str(training.get("supernet_sha256", "")) if isinstance(training, dict) else "",
+            target=str(training.get("target", "")) if isinstance(training, dict) else "",
+            resolutions=tuple((int(h), int(w)) for h, w in runs),
         )
 
     @classmethod
@@ -155,10 +239,27 @@ class AccuracyPredictor:
         # name, and setting it there (as tests and callers do) must redirect this
         from easnet_search.search import predictor
 
-        path = predictor.DEFAULT_PATH
-        if not path.is_file():
+        path = Path(predictor.DEFAULT_PATH)
+        try:
+            st = path.stat()
+        except OSError:
+            st = None
+        if st is None or not path.is_file():
             raise ValueError(
                 f"no accuracy predictor shipped at {path}; fit one with `easnet accuracy-predictor fit` "
                 "(it reads easnet_search/data/accuracy.csv, written by `easnet accuracy-dataset`)"
             )
-        return cls.load(path)
+        # one object per file version: the stored fronts' index is kept per predictor object, so repeated
+        # lookups from Python neither re-read the file nor re-hash the predictor
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        if _DEFAULT[0] != key or _DEFAULT[1] is None:
+            _DEFAULT[:] = [key, cls.load(path)]
+        return _DEFAULT[1]  # type: ignore[return-value]
+
+
+#: the ``at`` views of each predictor, by resolution
+_BOUND: weakref.WeakKeyDictionary[AccuracyPredictor, dict[tuple[int, int], AccuracyPredictor]] = (
+    weakref.WeakKeyDictionary()
+)
+#: (file key, predictor) of the last ``AccuracyPredictor.default()``
+_DEFAULT: list[Any] = [None, None]

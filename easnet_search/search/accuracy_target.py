@@ -1,0 +1,119 @@
+"""What an accuracy-dataset row's ``epe`` is: a ``Target`` computes it from the row's measured terms.
+
+The target is the predictor's unit, so it is named in the dataset, in the predictor file and in every answer.
+Targets register themselves in ``TARGETS``; ``easnet accuracy-dataset --target NAME`` picks one. The terms are
+those of ``easnet_search.search.accuracy_terms``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_term, syn_term
+
+
+@dataclass(frozen=True)
+class Target:
+    """A row's target from its terms, with what it needs measured and the unit a user reads it in."""
+
+    name: str
+    #: the scale a prediction is on, as said to users (CLI, JSON, plot, HTTP)
+    unit: str
+    #: synthetic validation scenes it reads (``syn0`` .. ``syn<n-1>``)
+    scenes: int
+    #: whether it reads the real pair (``real<H>_a`` at each of ``REAL_RESOLUTIONS``)
+    real: bool
+    value_of: Callable[[Mapping[str, float]], float]
+    #: run resolutions the target is conditioned on (the predictor then takes the run resolution as an input):
+    #: ``at(terms, resolution)`` is the row's target there; empty: one target per row, ``value``
+    resolutions: tuple[tuple[int, int], ...] = ()
+    value_at: Callable[[Mapping[str, float], tuple[int, int]], float] | None = None
+
+    def needs(self) -> list[str]:
+        """The term names it reads."""
+        names = [syn_term(i) for i in range(self.scenes)]
+        if self.real:
+            names += [real_term(res, "a") for res in REAL_RESOLUTIONS]
+        return names
+
+    def value(self, terms: Mapping[str, float]) -> float:
+        """The row's target; ``ValueError`` naming the missing terms."""
+        missing = [t for t in self.needs() if t not in terms]
+        if missing:
+            raise ValueError(f"target {self.name!r} needs the term(s) {missing}, which the row lacks")
+        return float(self.value_of(terms))
+
+    def at(self, terms: Mapping[str, float], resolution: tuple[int, int]) -> float:
+        """The row's target at run resolution ``resolution`` (one of ``resolutions``)."""
+        if self.value_at is None or tuple(resolution) not in self.resolutions:
+            raise ValueError(f"target {self.name!r} has no value at {resolution}; it is measured at {self.resolutions}")
+        self.value(terms)  # the missing-terms check
+        return float(self.value_at(terms, tuple(resolution)))  # type: ignore[arg-type]
+
+
+TARGETS: dict[str, Target] = {}
+
+
+def register_target(target: Target) -> Target:
+    """Add ``target`` to ``TARGETS`` (a name is registered once)."""
+    if target.name in TARGETS:
+        raise ValueError(f"accuracy target {target.name!r} is already registered")
+    TARGETS[target.name] = target
+    return target
+
+
+def get_target(name: str) -> Target:
+    """The registered target ``name``; ``ValueError`` listing the known ones."""
+    try:
+        return TARGETS[name]
+    except KeyError:
+        raise ValueError(f"unknown accuracy target {name!r}; known targets: {sorted(TARGETS)}") from None
+
+
+def _syn(terms: Mapping[str, float], n: int) -> np.ndarray:
+    return np.array([terms[syn_term(i)] for i in range(n)], dtype=float)
+
+
+def _real_mean(terms: Mapping[str, float]) -> float:
+    return float(np.mean([terms[real_term(res, "a")] for res in REAL_RESOLUTIONS]))
+
+
+register_target(
+    Target(
+        "synthetic-detail-4",
+        "px: mean EPE on 4 synthetic-detail scenes at 288x576 (hard scenes: 2-3x the real pair's EPE)",
+        scenes=4,
+        real=False,
+        value_of=lambda t: float(_syn(t, 4).mean()),
+    )
+)
+
+#: how a real-pair target's unit reads (``{resolution}``: the run resolution a conditioned predictor answers for)
+_REAL_UNIT = (
+    "px on the real Scene Flow sample pair (FlyingThings3D), left half, run at {run} and scored at 540x960 "
+    "(EASNet-L: about 4.6 px run at 270x480, 3.0 px at 540x960)"
+)
+
+register_target(
+    Target(
+        "real-pair",
+        _REAL_UNIT.format(run="{resolution}"),
+        scenes=0,
+        real=True,
+        value_of=_real_mean,
+        resolutions=REAL_RESOLUTIONS,
+        value_at=lambda t, res: float(t[real_term(res, "a")]),
+    )
+)
+register_target(
+    Target(
+        "real-pair-270",
+        _REAL_UNIT.format(run="270x480"),
+        scenes=0,
+        real=True,
+        value_of=lambda t: float(t[real_term((270, 480), "a")]),
+    )
+)

@@ -1,0 +1,86 @@
+"""The measured terms of an accuracy-dataset row: per-scene synthetic EPEs and the real pair's EPE on two halves.
+
+A row of the accuracy dataset is one sub-network extracted with the deployment recipe. What it is scored on is a
+set of named *terms*, each an EPE in px:
+
+- ``syn<i>``: synthetic validation scene ``i`` (``synthetic-detail``: thin structures, textureless layers), run at
+  the scenes' own 288x576;
+- ``real<H>_a`` / ``real<H>_b``: the real Scene Flow sample pair run at ``H`` x ``2H`` (the disparity resized back
+  and rescaled) and scored at its own 540x960, over the left (``a``: columns < 480) or the right (``b``) half of the
+  image. Half ``a`` may train the predictor; half ``b`` never does, so that agreement with real data is always
+  judged on pixels the rows did not see.
+
+The row's target, the predictor's unit, is computed from these terms by a ``Target``
+(``easnet_search.search.accuracy_target``); the terms are kept in the CSV so that a target can be changed and
+refitted without re-measuring.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from easnet_search.metrics import StereoMetrics
+from easnet_search.stereo import normalize_image
+from easnet_search.subnet import EASNetSubnet
+
+#: the image halves of the real pair: ``a`` may be a row term, ``b`` judges agreement with real data
+HALVES: tuple[str, ...] = ("a", "b")
+#: the run resolutions the real pair is scored at in a row (those of the shipped latency tables' extremes)
+REAL_RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (540, 960))
+
+
+def real_term(resolution: Sequence[int], half: str) -> str:
+    """The term name of the real pair run at ``resolution`` scored on ``half``: ``real270_a`` etc."""
+    if half not in HALVES:
+        raise ValueError(f"half must be one of {list(HALVES)}, got {half!r}")
+    return f"real{int(resolution[0])}_{half}"
+
+
+def syn_term(index: int) -> str:
+    """The term name of synthetic validation scene ``index``: ``syn0`` etc."""
+    return f"syn{int(index)}"
+
+
+def half_masks(gt: torch.Tensor) -> dict[str, torch.Tensor]:
+    """``{"a": left-half mask, "b": right-half mask}`` over ``gt``'s last dimension (booleans, gt's shape)."""
+    w = gt.shape[-1]
+    cols = torch.arange(w, device=gt.device) < w // 2
+    left = cols.expand(gt.shape)
+    return {"a": left, "b": ~left}
+
+
+@torch.no_grad()
+def real_terms(
+    sub: EASNetSubnet, sample: dict[str, torch.Tensor], resolutions: Sequence[Sequence[int]] = REAL_RESOLUTIONS
+) -> dict[str, float]:
+    """EPE of ``sub`` on one real pair (dict with [0, 1] ``left``/``right`` and ``disp``) per run resolution and
+    half: ``{"real270_a": ..., "real270_b": ..., ...}``. Invalid ground truth (0, or beyond the metric's range)
+    is skipped in each half, as in ``StereoMetrics``."""
+    from easnet_search.evaluate import predict_disparity
+
+    left = normalize_image(sample["left"].unsqueeze(0))
+    right = normalize_image(sample["right"].unsqueeze(0))
+    gt = sample["disp"].unsqueeze(0)
+    masks = half_masks(gt)
+    out: dict[str, float] = {}
+    for res in resolutions:
+        pred = predict_disparity(sub, left, right, (int(res[0]), int(res[1])))
+        for half in HALVES:
+            m = StereoMetrics()
+            # ground truth outside the half counts as invalid (0), so the metric's own validity rule still applies
+            m.update(pred, torch.where(masks[half], gt, torch.zeros_like(gt)))
+            out[real_term(res, half)] = m.summary()["epe"]
+    return out
+
+
+@torch.no_grad()
+def scene_terms(
+    sub: EASNetSubnet, samples: Sequence[dict[str, torch.Tensor]], resolution: Sequence[int] | None = None
+) -> dict[str, float]:
+    """EPE of ``sub`` on each synthetic scene: ``{"syn0": ..., "syn1": ...}`` (run at ``resolution`` if given)."""
+    from easnet_search.evaluate import evaluate
+
+    res = (int(resolution[0]), int(resolution[1])) if resolution is not None else None
+    return {syn_term(i): evaluate(sub, [s], resolution=res).metrics["epe"] for i, s in enumerate(samples)}
