@@ -7,7 +7,8 @@ from its fastest to its slowest predicted latency: the answer of ``easnet-search
 the stored front, else the search) against the best member of a pool (every answer, L/M/S at r = 0/1/2 and 12
 random sub-networks, seeds 600-611) that the table predicts within B. Every pool member is extracted with the
 deployment recipe, run on the real Scene Flow sample pair at the table's resolution and scored at 540x960 on the
-pair's half ``b`` (columns >= 480), which no accuracy-dataset row is scored on. Regret = answer - best (px).
+pair's part ``b`` (the checkerboard's other colour, ``easnet_search.search.accuracy_terms``), which no
+accuracy-dataset row is scored on. Regret = answer - best (px).
 Scores are cached in ``--cache`` (arch id and run resolution), so re-running after a new predictor only measures
 the new answers. Deterministic measurements, not timings.
 """
@@ -48,7 +49,7 @@ def _score(item: tuple[str, dict, tuple[int, int]]) -> tuple[str, dict]:
     key, arch_json, res = item
     sub = _W["net"].extract(Arch.from_json(arch_json), 8).eval().fuse()
     t = real_terms(sub, _W["real"], [res])
-    return key, {"a": t[f"real{res[0]}_a"], "b": t[f"real{res[0]}_b"]}
+    return key, {part: t[f"real{res[0]}_{part}"] for part in ("a", "b", "left", "right")}
 
 
 def score_key(arch, res) -> str:
@@ -141,7 +142,7 @@ def main() -> None:
             f"\n{name} ({res[0]}x{res[1]}): mean regret {summary['mean_regret']:.3f} px, max "
             f"{summary['max_regret']:.3f}, worst rise over a smaller budget {summary['max_worse_than_smaller']:.3f}"
         )
-        print("| budget (ms) | answer: predicted ms, r | true EPE, half b (px) | best in pool (px) | regret (px) |")
+        print("| budget (ms) | answer: predicted ms, r | true EPE, part b (px) | best in pool (px) | regret (px) |")
         print("|---|---|---|---|---|")
         for r in rows:
             print(

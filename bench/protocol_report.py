@@ -1,4 +1,4 @@
-"""The protocol study's report: each candidate protocol's Kendall tau against the real pair's half ``b``.
+"""The protocol study's report: each candidate protocol's Kendall tau against the real pair's right half.
 
     python bench/study_accuracy_protocol.py --report bench/results/protocol_study.json
 
@@ -27,7 +27,7 @@ def _trimmed(x: np.ndarray, cut: float = 0.25) -> float:
     return float(np.sort(x)[k : len(x) - k].mean())
 
 
-def _real_mix(row: Row, recal: str = "A", half: str = "a") -> float:
+def _real_mix(row: Row, recal: str = "A", half: str = "left") -> float:
     return 0.5 * (row[f"{recal}_real270_{half}"] + row[f"{recal}_real540_{half}"])
 
 
@@ -51,13 +51,13 @@ def candidates() -> dict[str, tuple[Protocol, list[str]]]:
         "4 scenes run at 270x480, mean": (lambda r: _terms(r, "A_t270_", 4).mean(), ["A_extract", "A_t270"]),
         "2 zoomed scenes (540x1080), mean": (lambda r: _terms(r, "A_zoom", 2).mean(), ["A_extract", "A_zoom"]),
         "both-scale BN, 4 scenes, mean": (lambda r: _terms(r, "B_syn", 4).mean(), ["B_extract", "B_syn"]),
-        "real half a @270": (lambda r: r["A_real270_a"], ["A_extract", "A_real"]),
-        "real half a @540": (lambda r: r["A_real540_a"], ["A_extract", "A_real"]),
-        "real half a, mean @270/@540": (lambda r: _real_mix(r), ["A_extract", "A_real"]),
-        "both-scale BN, real half a, mean @270/@540": (lambda r: _real_mix(r, "B"), ["B_extract", "B_real"]),
+        "real left half @270": (lambda r: r["A_real270_left"], ["A_extract", "A_real"]),
+        "real left half @540": (lambda r: r["A_real540_left"], ["A_extract", "A_real"]),
+        "real left half, mean @270/@540": (lambda r: _real_mix(r), ["A_extract", "A_real"]),
+        "both-scale BN, real left half, mean @270/@540": (lambda r: _real_mix(r, "B"), ["B_extract", "B_real"]),
     }
     for w in (0.25, 0.5):
-        c[f"real half a (mean @270/@540) + {w:g} x 8-scene geometric mean"] = (
+        c[f"real left half (mean @270/@540) + {w:g} x 8-scene geometric mean"] = (
             lambda r, w=w: _real_mix(r) + w * float(np.exp(np.log(_terms(r, syn, 8)).mean())),
             ["A_extract", "A_real", "A_syn*2/3"],
         )
@@ -78,15 +78,16 @@ def _cost(row: Row, keys: list[str]) -> float:
 
 
 def report(path: Path) -> dict[str, dict[str, float]]:
-    """Print and return each candidate's tau against half ``b`` at 270x480, 540x960 and their mean, and its cost."""
+    """Print and return each candidate's tau against the right half at 270x480, 540x960 and their mean, and its
+    cost per row (median seconds on one core)."""
     rows = list(json.loads(Path(path).read_text())["rows"].values())
     judges = {
-        "@270": np.array([r["A_real270_b"] for r in rows]),
-        "@540": np.array([r["A_real540_b"] for r in rows]),
-        "mean": np.array([_real_mix(r, half="b") for r in rows]),
+        "@270": np.array([r["A_real270_right"] for r in rows]),
+        "@540": np.array([r["A_real540_right"] for r in rows]),
+        "mean": np.array([_real_mix(r, half="right") for r in rows]),
     }
     out: dict[str, dict[str, float]] = {}
-    print(f"{len(rows)} sub-networks; Kendall tau against the real pair's half b (run at 270x480, 540x960, mean)")
+    print(f"{len(rows)} sub-networks; Kendall tau against the real pair's right half (run at 270x480, 540x960, mean)")
     print(f"{'protocol':66s} {'@270':>6s} {'@540':>6s} {'mean':>6s} {'s/row':>6s}")
     for name, (score, keys) in candidates().items():
         s = np.array([score(r) for r in rows])
@@ -95,7 +96,7 @@ def report(path: Path) -> dict[str, dict[str, float]]:
         out[name] = {**taus, "seconds_per_row": cost}
         print(f"{name:66s} {taus['@270']:6.3f} {taus['@540']:6.3f} {taus['mean']:6.3f} {cost:6.1f}")
     # conditioned on the run resolution: each judge against the row term at its own resolution
-    print("conditioned on the run resolution (the judge's own resolution's half a, + w x a synthetic aggregate):")
+    print("conditioned on the run resolution (the judge's own resolution's left half, + w x a synthetic aggregate):")
     for w in (0.0, 0.05, 0.1, 0.2, 0.4):
         for agg_name, agg in (
             ("8-scene geometric mean", lambda r: float(np.exp(np.log(_terms(r, "A_syn", 8)).mean()))),
@@ -105,11 +106,11 @@ def report(path: Path) -> dict[str, dict[str, float]]:
                 continue
             taus = {}
             for res in ("270", "540"):
-                s = np.array([r[f"A_real{res}_a"] + w * agg(r) for r in rows])
+                s = np.array([r[f"A_real{res}_left"] + w * agg(r) for r in rows])
                 taus[res] = float(kendalltau(s, judges["@" + res]).statistic)
-            name = f"half a at the run resolution + {w:g} x {agg_name}" if w else "half a at the run resolution"
+            name = f"left half at the run resolution + {w:g} x {agg_name}" if w else "left half at the run resolution"
             out[name] = {"@270": taus["270"], "@540": taus["540"], "mean": (taus["270"] + taus["540"]) / 2}
             print(f"{name:66s} {taus['270']:6.3f} {taus['540']:6.3f} {(taus['270'] + taus['540']) / 2:6.3f}")
     t = float(kendalltau(judges["@270"], judges["@540"]).statistic)
-    print(f"(half b @270 against half b @540: tau {t:.3f})")
+    print(f"(right half @270 against right half @540: tau {t:.3f})")
     return out

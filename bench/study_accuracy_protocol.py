@@ -9,12 +9,15 @@ Measures ``--n`` sub-networks (the presets L/M/S at r = 0/1/2, then random ones 
 - ``A_*``: BN recalibrated on the 8 deployment batches (the world at one scale, as shipped):
   ``A_syn<i>``: the 12 first ``synthetic-detail`` scenes at 288x576; ``A_t270_<i>``: the first 4 of them run at
   270x480; ``A_zoom<i>``: 2 scenes of the same world zoomed 1.875x (540x1080, disparities to 180 px);
-  ``A_real<H>_<half>``: the real Scene Flow pair run at 270x480 and 540x960, scored at 540x960 on each half;
+  ``A_real<H>_<part>``: the real Scene Flow pair run at 270x480 and 540x960, scored at 540x960 on each part
+  (``easnet_search.search.accuracy_terms.HALVES``; the shipped ``protocol_study.json`` was measured when the
+  parts were the left and right halves only);
 - ``B_*``: recalibrated on 4 batches of the world at scale 1 and 4 zoomed 1.875x (both training scales):
   ``B_syn<i>`` (4 scenes) and ``B_real<H>_<half>``.
 
 The file is rewritten atomically after each sub-network, so an interrupted run resumes. ``--report`` prints each
-candidate protocol's Kendall tau against the real pair's half ``b`` (never a row term) and its cost per row.
+candidate protocol's Kendall tau against the real pair's right half (never a row term there) and its cost per
+row. ``bench/study_protocol_splits.py`` then compares ways of splitting the pair into a row part and a judge.
 """
 
 from __future__ import annotations

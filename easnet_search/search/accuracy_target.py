@@ -32,11 +32,14 @@ class Target:
     resolutions: tuple[tuple[int, int], ...] = ()
     value_at: Callable[[Mapping[str, float], tuple[int, int]], float] | None = None
 
+    #: the part of the real pair it reads (``easnet_search.search.accuracy_terms.HALVES``)
+    part: str = "a"
+
     def needs(self) -> list[str]:
         """The term names it reads."""
         names = [syn_term(i) for i in range(self.scenes)]
         if self.real:
-            names += [real_term(res, "a") for res in REAL_RESOLUTIONS]
+            names += [real_term(res, self.part) for res in REAL_RESOLUTIONS]
         return names
 
     def value(self, terms: Mapping[str, float]) -> float:
@@ -93,7 +96,7 @@ register_target(
 
 #: how a real-pair target's unit reads (``{resolution}``: the run resolution a conditioned predictor answers for)
 _REAL_UNIT = (
-    "px on the real Scene Flow sample pair (FlyingThings3D), left half, run at {run} and scored at 540x960 "
+    "px on the real Scene Flow sample pair (FlyingThings3D; half its pixels), run at {run}, scored at 540x960 "
     "(EASNet-L: about 4.6 px run at 270x480, 3.0 px at 540x960)"
 )
 
@@ -108,12 +111,17 @@ register_target(
         value_at=lambda t, res: float(t[real_term(res, "a")]),
     )
 )
+# the stricter check's target: the scene's left half only, so that a predictor fitted on it can be judged on the
+# right half, content the rows never saw (bench/study_accuracy_protocol.py)
 register_target(
     Target(
-        "real-pair-270",
-        _REAL_UNIT.format(run="270x480"),
+        "real-pair-left",
+        "px on the real Scene Flow sample pair's left half, run at {resolution}, scored at 540x960",
         scenes=0,
         real=True,
-        value_of=lambda t: float(t[real_term((270, 480), "a")]),
+        value_of=lambda t: float(np.mean([t[real_term(res, "left")] for res in REAL_RESOLUTIONS])),
+        resolutions=REAL_RESOLUTIONS,
+        value_at=lambda t, res: float(t[real_term(res, "left")]),
+        part="left",
     )
 )

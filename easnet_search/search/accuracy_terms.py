@@ -5,10 +5,12 @@ set of named *terms*, each an EPE in px:
 
 - ``syn<i>``: synthetic validation scene ``i`` (``synthetic-detail``: thin structures, textureless layers), run at
   the scenes' own 288x576;
-- ``real<H>_a`` / ``real<H>_b``: the real Scene Flow sample pair run at ``H`` x ``2H`` (the disparity resized back
-  and rescaled) and scored at its own 540x960, over the left (``a``: columns < 480) or the right (``b``) half of the
-  image. Half ``a`` may train the predictor; half ``b`` never does, so that agreement with real data is always
-  judged on pixels the rows did not see.
+- ``real<H>_<part>``: the real Scene Flow sample pair run at ``H`` x ``2H`` (the disparity resized back and
+  rescaled) and scored at its own 540x960 over one part of the image: ``a`` and ``b`` are the two colours of a
+  checkerboard of 60x60-pixel tiles (each half of the pixels, spread over the whole scene), ``left`` and
+  ``right`` the image's two halves. Part ``a`` may train the predictor; ``b`` never does, so that agreement with
+  real data is always judged on pixels the rows did not see; ``left``/``right`` are kept for the stricter check
+  of a predictor fitted on one half of the scene and judged on the other (``bench/study_accuracy_protocol.py``).
 
 The row's target, the predictor's unit, is computed from these terms by a ``Target``
 (``easnet_search.search.accuracy_target``); the terms are kept in the CSV so that a target can be changed and
@@ -25,8 +27,11 @@ from easnet_search.metrics import StereoMetrics
 from easnet_search.stereo import normalize_image
 from easnet_search.subnet import EASNetSubnet
 
-#: the image halves of the real pair: ``a`` may be a row term, ``b`` judges agreement with real data
-HALVES: tuple[str, ...] = ("a", "b")
+#: the parts of the real pair's image: ``a`` may be a row term, ``b`` judges agreement with real data (the two
+#: colours of a checkerboard of TILE x TILE pixels); ``left`` and ``right`` are the image's halves
+HALVES: tuple[str, ...] = ("a", "b", "left", "right")
+#: the checkerboard's tile size in pixels of the scored (ground-truth) resolution
+TILE = 60
 #: the run resolutions the real pair is scored at in a row (those of the shipped latency tables' extremes)
 REAL_RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (540, 960))
 
@@ -43,12 +48,15 @@ def syn_term(index: int) -> str:
     return f"syn{int(index)}"
 
 
-def half_masks(gt: torch.Tensor) -> dict[str, torch.Tensor]:
-    """``{"a": left-half mask, "b": right-half mask}`` over ``gt``'s last dimension (booleans, gt's shape)."""
-    w = gt.shape[-1]
-    cols = torch.arange(w, device=gt.device) < w // 2
-    left = cols.expand(gt.shape)
-    return {"a": left, "b": ~left}
+def half_masks(gt: torch.Tensor, tile: int = TILE) -> dict[str, torch.Tensor]:
+    """Boolean masks of ``gt``'s shape: ``a``/``b`` the checkerboard's two colours of ``tile``-pixel tiles (tile
+    (0, 0) is ``a``), ``left``/``right`` the columns before and from the middle."""
+    h, w = gt.shape[-2:]
+    rows = torch.arange(h, device=gt.device)[:, None] // tile
+    cols = torch.arange(w, device=gt.device)[None, :]
+    a = ((rows + cols // tile) % 2 == 0).expand(gt.shape)
+    left = (cols < w // 2).expand(gt.shape)
+    return {"a": a, "b": ~a, "left": left, "right": ~left}
 
 
 @torch.no_grad()
@@ -56,8 +64,8 @@ def real_terms(
     sub: EASNetSubnet, sample: dict[str, torch.Tensor], resolutions: Sequence[Sequence[int]] = REAL_RESOLUTIONS
 ) -> dict[str, float]:
     """EPE of ``sub`` on one real pair (dict with [0, 1] ``left``/``right`` and ``disp``) per run resolution and
-    half: ``{"real270_a": ..., "real270_b": ..., ...}``. Invalid ground truth (0, or beyond the metric's range)
-    is skipped in each half, as in ``StereoMetrics``."""
+    part (``HALVES``): ``{"real270_a": ..., "real270_b": ..., ...}``. Invalid ground truth (0, or beyond the
+    metric's range) is skipped in each part, as in ``StereoMetrics``."""
     from easnet_search.evaluate import predict_disparity
 
     left = normalize_image(sample["left"].unsqueeze(0))

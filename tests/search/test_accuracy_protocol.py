@@ -36,24 +36,30 @@ def _pair(h: int = 48, w: int = 96, disp: float = 10.0) -> dict[str, torch.Tenso
     return {"left": torch.rand(3, h, w, generator=g), "right": torch.rand(3, h, w, generator=g), "disp": gt}
 
 
-def test_halves_split_the_columns_in_two() -> None:
-    masks = half_masks(torch.zeros(2, 6, 10))
+def test_the_parts_split_the_pixels_in_two_twice() -> None:
+    """``a``/``b``: a checkerboard of tiles; ``left``/``right``: the image's halves; each pair a partition."""
+    masks = half_masks(torch.zeros(2, 6, 10), tile=3)
     assert set(masks) == set(HALVES)
-    assert torch.equal(masks["a"] | masks["b"], torch.ones(2, 6, 10, dtype=torch.bool))
-    assert not bool((masks["a"] & masks["b"]).any())
-    assert bool(masks["a"][..., :5].all()) and not bool(masks["a"][..., 5:].any())
+    for one, other in (("a", "b"), ("left", "right")):
+        assert torch.equal(masks[one] | masks[other], torch.ones(2, 6, 10, dtype=torch.bool))
+        assert not bool((masks[one] & masks[other]).any())
+    assert bool(masks["left"][..., :5].all()) and not bool(masks["left"][..., 5:].any())
+    a = masks["a"][0]
+    assert bool(a[:3, :3].all()) and not bool(a[:3, 3:6].any()) and bool(a[3:6, 3:6].all())
 
 
 def test_real_terms_score_each_half_on_valid_pixels_only() -> None:
     terms = real_terms(HalfConstant(11.0, 14.0), _pair(), resolutions=[(48, 96)])
-    assert terms == pytest.approx({"real48_a": 1.0, "real48_b": 4.0})
+    assert terms["real48_left"] == pytest.approx(1.0) and terms["real48_right"] == pytest.approx(4.0)
+    # 48x96 with 60-px tiles: a is columns < 60 (both halves' values), b the rest (right half only)
+    assert terms["real48_a"] == pytest.approx((48 - 4) * (48 * 1.0 + 12 * 4.0) / ((48 - 4) * 60))
+    assert terms["real48_b"] == pytest.approx(4.0)
 
 
 def test_real_terms_rescale_a_prediction_run_at_another_resolution() -> None:
     # run at half width, a disparity of 5 px is 10 px at the pair's own size: both halves exact away from the seam
     terms = real_terms(HalfConstant(5.0, 5.0), _pair(), resolutions=[(24, 48)])
-    assert terms["real24_a"] == pytest.approx(0.0, abs=1e-5)
-    assert terms["real24_b"] == pytest.approx(0.0, abs=1e-5)
+    assert all(v == pytest.approx(0.0, abs=1e-5) for v in terms.values()) and len(terms) == 4
 
 
 def test_term_names() -> None:
@@ -63,7 +69,8 @@ def test_term_names() -> None:
 
 
 def test_targets_are_registered_and_name_what_they_lack() -> None:
-    assert {"real-pair", "synthetic-detail-4"} <= set(TARGETS)
+    assert {"real-pair", "real-pair-left", "synthetic-detail-4"} <= set(TARGETS)
+    assert get_target("real-pair-left").needs() == ["real270_left", "real540_left"]
     with pytest.raises(ValueError, match="known targets"):
         get_target("imagenet")
     target = get_target("real-pair")
@@ -114,7 +121,7 @@ def test_a_tiny_dataset_is_deterministic_names_its_supernet_and_refuses_to_mix(t
     row = first[0]
     assert row["supernet"] == supernet_sha256(None) and row["target"] == "real-pair"
     terms = json.loads(row["terms"])
-    assert {"syn0", "syn3", "real48_a", "real48_b", "real96_a", "real96_b"} <= set(terms)
+    assert {"syn0", "syn3", "real48_a", "real48_b", "real96_left", "real96_right"} <= set(terms)
     with pytest.raises(ValueError, match="another supernet or target"):
         build_accuracy_dataset(tmp_path / "a.csv", 3, config=AccuracyConfig(target="synthetic-detail-4"))
 
