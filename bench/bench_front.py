@@ -16,10 +16,10 @@ import json
 import platform
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 
+from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import TableCatalog
 from easnet_search.latency.profile import device_model
 from easnet_search.search.evolution import evolutionary_search
@@ -108,8 +108,7 @@ def main() -> None:
             "args": vars(args),
             "rows": rows,
         }
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2))
+        atomic_write_bytes(args.json, json.dumps(report, indent=2).encode())
 
 
 if __name__ == "__main__":

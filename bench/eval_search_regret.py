@@ -59,7 +59,7 @@ def score_key(arch, res) -> str:
 def main() -> None:
     from easnet_search import Arch
     from easnet_search.latency.catalog import resolve_table
-    from easnet_search.search.find import find_subnet, lookup_subnet
+    from easnet_search.search.find import best_subnet
     from easnet_search.search.predictor import AccuracyPredictor
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -80,12 +80,8 @@ def main() -> None:
         budgets = [float(b) for b in np.linspace(lo * 1.001, hi, args.budgets)]
         answers = []
         for b in budgets:
-            choice = lookup_subnet(table, b, predictor)
-            how = "front"
-            if choice is None:
-                choice, _ = find_subnet(table, b, predictor)
-                how = "search"
-            answers.append((b, choice, how))
+            choice, searched = best_subnet(table, b, predictor)  # easnet-search --budget B: front, else search
+            answers.append((b, choice, "front" if searched is None else "search"))
         plan[name] = (table, budgets, answers)
 
     cache = json.loads(args.cache.read_text()) if args.cache.exists() else {}

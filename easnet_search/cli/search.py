@@ -32,7 +32,7 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     add_supernet_option(parser)
     # the defaults reproduce the shipped dataset: AccuracyConfig's (a test keeps them equal; literals here, since
     # building the parser must not import torch)
-    parser.add_argument("--n", type=int, default=600, help="sub-networks in the dataset (default: 600, as shipped)")
+    parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400, as shipped)")
     parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
@@ -311,7 +311,7 @@ def _list_devices(as_json: bool) -> int:
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency import TableCatalog
-    from easnet_search.search.find import find_subnet, lookup_subnet
+    from easnet_search.search.find import best_subnet
 
     if args.list_devices:
         return _list_devices(args.json)
@@ -336,13 +336,13 @@ def _search(args: argparse.Namespace) -> int:
         # said before the search, so that a budget nothing fits is read against the adjusted predictions
         print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
-    looked_up = None
-    if not (args.refine or args.plot or args.min_refinement or args.seed):
-        looked_up = lookup_subnet(table, args.budget, predictor)
-    if looked_up is not None:
-        choice, how = looked_up, "looked up on the stored Pareto front (--refine searches this budget)"
+    choice, result = best_subnet(
+        table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement,
+        refine=args.refine or bool(args.plot),
+    )  # fmt: skip
+    if result is None:
+        how = "looked up on the stored Pareto front (--refine searches this budget)"
     else:
-        choice, result = find_subnet(table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement)
         how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
     machine = level if level is not None else None if args.no_machine_check else _machine_check(table)

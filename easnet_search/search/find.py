@@ -61,6 +61,7 @@ class _TableLatency:
     def __init__(self, table: Table, min_refinement: int = 0) -> None:
         self.table = table
         self.name = table.name
+        self.resolution = table.resolution
         self.min_refinement = min_refinement
 
     def __call__(self, arch: Arch) -> float:
@@ -104,16 +105,19 @@ def choice_of(
     )
 
 
-def lookup_subnet(table: Table, budget_ms: float, predictor: AccuracyModel | None = None) -> SubnetChoice | None:
+def lookup_subnet(
+    table: Table, budget_ms: float, predictor: AccuracyModel | None = None, fronts: Any = None
+) -> SubnetChoice | None:
     """The answer of ``table``'s stored Pareto front for ``budget_ms`` (a bisection), or None when no front of this
-    table and predictor is stored (``easnet front`` builds one). Raises ``NoFeasibleArch`` like ``find_subnet``."""
+    table and predictor is stored (``easnet front`` builds one). Raises ``NoFeasibleArch`` like ``find_subnet``.
+    ``fronts``: a ``FrontIndex`` of ``predictor`` to look in (default: the shipped and the user's folders)."""
     from easnet_search.search.front import stored_front
 
     if predictor is None:
         from easnet_search.search.predictor import AccuracyPredictor
 
         predictor = AccuracyPredictor.default()
-    front = stored_front(table, predictor)
+    front = fronts.get(table) if fronts is not None else stored_front(table, predictor)
     if front is None:
         return None
     best = front.lookup(table, budget_ms)
@@ -158,3 +162,25 @@ def find_subnet(
         result.evaluations,
     )
     return choice, result
+
+
+def best_subnet(
+    table: Table,
+    budget_ms: float,
+    predictor: AccuracyModel | None = None,
+    *,
+    seed: int = 0,
+    min_refinement: int = 0,
+    refine: bool = False,
+    fronts: Any = None,
+) -> tuple[SubnetChoice, SearchResult | None]:
+    """The product's answer, one rule for the CLI, the service and Python: the stored front's (``lookup_subnet``)
+    when one exists and nothing rules it out, else ``find_subnet``'s, with its ``SearchResult``.
+
+    Fronts are built with seed 0 over the whole space, so a non-zero ``seed``, a ``min_refinement`` or ``refine``
+    (the caller wants the per-budget search, e.g. for its Pareto plot) searches."""
+    if not (refine or seed or min_refinement):
+        looked_up = lookup_subnet(table, budget_ms, predictor, fronts)
+        if looked_up is not None:
+            return looked_up, None
+    return find_subnet(table, budget_ms, predictor, seed=seed, min_refinement=min_refinement)

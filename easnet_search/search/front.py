@@ -11,6 +11,7 @@ the package, for the shipped tables) and in the user's front cache (``$EASNET_FR
 from __future__ import annotations
 
 import bisect
+import functools
 import hashlib
 import json
 import logging
@@ -296,6 +297,7 @@ FRONT_METHODS = {"evolution-sweep": build_front, "nsga2": build_front_nsga2, "un
 
 
 # storage ----------------------------------------------------------------------------------------------------------
+@functools.cache
 def shipped_fronts_dir() -> Path:
     """The fronts shipped with the package (for the shipped tables and predictor)."""
     return Path(__file__).resolve().parent.parent / "latency_tables" / "fronts"

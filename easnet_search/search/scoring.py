@@ -83,7 +83,9 @@ class Evaluator:
 
     def __init__(self, latency: LatencyModel, accuracy: AccuracyModel) -> None:
         self.latency_model = latency
-        self.accuracy = accuracy
+        resolution = getattr(latency, "resolution", None)
+        # a table knows the resolution its sub-networks run at: a conditioned predictor answers for it
+        self.accuracy = accuracy = accuracy_at(accuracy, resolution) if resolution is not None else accuracy
         self.predict_genes = getattr(accuracy, "predict_genes", None)
         self.latency_ms: dict[bytes, float] = {}
         self.rows: dict[bytes, np.ndarray] = {}

@@ -128,15 +128,10 @@ class SearchAdapter:
         self._building = threading.Lock()
 
     def __call__(self, table: Table, budget_ms: float) -> Choice:
-        """The best sub-network of ``table`` within ``budget_ms``."""
-        from easnet_search.search.find import choice_of, epe_unit, find_subnet
+        """The best sub-network of ``table`` within ``budget_ms`` (``easnet_search.search.find.best_subnet``)."""
+        from easnet_search.search.find import best_subnet
 
-        front = self.fronts.get(table) if self.seed == 0 else None  # fronts are built with seed 0
-        if front is not None:
-            best = front.lookup(table, budget_ms)
-            return choice_of(table, best.arch, best.predicted_epe, best.predicted_latency_ms, epe_unit(self.predictor))
-        choice, _ = find_subnet(table, budget_ms, predictor=self.predictor, seed=self.seed)
-        return choice
+        return best_subnet(table, budget_ms, self.predictor, seed=self.seed, fronts=self.fronts)[0]
 
     def build_missing_fronts(self, tables: list[Table]) -> int:
         """Build and store the front of every table that has none (one at a time); how many were built."""

@@ -123,7 +123,7 @@ def test_a_tiny_dataset_is_deterministic_names_its_supernet_and_refuses_to_mix(t
     terms = json.loads(row["terms"])
     assert {"syn0", "syn3", "real48_a", "real48_b", "real96_left", "real96_right"} <= set(terms)
     with pytest.raises(ValueError, match="another supernet or target"):
-        build_accuracy_dataset(tmp_path / "a.csv", 3, config=AccuracyConfig(target="synthetic-detail-4"))
+        build_accuracy_dataset(tmp_path / "a.csv", 3, config=AccuracyConfig(target="synthetic-detail-4", val_pairs=4))
 
 
 def test_a_missing_real_pair_fails_before_any_work(tmp_path: Path) -> None:

@@ -88,3 +88,18 @@ def test_settings_come_from_easnet_variables(monkeypatch: pytest.MonkeyPatch, tm
     monkeypatch.setenv("EASNET_WORKER_THREADS", "0")
     with pytest.raises(ValidationError, match="worker_threads"):
         Settings()
+
+
+def test_the_service_refuses_a_predictor_of_another_supernet(tmp_path) -> None:
+    """EASNET_SUPERNET_WEIGHTS without its own EASNET_ACCURACY_PREDICTOR would rank another supernet's
+    sub-networks with the shipped predictor: loading stops first, saying how to make the right one."""
+    import pytest
+
+    from easnet_search.search.predictor import PredictorMismatch
+    from easnet_search.service.services import load_services
+
+    other = tmp_path / "other.safetensors"
+    other.write_bytes(b"not the shipped supernet")
+    settings = Settings(data_dir=tmp_path / "data", supernet_weights=other, build_fronts=False, build_processes=0)
+    with pytest.raises(PredictorMismatch, match="EASNET_ACCURACY_PREDICTOR"):
+        load_services(settings)

@@ -28,9 +28,10 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     client, fakes, _ = served
     out = post(client, device="cpu-fake", latency_ms=100)
     assert set(out) == {
-        "subnet_id", "arch", "predicted_epe", "predicted_latency_ms", "params", "flops", "device", "resolution",
-        "weights_url", "onnx_url", "sha256",
+        "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
+        "device", "resolution", "weights_url", "onnx_url", "sha256",
     }  # fmt: skip
+    assert out["predicted_epe_unit"]  # what the EPE measures, said with it
     table = FakeTable("cpu-fake")
     arch = Arch.from_json(out["arch"])
     assert out["predicted_latency_ms"] == pytest.approx(table.predict(arch)) and out["predicted_latency_ms"] <= 100
