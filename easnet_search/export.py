@@ -91,6 +91,6 @@ def _check_resolution(resolution: object) -> tuple[int, int]:
 def parse_resolution(text: str) -> tuple[int, int]:
     """``"540x960"`` -> ``(540, 960)``; anything else is a ``ValueError`` naming the accepted form."""
     parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+    if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
         raise ValueError(f"resolution {text!r} is not of the form HxW, e.g. 540x960")
     return _check_resolution((int(parts[0]), int(parts[1])))

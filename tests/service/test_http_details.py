@@ -63,8 +63,9 @@ def test_byte_ranges_resume_a_download(tmp_path: Path) -> None:
         )
         past = client.get(url, headers={"Range": f"bytes={size}-"})
         assert past.status_code == 416 and past.headers["content-range"] == f"bytes */{size}"
-        for ignored in ("bytes=0-1,4-5", "items=0-1", "bytes=abc"):
-            assert client.get(url, headers={"Range": ignored}).content == data
+        for ignored in ("bytes=0-1,4-5", "items=0-1", "bytes=abc", "bytes=\xb2-\xb3", "bytes=-\u00b9"):
+            # superscript digits pass str.isdigit() but not int(): they once made a 500
+            assert client.get(url, headers={"Range": ignored.encode("latin-1")}).content == data
         stale = client.get(url, headers={"Range": "bytes=0-9", "If-Range": '"not-this-file"'})
         assert stale.status_code == 200 and stale.content == data
         fresh = client.get(url, headers={"Range": "bytes=0-9", "If-Range": full.headers["etag"]})
@@ -136,3 +137,12 @@ def test_serve_routes_the_service_logs_to_stderr() -> None:
     config = log_config("INFO")
     assert config["loggers"]["easnet_search"]["level"] == "INFO"
     assert config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]["stream"] == "ext://sys.stderr"
+
+
+@pytest.mark.parametrize("header", ["bytes=\u00b2-\u00b3", "bytes=-\u00b9", "bytes=1-\u0663", "bytes=\uff11-2"])
+def test_non_ascii_digits_are_not_a_range(header: str) -> None:
+    """'²', '¹', Arabic-Indic and full-width digits pass ``str.isdigit`` but not ``int``: the whole file, never a 500."""
+    from easnet_search.service.routers.subnet import _byte_range
+
+    assert _byte_range(header, 100) is None
+    assert _byte_range("bytes=1-2", 100) == (1, 2)

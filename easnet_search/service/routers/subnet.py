@@ -132,15 +132,20 @@ def _etag_matches(header: str, etag: str) -> bool:
     return "*" in tags or any(t.removeprefix("W/") == bare for t in tags)
 
 
+def _digits(text: str) -> bool:
+    """ASCII digits only: ``str.isdigit`` also accepts '²', which ``int`` refuses (a 500 before)."""
+    return text.isascii() and text.isdigit()
+
+
 def _byte_range(header: str | None, size: int) -> tuple[int, int] | None | str:
     """The single ``bytes=a-b`` range of ``header`` as (start, end inclusive); None: serve it all (no header,
     several ranges, or not a byte range: the whole file is a valid answer); "unsatisfiable": a 416."""
     if not header or not header.startswith("bytes=") or "," in header:
         return None
     first, sep, last = header[len("bytes=") :].strip().partition("-")
-    if not sep or not (first.isdigit() or last.isdigit()) or (first and not first.isdigit()):
+    if not sep or not (_digits(first) or _digits(last)) or (first and not _digits(first)):
         return None
-    if last and not last.isdigit():
+    if last and not _digits(last):
         return None
     if not first:  # the last N bytes
         n = int(last)
