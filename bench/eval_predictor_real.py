@@ -37,13 +37,14 @@ def _tau(a: np.ndarray, b: np.ndarray) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(DEFAULT_DATA))
+    parser.add_argument("--predictor", default=None, help="default: the shipped one")
     parser.add_argument("--old", default="bench/results/accuracy_predictor_synthetic.json")
     parser.add_argument("--study", default="bench/results/protocol_study.json")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
 
     data = read_accuracy_csv(args.data)
-    predictor = AccuracyPredictor.default()
+    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
     _, test = _split(len(data.archs), 0, TEST_FRACTION)
     study = {Arch.from_json(r["arch"]).canonical() for r in json.loads(Path(args.study).read_text())["rows"].values()}
     rows = [i for i in test if data.archs[i] not in study]

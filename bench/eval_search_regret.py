@@ -68,9 +68,10 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=Path("bench/results/real_pair_scores.json"))
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--predictor", default=None, help="accuracy predictor file (default: the shipped one)")
     args = parser.parse_args()
 
-    predictor = AccuracyPredictor.default()
+    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
     fixed = [Arch.preset(p).with_refinement(r) for p in "LMS" for r in (0, 1, 2)]
     fixed += [Arch.sample(np.random.default_rng(600 + i)).canonical() for i in range(12)]
     plan = {}
@@ -99,7 +100,7 @@ def main() -> None:
                 cache[k] = v
                 atomic_write_bytes(args.cache, json.dumps(cache, indent=1, sort_keys=True).encode())
 
-    out = {"predictor_target": predictor.target, "tables": {}}
+    out = {"predictor": args.predictor or "shipped", "predictor_target": predictor.target, "tables": {}}
     for name, (table, _budgets, answers) in plan.items():
         res = tuple(int(v) for v in table.resolution)
         pool_archs = {a.id: a for a in fixed + [c.arch for _, c, _ in answers]}

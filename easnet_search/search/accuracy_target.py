@@ -97,7 +97,7 @@ register_target(
 #: how a real-pair target's unit reads (``{resolution}``: the run resolution a conditioned predictor answers for)
 _REAL_UNIT = (
     "px on the real Scene Flow sample pair (FlyingThings3D; half its pixels), run at {run}, scored at 540x960 "
-    "(EASNet-L: about 4.6 px run at 270x480, 3.0 px at 540x960)"
+    "(EASNet-L: 4.9 px run at 270x480, 3.7 px at 540x960; the whole image: 4.6 and 3.4)"
 )
 
 register_target(

@@ -108,6 +108,10 @@ def test_a_conditioned_target_fits_a_predictor_that_ranks_per_run_resolution(tmp
     at270, at540 = predictor.at((270, 480)).predict(archs), predictor.at((540, 960)).predict(archs)
     assert at270[0] < at270[1] and at540[1] < at540[0]
     assert "270x480" in predictor.at((270, 480)).unit
+    # between or beyond the measured resolutions, the nearest (in pixels) answers, and says so
+    assert predictor.at((360, 640)) is predictor.at((270, 480)) is predictor.at((96, 192))
+    assert predictor.at((720, 1280)) is predictor.at((540, 960))
+    assert "540x960" in predictor.at((720, 1280)).unit
     back = P.AccuracyPredictor.from_json(predictor.to_json())
     assert back.resolutions == predictor.resolutions
     assert np.array_equal(back.at((540, 960)).predict(archs), at540)

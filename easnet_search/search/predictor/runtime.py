@@ -94,11 +94,14 @@ class AccuracyPredictor:
         return bool(self.resolutions)
 
     def at(self, resolution: Sequence[int]) -> AccuracyPredictor:
-        """This predictor answering for sub-networks run at ``resolution`` (itself when it is not conditioned);
-        one object per resolution, so that indexes kept per predictor object stay warm."""
+        """This predictor answering for sub-networks run at ``resolution`` (itself when it is not conditioned):
+        at the measured run resolution nearest to it in pixel count (a model is not trusted between or beyond
+        the resolutions its rows were run at; ``unit`` says which one answers). One object per resolution, so
+        that indexes kept per predictor object stay warm."""
         if not self.resolutions:
             return self
-        res = (int(resolution[0]), int(resolution[1]))
+        pixels = math.log(max(int(resolution[0]) * int(resolution[1]), 1))
+        res = min(self.resolutions, key=lambda r: (abs(math.log(r[0] * r[1]) - pixels), r))
         if res == self.resolution:
             return self
         bound = _BOUND.setdefault(self, {})
@@ -139,7 +142,7 @@ class AccuracyPredictor:
         unit = known.unit if known is not None else f"px ({self.target or 'an unrecorded'} target)"
         if self.resolution is not None:
             unit = unit.replace("{resolution}", f"{self.resolution[0]}x{self.resolution[1]}")
-        return unit
+        return unit.replace("run at {resolution}", "run at the table's resolution")
 
     def check_supernet(self, sha256: str, what: str = "the supernet") -> None:
         """``PredictorMismatch`` unless this predictor's rows were measured on the supernet file of ``sha256``."""
