@@ -154,3 +154,21 @@ def test_the_union_front_is_never_worse_than_the_sweeps_it_pools(table: LatencyT
         assert all(best <= part.lookup(table, float(budget)).predicted_epe + 1e-12 for part in parts)
     with pytest.raises(ValueError, match="budgets >= 1"):
         build_front_union(table, predictor, budgets=0)
+
+
+def test_best_subnet_is_the_one_front_else_search_rule(front: Front, table: LatencyTable, predictor, tmp_path):  # type: ignore[no-untyped-def]
+    """The CLI's and the service's answer: the stored front's when there is one and nothing rules it out; the
+    per-budget search (with its result) for a seed, a refinement floor, ``refine`` or no stored front."""
+    from easnet_search.search.find import best_subnet
+
+    save_front(front, tmp_path)
+    index = FrontIndex(predictor, [tmp_path])
+    budget = float(np.mean([front.points[0].raw_ms, front.points[-1].raw_ms]))
+    looked, none = best_subnet(table, budget, predictor, fronts=index)
+    assert none is None and looked.arch == front.lookup(table, budget).arch
+    for options in ({"seed": 1}, {"min_refinement": 2}, {"refine": True}):
+        choice, result = best_subnet(table, budget, predictor, fronts=index, **options)
+        assert result is not None and choice.predicted_latency_ms <= budget, options
+    assert best_subnet(table, budget, predictor, min_refinement=2, fronts=index)[0].arch.r == 2
+    searched = best_subnet(table, budget, predictor, fronts=FrontIndex(predictor, [tmp_path / "empty"]))
+    assert searched[1] is not None
