@@ -69,11 +69,21 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--predictor", default=None, help="accuracy predictor file (default: the shipped one)")
+    parser.add_argument(
+        "--extra-pool",
+        action="append",
+        default=[],
+        help="another run's --json: its answers join the pool (so two predictors are judged against one pool)",
+    )
     args = parser.parse_args()
 
     predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
     fixed = [Arch.preset(p).with_refinement(r) for p in "LMS" for r in (0, 1, 2)]
     fixed += [Arch.sample(np.random.default_rng(600 + i)).canonical() for i in range(12)]
+    extra: dict[str, list] = {}
+    for path in args.extra_pool:
+        for name, t in json.loads(Path(path).read_text())["tables"].items():
+            extra.setdefault(name, []).extend(Arch.from_json(r["answer_arch"]) for r in t["rows"])
     plan = {}
     for name in args.tables.split(","):
         table = resolve_table(name)
@@ -89,7 +99,7 @@ def main() -> None:
     todo = {}
     for table, _, answers in plan.values():
         res = tuple(int(v) for v in table.resolution)
-        for arch in fixed + [c.arch for _, c, _ in answers]:
+        for arch in fixed + extra.get(table.name, []) + [c.arch for _, c, _ in answers]:
             k = score_key(arch, res)
             if k not in cache:
                 todo[k] = (k, arch.to_json(), res)
@@ -103,7 +113,7 @@ def main() -> None:
     out = {"predictor": args.predictor or "shipped", "predictor_target": predictor.target, "tables": {}}
     for name, (table, _budgets, answers) in plan.items():
         res = tuple(int(v) for v in table.resolution)
-        pool_archs = {a.id: a for a in fixed + [c.arch for _, c, _ in answers]}
+        pool_archs = {a.id: a for a in fixed + extra.get(name, []) + [c.arch for _, c, _ in answers]}
         lat = {i: table.predict(a) for i, a in pool_archs.items()}
         rows, regrets, prev = [], [], []
         for b, choice, how in answers:
@@ -119,6 +129,7 @@ def main() -> None:
                 {
                     "budget_ms": round(b, 2),
                     "answer": choice.arch.summary(),
+                    "answer_arch": choice.arch.to_json(),
                     "answer_ms": round(choice.predicted_latency_ms, 2),
                     "answer_r": choice.arch.r,
                     "how": how,

@@ -119,9 +119,19 @@ def test_cli_exports_openvino(net: EASNet, tmp_path: Path, capsys: pytest.Captur
     x = torch.zeros(1, 3, *RES)
     assert _run(openvino_ir.load_ir(out), x, x).shape == (1, *RES)
     found = tmp_path / "found.xml"
+    # another supernet needs a predictor of its own: the shipped one, recorded as this file's (the ranking does not
+    # matter to the export)
+    from dataclasses import replace
+
+    from easnet_search.io import sha256_file
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    own = tmp_path / "predictor.json"
+    replace(AccuracyPredictor.default(), supernet_sha256=sha256_file(weights)).save(own)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         argv = ["--budget", "600s", "--supernet", str(weights), "--export-openvino", str(found), "--recalibrate", "0"]
+        argv += ["--predictor", str(own)]
         code = search_main(argv)
     assert code == 0 and found.is_file() and found.with_suffix(".bin").is_file()
     assert search_main(["--budget", "600s", "--export-openvino", str(tmp_path / "x.onnx")]) == 2

@@ -53,7 +53,11 @@ def test_easnet_search_warns_when_the_machine_is_off(tmp_path, monkeypatch, caps
     from easnet_search.cli import search_main
     from easnet_search.latency import list_tables
 
-    table = list_tables()[0]  # profiled on this machine's CPU model: checked
+    import easnet_search.latency.catalog as catalog
+
+    table = list_tables()[0]
+    # the check runs for tables profiled on this machine's CPU model: make this one so, whatever CPU runs the test
+    monkeypatch.setattr(catalog, "machine_model", lambda kind: table.meta["device_model"])
     slow = MachineCheck(table.name, 1.0 + 2 * WARN_RATIO, {}, "2026-12-16T09:00:00+00:00")
     monkeypatch.setattr(LatencyTable, "check_machine", lambda self: slow)
     budget = table.slowest()[1]

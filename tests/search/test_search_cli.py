@@ -194,9 +194,15 @@ def test_export_weights_and_plot(
     seen: list[str | None] = []
     monkeypatch.setattr(search_cli, "load_supernet", lambda path: seen.append(path) or net)
     weights, onnx_path, png = tmp_path / "sub.safetensors", tmp_path / "sub.onnx", tmp_path / "pareto.png"
-    argv = ["--budget", "3ms", "--device", "fakecpu-96x192", "--recalibrate", "0", "--supernet", "super.safetensors"]
+    from easnet_search.io import sha256_file
+
+    supernet, own = tmp_path / "super.safetensors", tmp_path / "own.json"
+    supernet.write_bytes(b"the file the search checks the predictor against; load_supernet is faked")
+    P.AccuracyPredictor(**{**vars(linear_predictor()), "supernet_sha256": sha256_file(supernet)}).save(own)
+    argv = ["--budget", "3ms", "--device", "fakecpu-96x192", "--recalibrate", "0", "--supernet", str(supernet)]
+    argv += ["--predictor", str(own)]
     out = _search_json(capsys, [*argv, "--save-weights", str(weights), "--export", str(onnx_path), "--plot", str(png)])
-    assert seen == ["super.safetensors"]
+    assert seen == [str(supernet)]
     arch = Arch.from_json(out["arch"])
     sub = load_subnet(weights)
     assert sub.arch == arch and weights.with_suffix(".json").is_file()
