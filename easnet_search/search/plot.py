@@ -67,12 +67,17 @@ def plot_pareto(
     ax.set_xlabel("predicted latency (ms)")
     ax.set_ylabel("predicted EPE (px)")
     unit = getattr(model if latency is not None and accuracy is not None else accuracy, "unit", None)
+    footer = 0.0
     if isinstance(unit, str):  # the scale the EPEs are on (the predictor's target)
-        fig.text(0.01, 0.005, f"EPE scale: {unit}", fontsize=7, color="0.3", va="bottom")
+        import textwrap
+
+        text = textwrap.fill(f"EPE scale: {unit}", 118)
+        fig.text(0.01, 0.005, text, fontsize=7, color="0.3", va="bottom")
+        footer = 0.03 * (text.count("\n") + 1)
     ax.set_title(title or f"{result.method} search, budget {result.budget_ms:g} ms")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, footer, 1, 1))
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     atomic_write_bytes(path, buf.getvalue())
