@@ -50,10 +50,9 @@ def test_a_stored_fingerprint_round_trips_and_is_checked(tmp_path, fingerprint: 
 
 
 def test_easnet_search_warns_when_the_machine_is_off(tmp_path, monkeypatch, capsys) -> None:
+    import easnet_search.latency.catalog as catalog
     from easnet_search.cli import search_main
     from easnet_search.latency import list_tables
-
-    import easnet_search.latency.catalog as catalog
 
     table = list_tables()[0]
     # the check runs for tables profiled on this machine's CPU model: make this one so, whatever CPU runs the test
