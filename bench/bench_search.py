@@ -83,7 +83,7 @@ def main() -> None:
     args = ap.parse_args()
 
     table = resolve_table(args.device)
-    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
+    predictor = AccuracyPredictor.open(args.predictor)
     config = EvolutionConfig()
     fastest, slowest = table.fastest()[1], table.slowest()[1]
     budgets = budgets_between(fastest, slowest, args.budgets)

@@ -44,7 +44,7 @@ def main() -> None:
     args = parser.parse_args()
 
     data = read_accuracy_csv(args.data)
-    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
+    predictor = AccuracyPredictor.open(args.predictor)
     _, test = _split(len(data.archs), 0, TEST_FRACTION)
     study = {Arch.from_json(r["arch"]).canonical() for r in json.loads(Path(args.study).read_text())["rows"].values()}
     rows = [i for i in test if data.archs[i] not in study]

@@ -77,7 +77,7 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
+    predictor = AccuracyPredictor.open(args.predictor)
     fixed = [Arch.preset(p).with_refinement(r) for p in "LMS" for r in (0, 1, 2)]
     fixed += [Arch.sample(np.random.default_rng(600 + i)).canonical() for i in range(12)]
     extra: dict[str, list] = {}

@@ -171,9 +171,9 @@ def load_predictor(path: str | None, supernet: str | None) -> Any:
     from easnet_search.search.predictor import AccuracyPredictor
     from easnet_search.supernet import pretrained_path
 
-    predictor = AccuracyPredictor.load(path) if path is not None else AccuracyPredictor.default()
+    predictor = AccuracyPredictor.open(path)
     if path is None and supernet is None:
-        return predictor  # the shipped pair (tests/search/test_shipped_predictor.py keeps them matched)
+        return predictor  # the shipped pair (tests/search/test_predictor.py keeps them matched)
     try:
         sha = sha256_file(supernet if supernet is not None else pretrained_path())
     except FileNotFoundError:

@@ -175,8 +175,7 @@ def _front(args: argparse.Namespace) -> int:
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     table = TableCatalog().resolve(args.device, resolution).table
     # a front belongs to a (table, predictor) pair: no supernet to check it against here
-    predictor = AccuracyPredictor.load(args.predictor) if args.predictor else AccuracyPredictor.default()
-    front = FRONT_METHODS[args.method](table, predictor, **options)
+    front = FRONT_METHODS[args.method](table, AccuracyPredictor.open(args.predictor), **options)
     path = save_front(front, Path(args.output_dir) if args.output_dir else None)
     out = {"table": table.name, "points": len(front.points), "seconds": round(front.seconds, 1), "path": str(path)}
     if args.json:

@@ -4,7 +4,8 @@ Each row is one sub-network, extracted from the supernet with the deployment rec
 synthetic batches of ``easnet_search.deploy.calibration_batches``) and measured on the *terms* of
 ``easnet_search.search.accuracy_terms``: the EPE on each of the first ``val_pairs`` scenes of a fixed synthetic
 validation set (run at ``resolution``, 288x576 by default, the scale the supernet was trained at) and, when the
-target reads it, on half ``a`` and half ``b`` of the real Scene Flow sample pair run at 270x480 and 540x960.
+target reads it, on the four parts of the real Scene Flow sample pair (``accuracy_terms.HALVES``) run at 270x480
+and 540x960.
 The row's ``epe`` is its target (``easnet_search.search.accuracy_target``) computed from those terms; the terms
 themselves are kept in the ``terms`` column, and the SHA-256 of the supernet file in ``supernet``, so that rows of
 another supernet are never mixed in. The CSV is rewritten atomically after every row, so an interrupted run

@@ -80,8 +80,8 @@ def _syn(terms: Mapping[str, float], n: int) -> np.ndarray:
     return np.array([terms[syn_term(i)] for i in range(n)], dtype=float)
 
 
-def _real_mean(terms: Mapping[str, float]) -> float:
-    return float(np.mean([terms[real_term(res, "a")] for res in REAL_RESOLUTIONS]))
+def _real_mean(terms: Mapping[str, float], part: str = "a") -> float:
+    return float(np.mean([terms[real_term(res, part)] for res in REAL_RESOLUTIONS]))
 
 
 register_target(
@@ -119,7 +119,7 @@ register_target(
         "px on the real Scene Flow sample pair's left half, run at {resolution}, scored at 540x960",
         scenes=0,
         real=True,
-        value_of=lambda t: float(np.mean([t[real_term(res, "left")] for res in REAL_RESOLUTIONS])),
+        value_of=lambda t: _real_mean(t, "left"),
         resolutions=REAL_RESOLUTIONS,
         value_at=lambda t, res: float(t[real_term(res, "left")]),
         part="left",

@@ -1,4 +1,4 @@
-"""The measured terms of an accuracy-dataset row: per-scene synthetic EPEs and the real pair's EPE on two halves.
+"""The measured terms of an accuracy-dataset row: per-scene synthetic EPEs and the real pair's EPE on its parts.
 
 A row of the accuracy dataset is one sub-network extracted with the deployment recipe. What it is scored on is a
 set of named *terms*, each an EPE in px:

@@ -183,7 +183,6 @@ def _sweep_pool(
     table: Any, predictor: AccuracyModel, budgets: int, seed: int, config: EvolutionConfig | None
 ) -> dict[str, Candidate]:
     pool: dict[str, Candidate] = {}
-    predictor = accuracy_at(predictor, table.resolution)
     for k, budget in enumerate(sweep_budgets(table, budgets)):
         result = evolutionary_search(table, predictor, budget, config, np.random.default_rng([seed, k]))
         for c in result.pareto:
@@ -377,7 +376,6 @@ def front_quality(
 ) -> list[dict[str, float]]:
     """Per budget: the front's answer against a fresh per-budget evolution (predicted EPE of both, and the gap)."""
     rows = []
-    predictor = accuracy_at(predictor, table.resolution)
     for k, budget in enumerate(budgets):
         looked = front.lookup(table, budget)
         searched = evolutionary_search(table, predictor, budget, None, np.random.default_rng([seed, 1000 + k])).best

@@ -182,11 +182,7 @@ def load_services(settings: Settings) -> Services:
     supernet_id = sha256_file(Path(weights))
     catalog = TableCatalog(local_dirs=settings.extra_tables_dirs, upload_dir=settings.resolved_upload_dir)
     catalog.load()
-    predictor = (
-        AccuracyPredictor.load(settings.accuracy_predictor)
-        if settings.accuracy_predictor is not None
-        else AccuracyPredictor.default()
-    )
+    predictor = AccuracyPredictor.open(settings.accuracy_predictor)
     what = f"EASNET_SUPERNET_WEIGHTS {weights}" if settings.supernet_weights is not None else "the shipped supernet"
     predictor.check_supernet(supernet_id, what)  # the ranking must describe the supernet the service extracts from
     search = SearchAdapter(predictor, settings.search_seed, settings.data_dir / "fronts")

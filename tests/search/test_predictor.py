@@ -157,7 +157,7 @@ def test_default_is_read_once_per_file_version(tmp_path: Path, monkeypatch: pyte
     linear_predictor(n=60).save(path)
     monkeypatch.setattr(P, "DEFAULT_PATH", path)
     first = P.AccuracyPredictor.default()
-    assert P.AccuracyPredictor.default() is first
+    assert P.AccuracyPredictor.default() is first and P.AccuracyPredictor.open() is first
     P.AccuracyPredictor(**{**vars(linear_predictor(n=60, seed=1))}).save(path)
     import os
 

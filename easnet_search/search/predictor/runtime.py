@@ -236,6 +236,11 @@ class AccuracyPredictor:
         )
 
     @classmethod
+    def open(cls, path: str | os.PathLike[str] | None = None) -> AccuracyPredictor:
+        """The predictor in ``path`` (``load``), or the shipped one (``default``) when ``path`` is None."""
+        return cls.load(path) if path is not None else cls.default()
+
+    @classmethod
     def default(cls) -> AccuracyPredictor:
         """The predictor shipped in ``easnet_search/assets/accuracy_predictor.json``."""
         # looked up on the package at call time: ``easnet_search.search.predictor.DEFAULT_PATH`` is the public
