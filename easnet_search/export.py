@@ -10,7 +10,11 @@ from pathlib import Path
 import torch
 
 from easnet_search.io import atomic_write_bytes
+from easnet_search.stereo import check_resolution as _check_resolution
+from easnet_search.stereo import parse_resolution
 from easnet_search.subnet import EASNetSubnet
+
+__all__ = ["export_onnx", "export_openvino", "onnx_bytes", "parse_resolution", "subnet_onnx"]
 
 log = logging.getLogger(__name__)
 OPSET = 19  # DeformConv needs opset 19 (GridSample, the warp, 16)
@@ -73,24 +77,3 @@ def subnet_onnx(module: EASNetSubnet, resolution: tuple[int, int]) -> bytes:
     h, w = _check_resolution(resolution)
     x = torch.zeros(1, 3, h, w)
     return onnx_bytes(module.fuse(), (x, x), ["left", "right"], ["disparity"])
-
-
-def _check_resolution(resolution: object) -> tuple[int, int]:
-    if (
-        not isinstance(resolution, (tuple, list))
-        or len(resolution) != 2
-        or not all(isinstance(v, int) and not isinstance(v, bool) for v in resolution)
-    ):
-        raise ValueError(f"resolution must be a pair of ints (H, W), got {resolution!r}")
-    h, w = resolution
-    if h < 48 or w < 48:
-        raise ValueError(f"resolution must be at least 48x48, got {h}x{w}")
-    return h, w
-
-
-def parse_resolution(text: str) -> tuple[int, int]:
-    """``"540x960"`` -> ``(540, 960)``; anything else is a ``ValueError`` naming the accepted form."""
-    parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
-        raise ValueError(f"resolution {text!r} is not of the form HxW, e.g. 540x960")
-    return _check_resolution((int(parts[0]), int(parts[1])))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -26,9 +26,12 @@ __all__ = [
     "MAX_DISP",
     "StereoNet",
     "StereoTrace",
+    "check_resolution",
     "denormalize_image",
+    "format_resolution",
     "normalize_image",
     "padded_size",
+    "parse_resolution",
 ]
 
 
@@ -55,6 +58,33 @@ def padded_size(resolution: tuple[int, int]) -> tuple[int, int]:
     """The size the network runs at for an ``(H, W)`` input: both rounded up to a multiple of ``PAD_MULTIPLE``."""
     h, w = resolution
     return h + (-h) % PAD_MULTIPLE, w + (-w) % PAD_MULTIPLE
+
+
+def check_resolution(resolution: object) -> tuple[int, int]:
+    """``resolution`` as ``(H, W)`` ints of at least ``MIN_SIZE``; a ``ValueError`` naming the problem otherwise."""
+    if (
+        not isinstance(resolution, (tuple, list))
+        or len(resolution) != 2
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in resolution)
+    ):
+        raise ValueError(f"resolution must be a pair of ints (H, W), got {resolution!r}")
+    h, w = resolution
+    if h < MIN_SIZE or w < MIN_SIZE:
+        raise ValueError(f"resolution must be at least {MIN_SIZE}x{MIN_SIZE}, got {h}x{w}")
+    return h, w
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"540x960"`` -> ``(540, 960)``; anything else is a ``ValueError`` naming the accepted form."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
+        raise ValueError(f"resolution {text!r} is not of the form HxW, e.g. 540x960")
+    return check_resolution((int(parts[0]), int(parts[1])))
+
+
+def format_resolution(resolution: Sequence[int]) -> str:
+    """``(540, 960)`` -> ``"540x960"``."""
+    return f"{int(resolution[0])}x{int(resolution[1])}"
 
 
 @dataclass

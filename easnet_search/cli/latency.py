@@ -167,3 +167,51 @@ def _calibrate(args: argparse.Namespace) -> int:
         "measurements)"
     )
     return EXIT_OK
+
+
+def _profile_resize_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--table", required=True, metavar="DEVICE", help="a latency table name or file")
+    parser.add_argument(
+        "--camera",
+        action="append",
+        default=None,
+        metavar="HxW",
+        help="camera resolution to measure (repeatable; default: 360x640, 540x960, 720x1280 and 1080x1920, "
+        "those above the table's)",
+    )
+    parser.add_argument("--validate", type=int, default=6, help="sub-networks timed as camera-size graphs (6)")
+    parser.add_argument("--repetitions", type=int, default=60, help="alternating rounds per resize timing (60)")
+    parser.add_argument("--e2e-repetitions", type=int, default=5, help="rounds per validated sub-network (5)")
+    parser.add_argument("-o", "--output", required=True, help="table file to write (may be the table's own)")
+    add_supernet_option(parser)
+
+
+@register(
+    "profile-resize",
+    "measure what running below a camera's resolution adds on a table's backend (a minute or two)",
+    _profile_resize_arguments,
+)
+def _profile_resize(args: argparse.Namespace) -> int:
+    from easnet_search.latency import TableCatalog
+    from easnet_search.latency.profile_resize import profile_resize
+
+    if Path(args.output).suffix != ".json":
+        raise ValueError(f"--output {args.output!r} must be a .json file (the table's name is its stem)")
+    if args.validate < 0:
+        raise ValueError(f"--validate must be >= 0, got {args.validate}")
+    cameras = [parse_resolution_option(c, "--camera") for c in args.camera] if args.camera else None
+    table = TableCatalog().resolve(args.table).table
+    table = profile_resize(
+        table, load_supernet(args.supernet), cameras, args.validate, None, args.repetitions, args.e2e_repetitions
+    )
+    table.save(args.output)
+    measured = ", ".join(f"{k}: {v:.2f} ms" for k, v in table.resize.measured.items())
+    print(f"wrote {args.output}; resize for {measured}")
+    v = table.resize.validation
+    if v:
+        print(
+            f"camera-size graphs at {v['camera']} ({v['n']} sub-networks): {100 * v['within_10pct']:.0f} % within "
+            f"+/-10 % of predict + resize (MAPE {v['mape']:.1f} %); measured run graph + resize: "
+            f"{100 * v['run_graph_plus_resize']['within_10pct']:.0f} % (MAPE {v['run_graph_plus_resize']['mape']:.1f} %)"
+        )
+    return EXIT_OK

@@ -63,6 +63,13 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
         help="folder of the real pair (left.png, right.png, disp.pfm); default: $EASNET_SAMPLE_DIR or "
         "../shared/data/sceneflow-sample beside the repository",
     )
+    parser.add_argument(
+        "--add-resolution",
+        default=None,
+        metavar="HxW",
+        help="instead of new rows: add the real pair's terms at this run resolution to the first --n rows of "
+        "--output (e.g. 360x640), so that the predictor also learns it",
+    )
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -90,6 +97,15 @@ def _accuracy_dataset(args: argparse.Namespace) -> int:
         def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
             return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
 
+    if args.add_resolution is not None:
+        from easnet_search.search.accuracy_dataset import add_run_resolution
+
+        res = parse_resolution_option(args.add_resolution)
+        rows = add_run_resolution(args.output, res, args.n, args.supernet, config, args.workers, progress)
+        print(
+            f"{args.output}: {len(rows)} sub-networks, the first {min(args.n, len(rows))} also run at {args.add_resolution}"
+        )
+        return EXIT_OK
     rows = build_accuracy_dataset(args.output, args.n, args.supernet, args.seed, config, args.workers, progress)
     print(f"{args.output}: {len(rows)} sub-networks")
     return EXIT_OK
@@ -220,7 +236,10 @@ def build_search_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--resolution",
         default=None,
-        help="input resolution HxW; a table of the device must exist at it (default: the table's)",
+        metavar="HxW",
+        help="the camera's resolution: of the pair you run on and of the disparity you get back (default "
+        "540x960); the search chooses the run resolution among the device's tables at or below it, and the "
+        "exported network resizes inside",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--export", default=None, metavar="SUB.onnx", help="write the chosen sub-network as ONNX")
@@ -284,11 +303,14 @@ def _machine_check(table: Any) -> Any:
 
 def _list_devices(as_json: bool) -> int:
     """Print every latency table with its resolution, latency range and validation figures."""
-    from easnet_search.latency import list_tables
+    from easnet_search.latency import TableCatalog
+    from easnet_search.latency.family import camera_offers
 
-    tables = [t.describe() for t in list_tables()]
+    catalog = TableCatalog()
+    tables = [t.describe() for t in catalog.tables()]
+    offers = camera_offers(catalog.entries())
     if as_json:
-        print(json.dumps({"devices": tables}))
+        print(json.dumps({"devices": tables, "families": offers}))
         return EXIT_OK
     if not tables:
         print("no latency tables found (profile one with `easnet profile`)")
@@ -304,13 +326,20 @@ def _list_devices(as_json: bool) -> int:
         )
         print(f"{d['name']}  {d['device_model']} {d['backend']} {d['dtype']} {d['resolution']}  ")
         print(f"    latency {lo:.2f} .. {hi:.2f} ms; {valid}")
+    print("\nbudgets answered per family (--device) and camera (--resolution), over the run resolutions:")
+    for o in offers:
+        runs = ", ".join(
+            r["run_resolution"] + (f" (+{r['resize_ms']:.1f} ms resize)" if r["resize_ms"] else "") for r in o["runs"]
+        )
+        print(f"  {o['family']} --resolution {o['camera']}: from {o['fastest_ms']:.1f} ms; runs at {runs}")
     return EXIT_OK
 
 
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency import TableCatalog
-    from easnet_search.search.find import best_subnet
+    from easnet_search.search.find import choose_subnet
+    from easnet_search.stereo import format_resolution
 
     if args.list_devices:
         return _list_devices(args.json)
@@ -322,25 +351,26 @@ def _search(args: argparse.Namespace) -> int:
     check_suffix("--export-openvino", args.export_openvino, ".xml")
     check_suffix("--save-weights", args.save_weights, ".safetensors")
     check_suffix("--plot", args.plot, ".png")
-    resolution = parse_resolution_option(args.resolution) if args.resolution else None
-    table = TableCatalog().resolve(args.device, resolution).table
+    camera = parse_resolution_option(args.resolution) if args.resolution else None
+    family = TableCatalog().resolve_family(args.device, camera)
     predictor = load_predictor(args.predictor, args.supernet)  # before anything slow: a mismatch is an input error
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     needs_net = args.adjust_to_machine or any(path for path, _ in writes)
     net = load_supernet(args.supernet) if needs_net else None  # fail before searching
     level = None
     if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
-        level = table.measure_level(net)
-        table = level.apply(table)
+        level = family.top.table.measure_level(net)  # one backend: one level for every run resolution
+        family = family.mapped(level.apply)
         # said before the search, so that a budget nothing fits is read against the adjusted predictions
         print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
-    choice, result = best_subnet(
-        table, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement,
+    choice, result = choose_subnet(
+        family, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement,
         refine=args.refine or bool(args.plot),
     )  # fmt: skip
+    table = next(e.table for e in family.entries if e.name == choice.table_name)
     if result is None:
-        how = "looked up on the stored Pareto front (--refine searches this budget)"
+        how = "looked up on the stored Pareto fronts (--refine searches this budget)"
     else:
         how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
@@ -350,10 +380,13 @@ def _search(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**choice.to_json(), **({"level": level.to_json()} if level is not None else {})}))
     else:
-        h, w = choice.resolution
+        camera, run = format_resolution(choice.resolution), format_resolution(choice.run)
+        lowered = "" if run == camera else f" (resized inside from and back to {camera}: {choice.resize_ms:.2f} ms)"
         print_rows(
             [
-                ("device", f"{choice.table_name} ({h}x{w})"),
+                ("device", choice.table_name),
+                ("camera", camera),
+                ("run resolution", run + lowered),
                 ("budget", f"{args.budget:g} ms"),
                 ("arch", choice.arch.summary()),
                 ("arch JSON", json.dumps(choice.arch.to_json())),
@@ -368,6 +401,7 @@ def _search(args: argparse.Namespace) -> int:
         )
     if net is not None and any(path for path, _ in writes):
         sub = net.extract(choice.arch, args.recalibrate).eval()
+        sub = sub.running_at(choice.run if choice.run != choice.resolution else None)  # camera in, camera out
         for path, fmt in writes:
             if path:
                 written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
@@ -375,7 +409,8 @@ def _search(args: argparse.Namespace) -> int:
     if args.plot:
         from easnet_search.search.plot import plot_pareto
 
-        plot_pareto(result, args.plot, table, predictor, title=f"{choice.table_name}: budget {args.budget:g} ms")
+        title = f"{choice.table_name}: budget {args.budget:g} ms, camera {format_resolution(choice.resolution)}"
+        plot_pareto(result, args.plot, table, predictor, title=title)
         print(f"wrote {args.plot}", file=note)
     return EXIT_OK
 

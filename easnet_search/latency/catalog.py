@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 from easnet_search.arch import Arch
 from easnet_search.latency.table import LatencyTable, TableError
+from easnet_search.stereo import format_resolution
 
 log = logging.getLogger(__name__)
 
@@ -82,11 +83,6 @@ class ResolutionNotProfiled(TableError):
     def __init__(self, device: str, message: str) -> None:
         self.device = device
         super().__init__(message)
-
-
-def format_resolution(resolution: Sequence[int]) -> str:
-    """``(540, 960)`` -> ``"540x960"``."""
-    return f"{int(resolution[0])}x{int(resolution[1])}"
 
 
 def table_family(name: str) -> str:
@@ -302,6 +298,28 @@ class TableCatalog:
                 sorted({str(e.table.meta.get("device")) for e in entries if e.table.meta.get("device") is not None}),
             )
         return _pick(device, candidates, res, strict)
+
+    def resolve_family(
+        self, device: str | None = None, camera: Sequence[int] | None = None, allow_paths: bool = True
+    ) -> Any:
+        """The ``TableFamily`` (``easnet_search.latency.family``) of the run resolutions ``device`` offers a
+        ``camera`` pair: a table file, or a table name without a camera or with its own resolution, fixes the run
+        resolution; a family, a device, or a table name with another camera (its family) offers every table at or
+        below the camera (default 540x960). ``UnknownDevice`` or ``ResolutionNotProfiled``."""
+        from easnet_search.latency.family import pick_family, single
+
+        dev = "cpu" if device is None else str(device)
+        cam = None if camera is None else (int(camera[0]), int(camera[1]))
+        exact = self.get(dev)
+        if allow_paths and _looks_like_path(dev):
+            return single(dev, self.resolve(dev, None, allow_paths), cam)
+        if exact is not None and (cam is None or cam == exact.resolution):
+            return single(dev, exact, cam)
+        entries = self.entries()
+        candidates = _candidates(entries, dev, exact)
+        if not candidates:
+            self.resolve(dev, None, allow_paths)  # raises UnknownDevice naming the known tables
+        return pick_family(dev, candidates, cam)
 
 
 def _looks_like_path(text: str) -> bool:

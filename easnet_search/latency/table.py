@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from easnet_search.latency.keys import (
     refine_keys,
     regress_key,
 )
+from easnet_search.latency.resize import ResizeCost
 
 SCHEMA = "easnet-latency-table"
 VERSION = 1
@@ -156,6 +157,8 @@ class LatencyTable:
     validation: dict[str, Any] | None = None
     name: str = "table"
     path: Path | None = None
+    #: what running below a camera's resolution adds (``easnet_search.latency.resize``; empty: not measured)
+    resize: ResizeCost = field(default_factory=ResizeCost)
 
     # prediction ----------------------------------------------------------------------------------
     def _ms(self, key: str) -> float:
@@ -171,6 +174,13 @@ class LatencyTable:
 
     def __call__(self, arch: Arch) -> float:
         return self.predict(arch)
+
+    def resize_ms(self, camera: tuple[int, int]) -> float:
+        """Milliseconds the in-graph resizes add for a ``camera`` pair (0 at the table's own resolution), scaled
+        like the predictions by a machine level; ``ResizeNotMeasured`` when the table has no resize figures."""
+        level = self.meta.get("level")
+        ratio = float(level["ratio"]) if isinstance(level, dict) else 1.0
+        return self.resize.ms(camera, self.resolution) * ratio
 
     def _extreme(self, pick: Any) -> tuple[Arch, float]:
         # the sum separates per unit, and calibration is increasing, so the extreme arch is built greedily
@@ -223,6 +233,7 @@ class LatencyTable:
             "entries": self.entries,
             "calibration": self.calibration.to_json(),
             "validation": self.validation,
+            **({"resize": self.resize.to_json()} if self.resize else {}),
         }
 
     def save(self, path: str | os.PathLike[str]) -> None:
@@ -241,7 +252,7 @@ class LatencyTable:
         meta = data.get("meta")
         if not isinstance(meta, dict):
             raise TableError(f"{source}: 'meta' must be an object")
-        for section in ("meta", "calibration", "validation"):
+        for section in ("meta", "calibration", "validation", "resize"):
             _check_bounds(source, section, data.get(section))
         for key, kind in META_FIELDS.items():
             if key not in meta:
@@ -285,7 +296,11 @@ class LatencyTable:
                 raise TableError(f"{source}: 'validation' must be an object or null")
             for f in ("n", "within_10pct", "mape", "kendall_tau"):
                 _number(source, f"validation.{f}", validation.get(f), minimum=None)
-        return cls(meta=meta, entries=clean, calibration=calibration, validation=validation, name=name or "table")
+        try:
+            resize = ResizeCost.from_json(data.get("resize"), source)
+        except ValueError as exc:
+            raise TableError(str(exc)) from None
+        return cls(meta, clean, calibration, validation, name or "table", resize=resize)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LatencyTable:
@@ -297,12 +312,15 @@ class LatencyTable:
             raise TableError(f"{path}: no such latency table file") from None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise TableError(f"{path}: not readable as JSON ({exc})") from None
-        table = cls.from_json(data, str(path), name=path.stem)
-        return cls(table.meta, table.entries, table.calibration, table.validation, path.stem, path)
+        return replace(cls.from_json(data, str(path), name=path.stem), path=path)
 
     def with_calibration(self, calibration: Calibration) -> LatencyTable:
         """A copy using ``calibration``."""
-        return LatencyTable(self.meta, self.entries, calibration, self.validation, self.name, self.path)
+        return replace(self, calibration=calibration)
+
+    def with_resize(self, resize: ResizeCost) -> LatencyTable:
+        """A copy with ``resize`` costs."""
+        return replace(self, resize=resize)
 
     def calibrate(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> LatencyTable:
         """This table with its calibration refitted on end-to-end measurements made here now (about a minute;
@@ -337,13 +355,8 @@ class LatencyTable:
 
         base = self.unscaled()
         record = {**(level or {}), "ratio": float(ratio)}
-        return LatencyTable(
-            {**base.meta, "level": record},
-            base.entries,
-            scaled_calibration(base.calibration, ratio),
-            base.validation,
-            base.name,
-            base.path,
+        return replace(
+            base, meta={**base.meta, "level": record}, calibration=scaled_calibration(base.calibration, ratio)
         )
 
     def unscaled(self) -> LatencyTable:
@@ -355,17 +368,15 @@ class LatencyTable:
 
         meta = {k: v for k, v in self.meta.items() if k != "level"}
         calibration = scaled_calibration(self.calibration, 1.0 / float(level["ratio"]))
-        return LatencyTable(meta, self.entries, calibration, self.validation, self.name, self.path)
+        return replace(self, meta=meta, calibration=calibration)
 
     def with_meta(self, **changes: Any) -> LatencyTable:
         """A copy whose meta has ``changes`` applied."""
-        return LatencyTable(
-            {**self.meta, **changes}, self.entries, self.calibration, self.validation, self.name, self.path
-        )
+        return replace(self, meta={**self.meta, **changes})
 
     def with_validation(self, validation: dict[str, Any] | None) -> LatencyTable:
         """A copy carrying ``validation``."""
-        return LatencyTable(self.meta, self.entries, self.calibration, validation, self.name, self.path)
+        return replace(self, validation=validation)
 
     def describe(self) -> dict[str, Any]:
         """Name, device, backend, resolution, latency range and validation figures (for listings)."""

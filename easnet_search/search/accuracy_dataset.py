@@ -31,7 +31,7 @@ import torch
 from easnet_search.arch import UNIFORM_SETTINGS, Arch
 from easnet_search.io import atomic_write_bytes, sha256_file
 from easnet_search.search.accuracy_target import get_target
-from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_terms, scene_terms
+from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_term, real_terms, scene_terms
 from easnet_search.supernet import EASNet, pretrained_path
 
 log = logging.getLogger(__name__)
@@ -189,6 +189,62 @@ def _init_worker(weights: str | None, config: AccuracyConfig) -> None:
     torch.set_num_threads(config.threads)
     net = EASNet.load(weights) if weights else EASNet.from_pretrained()
     _WORKER.update(net=net.eval(), val=validation_samples(config), real=real_sample(config), config=config)
+
+
+def _measure_extra(item: tuple[str, dict, tuple[int, int]]) -> tuple[str, dict[str, float], float]:
+    arch_id, arch_json, resolution = item
+    t0 = time.perf_counter()
+    config: AccuracyConfig = _WORKER["config"]  # type: ignore[assignment]
+    sub = _WORKER["net"].extract(Arch.from_json(arch_json), config.recalibrate).eval().fuse()  # type: ignore[attr-defined]
+    terms = real_terms(sub, _WORKER["real"], [resolution])  # type: ignore[arg-type]
+    return arch_id, terms, time.perf_counter() - t0
+
+
+def add_run_resolution(
+    out: str | os.PathLike[str],
+    resolution: tuple[int, int],
+    n: int,
+    weights: str | None = None,
+    config: AccuracyConfig | None = None,
+    workers: int = 1,
+    progress: Callable[[Iterator[tuple[str, dict[str, float], float]], int], Iterator] | None = None,
+) -> list[dict[str, str]]:
+    """Add the real pair's terms at run ``resolution`` to the first ``n`` rows of the CSV ``out`` (in the
+    dataset's order; a conditioned predictor then also learns that run resolution), skipping rows that have them;
+    the rows' own ``epe`` is unchanged. Resumable: the CSV is rewritten atomically after every row."""
+    config = config or AccuracyConfig()
+    if workers < 1 or n < 1:
+        raise ValueError(f"workers and n must be >= 1, got workers={workers}, n={n}")
+    if not config.measures_real:
+        raise ValueError(f"target {config.target!r} does not read the real pair: no run resolution to add")
+    path = Path(out)
+    rows = read_rows(path)
+    if not rows:
+        raise ValueError(f"{path}: no rows to add a run resolution to (build the dataset first)")
+    supernet = supernet_sha256(weights)
+    if any(r["supernet"] != supernet for r in rows):
+        raise ValueError(f"{path} holds rows of another supernet than {supernet[:12]}; give its --supernet")
+    term = real_term(resolution, "a")
+    by_id = {r["arch_id"]: r for r in rows}
+    order = [a.id for _, a in dataset_archs(len(rows))]  # the shipped seed's order; other rows after
+    ranked = [i for i in order if i in by_id] + sorted(set(by_id) - set(order))
+    todo = [(i, json.loads(by_id[i]["arch"]), tuple(resolution)) for i in ranked[:n]]
+    todo = [t for t in todo if term not in json.loads(by_id[t[0]]["terms"] or "{}")]
+    log.info("adding %dx%d to %d rows of %s", resolution[0], resolution[1], len(todo), path)
+    if not todo:
+        return rows
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(weights, config)) as pool:
+        results: Iterator = pool.imap_unordered(_measure_extra, todo)
+        if progress is not None:
+            results = progress(results, len(todo))
+        for arch_id, terms, seconds in results:
+            row = by_id[arch_id]
+            merged = {**json.loads(row["terms"] or "{}"), **{k: round(v, 5) for k, v in terms.items()}}
+            row["terms"] = json.dumps(merged, separators=(",", ":"))
+            row["seconds"] = f"{float(row['seconds'] or 0) + seconds:.3f}"
+            _write_rows(path, rows)
+    return rows
 
 
 def _measure(item: tuple[str, dict, str]) -> dict[str, str]:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_term, syn_term
+from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_term, syn_term, term_resolutions
 
 
 @dataclass(frozen=True)
@@ -50,11 +50,21 @@ class Target:
         return float(self.value_of(terms))
 
     def at(self, terms: Mapping[str, float], resolution: tuple[int, int]) -> float:
-        """The row's target at run resolution ``resolution`` (one of ``resolutions``)."""
-        if self.value_at is None or tuple(resolution) not in self.resolutions:
-            raise ValueError(f"target {self.name!r} has no value at {resolution}; it is measured at {self.resolutions}")
+        """The row's target at run resolution ``resolution``: one of ``resolutions``, or one the row was also
+        measured at (``measured_at``)."""
+        res = (int(resolution[0]), int(resolution[1]))
+        if self.value_at is None or res not in self.measured_at(terms):
+            raise ValueError(f"target {self.name!r} has no value at {res}; it is measured at {self.resolutions}")
         self.value(terms)  # the missing-terms check
-        return float(self.value_at(terms, tuple(resolution)))  # type: ignore[arg-type]
+        return float(self.value_at(terms, res))
+
+    def measured_at(self, terms: Mapping[str, float]) -> list[tuple[int, int]]:
+        """The run resolutions a conditioned target has a value at in a row: ``resolutions`` and any extra one
+        whose term the row holds (``easnet accuracy-dataset --add-resolution``)."""
+        if not self.resolutions:
+            return []
+        extra = [r for r in term_resolutions(terms, self.part) if r not in self.resolutions]
+        return sorted([*self.resolutions, *extra])
 
 
 TARGETS: dict[str, Target] = {}

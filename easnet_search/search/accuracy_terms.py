@@ -19,7 +19,8 @@ refitted without re-measuring.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import re
+from collections.abc import Iterable, Sequence
 
 import torch
 
@@ -32,8 +33,11 @@ from easnet_search.subnet import EASNetSubnet
 HALVES: tuple[str, ...] = ("a", "b", "left", "right")
 #: the checkerboard's tile size in pixels of the scored (ground-truth) resolution
 TILE = 60
-#: the run resolutions the real pair is scored at in a row (those of the shipped latency tables' extremes)
+#: the run resolutions the real pair is scored at in every row (those of the shipped latency tables' extremes)
 REAL_RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (540, 960))
+#: the run resolutions some rows add (``easnet accuracy-dataset --add-resolution``): the other shipped tables'
+EXTRA_RESOLUTIONS: tuple[tuple[int, int], ...] = ((360, 640),)
+_REAL_TERM = re.compile(r"^real(\d+)_([a-z]+)$")
 
 
 def real_term(resolution: Sequence[int], half: str) -> str:
@@ -41,6 +45,17 @@ def real_term(resolution: Sequence[int], half: str) -> str:
     if half not in HALVES:
         raise ValueError(f"half must be one of {list(HALVES)}, got {half!r}")
     return f"real{int(resolution[0])}_{half}"
+
+
+def run_width(height: int) -> int:
+    """The run width of a run height in terms (every run resolution is the pair's 16:9): 270 -> 480."""
+    return int(round(int(height) * 16 / 9))
+
+
+def term_resolutions(terms: Iterable[str], half: str = "a") -> list[tuple[int, int]]:
+    """The run resolutions of the real-pair terms named in ``terms`` on ``half``, smallest first."""
+    heights = {int(m[1]) for m in map(_REAL_TERM.match, terms) if m is not None and m[2] == half}
+    return [(h, run_width(h)) for h in sorted(heights)]
 
 
 def syn_term(index: int) -> str:

@@ -30,11 +30,14 @@ def parse_budget(text: str) -> float:
 class NoFeasibleArch(ValueError):
     """No sub-network meets the latency budget; ``fastest_ms`` is the lowest predicted latency known."""
 
-    def __init__(self, budget_ms: float, fastest_ms: float, table_name: str | None = None) -> None:
+    def __init__(
+        self, budget_ms: float, fastest_ms: float, table_name: str | None = None, camera: str | None = None
+    ) -> None:
         self.budget_ms = float(budget_ms)
         self.fastest_ms = float(fastest_ms)
         self.table_name = table_name
         where = f" on {table_name}" if table_name else ""
+        where += f" for a {camera} camera" if camera else ""
         shown = f"{fastest_ms:.3f} ms" if math.isfinite(fastest_ms) else "unknown"
         super().__init__(
             f"no sub-network fits a latency budget of {budget_ms:g} ms{where}: the fastest predicted latency"

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from easnet_search.arch import REFINE_CHOICES, Arch
+from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.encoding import arch_flops, arch_params
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
 from easnet_search.search.scoring import AccuracyModel, SearchResult, accuracy_at
+from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
-    from easnet_search.latency.catalog import Table
+    from easnet_search.latency.catalog import Table, TableEntry
+    from easnet_search.latency.family import TableFamily
 
 log = logging.getLogger(__name__)
 
@@ -29,13 +33,33 @@ class SubnetChoice:
     params: int
     flops: int
     table_name: str
+    #: the camera's resolution: the deployed network's input and disparity
     resolution: tuple[int, int]
     #: what ``predicted_epe`` measures (the predictor's target, ``AccuracyPredictor.unit``)
     epe_unit: str = "px"
+    #: the resolution the network runs at inside (its table's); None: the camera's
+    run_resolution: tuple[int, int] | None = None
+    #: of ``predicted_latency_ms``, what the in-graph resizes add (0 when run at the camera's resolution)
+    resize_ms: float = 0.0
+
+    @property
+    def run(self) -> tuple[int, int]:
+        """The run resolution (the camera's when it was not lowered)."""
+        return self.run_resolution if self.run_resolution is not None else self.resolution
+
+    def at_camera(self, camera: tuple[int, int], resize_ms: float) -> SubnetChoice:
+        """This choice (made at its table's resolution) serving a ``camera`` pair: the resizes added."""
+        return replace(
+            self,
+            resolution=camera,
+            run_resolution=self.run,
+            predicted_latency_ms=self.predicted_latency_ms + resize_ms,
+            resize_ms=resize_ms,
+        )
 
     def to_json(self) -> dict[str, Any]:
-        """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops", "device",
-        "resolution": "HxW"}``."""
+        """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops" (at the run
+        resolution), "device", "resolution": camera "HxW", "run_resolution": "HxW", "resize_ms"}``."""
         return {
             "arch": self.arch.to_json(),
             "predicted_epe": self.predicted_epe,
@@ -44,7 +68,9 @@ class SubnetChoice:
             "params": self.params,
             "flops": self.flops,
             "device": self.table_name,
-            "resolution": f"{self.resolution[0]}x{self.resolution[1]}",
+            "resolution": format_resolution(self.resolution),
+            "run_resolution": format_resolution(self.run),
+            "resize_ms": self.resize_ms,
         }
 
 
@@ -184,3 +210,62 @@ def best_subnet(
         if looked_up is not None:
             return looked_up, None
     return find_subnet(table, budget_ms, predictor, seed=seed, min_refinement=min_refinement)
+
+
+def best_over_runs(
+    family: TableFamily, budget_ms: float, search: Callable[[Table, float], Any]
+) -> tuple[Any, TableEntry, float]:
+    """``(choice, entry, resize_ms)``: of ``search(table, budget less its resizes)`` over ``family``'s run
+    resolutions, the answer of lowest predicted EPE (equal EPEs: the faster, resizes included). The predictor scores
+    every run resolution at the camera's, so the answers compare; each table's stored front shifted by its resize
+    cost is one front of the camera, and this is its lookup. ``NoFeasibleArch`` over all run resolutions."""
+    best: tuple[tuple[float, float], Any, TableEntry, float] | None = None
+    fastest: list[float] = []  # per table, resizes included: what the searches said, else the table's fastest
+    for entry in family.entries:
+        resize_ms = family.resize_ms(entry)
+        if entry.fastest_ms + resize_ms > budget_ms:
+            fastest.append(entry.fastest_ms + resize_ms)
+            continue
+        try:
+            choice = search(entry.table, budget_ms - resize_ms)
+        except NoFeasibleArch as exc:  # a restriction (min_refinement) can rule out the table's fastest
+            fastest.append(exc.fastest_ms + resize_ms)
+            continue
+        rank = (float(choice.predicted_epe), float(choice.predicted_latency_ms) + resize_ms)
+        if best is None or rank < best[0]:
+            best = (rank, choice, entry, resize_ms)
+    if best is None:
+        camera = None if family.entries[-1].resolution == family.camera and len(family.entries) == 1 else family.camera
+        raise NoFeasibleArch(budget_ms, min(fastest), family.name, camera and format_resolution(camera))
+    return best[1], best[2], best[3]
+
+
+def choose_subnet(
+    family: TableFamily,
+    budget_ms: float,
+    predictor: AccuracyModel | None = None,
+    *,
+    seed: int = 0,
+    min_refinement: int = 0,
+    refine: bool = False,
+    fronts: Any = None,
+) -> tuple[SubnetChoice, SearchResult | None]:
+    """The product's answer for ``family``'s camera within ``budget_ms`` (CLI, service and Python): the run
+    resolution and the architecture chosen together (``best_over_runs`` of ``best_subnet``), as the camera sees it
+    (``SubnetChoice.resolution`` the camera's, ``run_resolution`` the chosen one, the resizes in the latency)."""
+    if predictor is None:
+        from easnet_search.search.predictor import AccuracyPredictor
+
+        predictor = AccuracyPredictor.default()
+    results: dict[str, SearchResult | None] = {}
+
+    def search(table: Table, budget: float) -> SubnetChoice:
+        choice, results[table.name] = best_subnet(
+            table, budget, predictor, seed=seed, min_refinement=min_refinement, refine=refine, fronts=fronts
+        )
+        return choice
+
+    choice, entry, resize_ms = best_over_runs(family, budget_ms, search)
+    log.info("%s: run at %s for a %s camera", choice.arch.summary(), format_resolution(choice.run),
+             format_resolution(family.camera))  # fmt: skip
+    return choice.at_camera(family.camera, resize_ms), results[entry.name]

@@ -57,9 +57,10 @@ def _ping() -> int:
     return os.getpid()
 
 
-def _build(arch: dict, resolution: tuple[int, int], folder: str) -> None:
+def _build(arch: dict, resolution: tuple[int, int], folder: str, run: tuple[int, int] | None = None) -> None:
     assert _builder is not None, "build worker not initialised"
-    _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder))
+    extra = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
+    _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
 
 
 class ProcessSubnetBuilder:
@@ -101,9 +102,12 @@ class ProcessSubnetBuilder:
                         self._pool = self._new_pool()
         raise AssertionError("unreachable")
 
-    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
+    def __call__(
+        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+    ) -> None:
         """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
-        self._run(_build, arch.to_json(), tuple(resolution), str(folder))
+        run = None if run_resolution is None else tuple(run_resolution)
+        self._run(_build, arch.to_json(), tuple(resolution), str(folder), run)
 
     def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
         """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""

@@ -26,7 +26,9 @@ class SubnetRequest(BaseModel):
     resolution: str | None = Field(
         None,
         pattern=RESOLUTION_PATTERN,
-        description="input resolution HxW; default: the resolution the device's table was profiled at",
+        description="the camera's resolution HxW: of the pair sent to the network and of the disparity it returns; "
+        "the run resolution is chosen among the device's tables at or below it (default: 540x960, or a named "
+        "table's own resolution)",
     )
 
 
@@ -62,9 +64,13 @@ class SubnetRecord(BaseModel):
     )
     predicted_latency_ms: float = Field(description="latency the device's table predicts (milliseconds)")
     params: int = Field(description="parameter count")
-    flops: int = Field(description="FLOPs (2 x multiply-adds) at the resolution")
-    device: str = Field(description="the latency table used")
-    resolution: str = Field(description="input resolution HxW of the ONNX export and the latency figures")
+    flops: int = Field(description="FLOPs (2 x multiply-adds) at the run resolution")
+    device: str = Field(description="the latency table used (the one of the run resolution)")
+    resolution: str = Field(description="camera resolution HxW: the ONNX export's input and output size")
+    run_resolution: str | None = Field(
+        None, description="resolution HxW the network runs at inside (resizing in and out); absent: the camera's"
+    )
+    resize_ms: float = Field(0.0, description="of predicted_latency_ms, what the in-graph resizes cost")
     sha256: Sha256
 
 
@@ -104,10 +110,29 @@ class DeviceInfo(BaseModel):
     meta: dict[str, Any] = Field(default_factory=dict, description="all of the table's metadata")
 
 
+class RunOffer(BaseModel):
+    """One run resolution a camera can be served at."""
+
+    table: str = Field(description="the latency table of that run resolution")
+    run_resolution: str
+    resize_ms: float = Field(description="what the in-graph resizes add for this camera")
+    fastest_ms: float = Field(description="the fastest sub-network there, resizes included")
+
+
+class CameraOffer(BaseModel):
+    """What a family (device, backend, precision) answers for one camera resolution."""
+
+    family: str = Field(description="the value of device in POST /subnet (with resolution = camera)")
+    camera: str = Field(description="camera resolution HxW: the value of resolution in POST /subnet")
+    fastest_ms: float = Field(description="the lowest latency_ms answered: the fastest over every run resolution")
+    runs: list[RunOffer]
+
+
 class DeviceList(BaseModel):
-    """Every latency table the service knows."""
+    """Every latency table the service knows, and per family and camera resolution the budgets it answers."""
 
     devices: list[DeviceInfo]
+    families: list[CameraOffer] = Field(default_factory=list)
 
 
 class TableUploaded(BaseModel):

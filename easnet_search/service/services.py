@@ -1,5 +1,5 @@
 """What the service runs on: the table catalog, the search, the sub-network builder, their loader, and the one
-operation behind ``POST /subnet`` (``choose_subnet``).
+operation behind ``POST /subnet`` (``subnet_record``).
 
 Everything heavy is built by ``load_services(settings)`` (called from the app's lifespan) and injected through
 ``Services``; tests pass their own loader with small fakes.
@@ -8,6 +8,7 @@ Everything heavy is built by ``load_services(settings)`` (called from the app's 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import re
 import threading
@@ -59,7 +60,8 @@ class Choice(Protocol):
 
 
 SearchFn = Callable[[Table, float], Choice]
-ArchBuildFn = Callable[[Arch, tuple[int, int], Path], None]
+#: ``build(arch, camera resolution, folder[, run_resolution=(H, W)])``
+ArchBuildFn = Callable[..., None]
 
 
 def state_dict_sha256(net: nn.Module) -> str:
@@ -74,9 +76,18 @@ def state_dict_sha256(net: nn.Module) -> str:
     return h.hexdigest()
 
 
-def artifact_key(arch: Arch, supernet_id: str, resolution: tuple[int, int], recalibrate: int) -> str:
-    """The cache key of a built sub-network: canonical arch id, supernet hash, export resolution, recalibration."""
+def artifact_key(
+    arch: Arch,
+    supernet_id: str,
+    resolution: tuple[int, int],
+    recalibrate: int,
+    run_resolution: tuple[int, int] | None = None,
+) -> str:
+    """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
+    recalibration, and the run resolution when it is lowered (so a network run at its camera's keeps its key)."""
     payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
+    if run_resolution is not None and tuple(run_resolution) != tuple(resolution):
+        payload += f"|run={format_resolution(run_resolution)}"
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
@@ -88,11 +99,14 @@ class SubnetBuilder:
         self.recalibrate = recalibrate
         self._export_lock = threading.Lock()  # torch.onnx.export keeps module-level state: one export at a time
 
-    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
-        """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``."""
+    def __call__(
+        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+    ) -> None:
+        """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``, taking a
+        ``resolution`` pair (run at ``run_resolution`` inside when given)."""
         from easnet_search.export import export_onnx
 
-        sub = self.net.extract(arch, self.recalibrate).eval()
+        sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
         sub.save(folder / WEIGHTS_FILE)
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size
@@ -339,36 +353,62 @@ def check_request_limit(budget_ms: float, settings: Settings) -> None:
         )
 
 
-async def choose_subnet(
+def _table_variant(entry: TableEntry, lowered: bool) -> str:
+    """What of ``entry``'s table an answer depends on: all of it, less the resize costs for an answer run at the
+    camera's resolution (so adding resize figures to a table keeps those answers' ids)."""
+    doc = entry.table.to_json()
+    if lowered or "resize" not in doc:
+        return entry.fingerprint
+    doc.pop("resize")
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _search_family(services: Services, family: Any, budget_ms: float) -> tuple[Choice, TableEntry, float, str]:
+    from easnet_search.search.find import best_over_runs
+
+    choice, entry, resize_ms = best_over_runs(family, budget_ms, services.search)
+    return choice, entry, resize_ms, _table_variant(entry, entry.resolution != family.camera)
+
+
+async def subnet_record(
     services: Services,
     cache: ArtifactCache,
     memo: MemoLRU[Any, Any],
     offload: Offload,
-    entry: TableEntry,
+    family: Any,
     budget_ms: float,
 ) -> dict[str, Any]:
-    """The stored record of the best sub-network of ``entry``'s table within ``budget_ms``, its files built once.
+    """The stored record of the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
+    resolutions: ``easnet_search.search.find.best_over_runs``), its files built once.
 
-    The search is memoised per (table, content, budget); it raises ``NoFeasibleArch`` when nothing fits.
+    The search is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
     """
-    choice = await memo.get(
-        (entry.name, entry.fingerprint, budget_ms), partial(offload.cpu, services.search, entry.table, budget_ms)
+    tables = tuple((e.name, e.fingerprint) for e in family.entries)
+    choice, entry, resize_ms, variant = await memo.get(
+        (tables, family.camera, budget_ms), partial(offload.cpu, _search_family, services, family, budget_ms)
     )
-    res = entry.resolution
-    key = artifact_key(choice.arch, services.supernet_id, res, services.recalibrate)
+    camera, run = family.camera, entry.resolution
+    lowered = run != camera
+    key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run)
     record: dict[str, Any] = {
         "arch": choice.arch.to_json(),
         "predicted_epe": float(choice.predicted_epe),
         "predicted_epe_unit": str(getattr(choice, "epe_unit", "px")),
-        "predicted_latency_ms": float(choice.predicted_latency_ms),
+        "predicted_latency_ms": float(choice.predicted_latency_ms) + resize_ms,
         "params": int(choice.params),
         "flops": int(choice.flops),
         "device": entry.name,
-        "resolution": format_resolution(res),
+        "resolution": format_resolution(camera),
     }
-    record["subnet_id"] = ArtifactCache.record_id(key, {**record, "table": entry.fingerprint})
-    meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(res)}
-    build = partial(services.build, choice.arch, res)
+    lowered_fields = {"run_resolution": format_resolution(run), "resize_ms": float(resize_ms)}
+    # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
+    variant_fields = {**record, **(lowered_fields if lowered else {}), "table": variant}
+    record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
+    record.update(lowered_fields)
+    meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}
+    if lowered:
+        meta["run_resolution"] = format_resolution(run)
+    build = partial(services.build, choice.arch, camera, **({"run_resolution": run} if lowered else {}))
     try:
         return await _build_and_store(cache, offload, key, build, meta, record)
     except FileNotFoundError:  # evicted by a concurrent build before its record was written: build again, once

@@ -29,13 +29,14 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     out = post(client, device="cpu-fake", latency_ms=100)
     assert set(out) == {
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
-        "device", "resolution", "weights_url", "onnx_url", "sha256",
+        "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256",
     }  # fmt: skip
     assert out["predicted_epe_unit"]  # what the EPE measures, said with it
     table = FakeTable("cpu-fake")
     arch = Arch.from_json(out["arch"])
     assert out["predicted_latency_ms"] == pytest.approx(table.predict(arch)) and out["predicted_latency_ms"] <= 100
     assert out["device"] == "cpu-fake" and out["resolution"] == "96x192"
+    assert out["run_resolution"] == "96x192" and out["resize_ms"] == 0  # run at the camera's resolution
     assert out["weights_url"].endswith(f"/subnet/{out['subnet_id']}/weights")
     assert out["onnx_url"].endswith(f"/subnet/{out['subnet_id']}/onnx")
     assert client.get(f"/subnet/{out['subnet_id']}").json() == out
@@ -56,7 +57,7 @@ def test_downloads_match_their_sha256_and_carry_etag_and_length(client: TestClie
         assert client.get(url, headers={"If-None-Match": '"other"'}).status_code == 200
 
 
-def test_resolution_defaults_to_the_table_and_must_match_it(client: TestClient) -> None:
+def test_resolution_defaults_to_the_table_and_a_larger_camera_needs_resize_figures(client: TestClient) -> None:
     assert post(client, device="cpu-fake", latency_ms=100, resolution="96x192")["resolution"] == "96x192"
     r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100, "resolution": "540x960"})
     assert r.status_code == 422 and "96x192" in r.json()["detail"] and "easnet profile" in r.json()["detail"]
@@ -68,8 +69,9 @@ def test_resolution_defaults_to_the_table_and_must_match_it(client: TestClient) 
 def test_a_device_name_from_the_metadata_picks_its_table_by_resolution(client: TestClient) -> None:
     assert post(client, device="board", latency_ms=1000, resolution="192x384")["device"] == "board-fake-192x384"
     assert post(client, device="board", latency_ms=1000, resolution="96x192")["device"] == "board-fake"
-    r = client.post("/subnet", json={"device": "board", "latency_ms": 1000})
-    assert r.status_code == 422 and "board-fake-192x384" in r.json()["detail"]
+    # no camera given and no table at 540x960: the family's largest resolution is the camera (the fakes have
+    # no resize figures, so the 96x192 table cannot serve it)
+    assert post(client, device="board", latency_ms=1000)["device"] == "board-fake-192x384"
     assert post(client, device="cpu", latency_ms=100)["device"] == "cpu-fake"
 
 

@@ -107,7 +107,10 @@ class _Design:
 
 
 def _design(data: AccuracyData) -> _Design:
-    """The design of ``data``: conditioned on the run resolution when its target is and its rows hold terms."""
+    """The design of ``data``: conditioned on the run resolution when its target is and its rows hold terms.
+
+    A conditioned design has one sample per row at each of the target's resolutions, and one more at each extra
+    run resolution a row was measured at (rows of ``--add-resolution``; the others have no sample there)."""
     from easnet_search.search.accuracy_target import TARGETS
 
     base = features(data.archs)
@@ -115,14 +118,17 @@ def _design(data: AccuracyData) -> _Design:
     target = TARGETS.get(data.target)
     if target is None or not target.resolutions or not all(data.terms):
         return _Design(base, data.epe, np.arange(n), np.zeros(n, dtype=int), ())
-    xs, ys = [], []
-    for res in target.resolutions:
-        xs.append(np.column_stack([base, np.full(n, float(res[0]))]))
-        ys.append([target.at(t, res) for t in data.terms])
-    k = len(target.resolutions)
-    return _Design(
-        np.vstack(xs), np.concatenate(ys), np.tile(np.arange(n), k), np.repeat(np.arange(k), n), target.resolutions
-    )
+    per_row = [target.measured_at(t) for t in data.terms]
+    resolutions = tuple(sorted({r for rs in per_row for r in rs}))
+    xs, ys, rows, ks = [], [], [], []
+    for k, res in enumerate(resolutions):
+        have = np.array([res in rs for rs in per_row])
+        idx = np.flatnonzero(have)
+        xs.append(np.column_stack([base[idx], np.full(len(idx), float(res[0]))]))
+        ys.append([target.at(data.terms[i], res) for i in idx])
+        rows.append(idx)
+        ks.append(np.full(len(idx), k))
+    return _Design(np.vstack(xs), np.concatenate(ys), np.concatenate(rows), np.concatenate(ks), resolutions)
 
 
 def _ranked(pred: np.ndarray, y: np.ndarray, res: np.ndarray) -> tuple[float, float, float]:

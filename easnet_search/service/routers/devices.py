@@ -11,6 +11,7 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import JSONResponse
 
 from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.latency.family import camera_offers
 from easnet_search.service.deps import CatalogDep, OffloadDep, ServicesDep, require_upload_token
 from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
 from easnet_search.service.services import (
@@ -79,7 +80,9 @@ async def list_devices(request: Request, catalog: CatalogDep) -> DeviceList:
             log.warning("not listing latency table %s (%s): %s: %s", entry.name, entry.path, type(exc).__name__, exc)
             continue
         devices.append(info)
-    return DeviceList(devices=devices)
+    listed = {d.name for d in devices}
+    families = camera_offers([e for e in entries if e.name in listed])
+    return DeviceList(devices=devices, families=families)
 
 
 def _error(code: int, detail: str) -> JSONResponse:

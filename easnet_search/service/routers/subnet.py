@@ -10,7 +10,6 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
-from easnet_search.export import parse_resolution
 from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
     CacheDep,
@@ -22,7 +21,8 @@ from easnet_search.service.deps import (
     SettingsDep,
 )
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, check_request_limit, choose_subnet
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, check_request_limit, subnet_record
+from easnet_search.stereo import parse_resolution
 
 log = logging.getLogger(__name__)
 
@@ -82,10 +82,11 @@ async def create_subnet(
     memo: SearchMemoDep,
     offload: OffloadDep,
 ) -> SubnetResponse:
-    """Choose the most accurate sub-network within ``latency_ms`` on ``device``; build and cache its files."""
+    """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
+    (the run resolution chosen with it); build and cache its files."""
     check_request_limit(body.latency_ms, settings)
-    entry = catalog.resolve(body.device, _resolution(body.resolution), allow_paths=False)
-    record = await choose_subnet(services, cache, memo, offload, entry, body.latency_ms)
+    family = catalog.resolve_family(body.device, _resolution(body.resolution), allow_paths=False)
+    record = await subnet_record(services, cache, memo, offload, family, body.latency_ms)
     return _response(request, record)
 
 
