@@ -41,16 +41,45 @@ def save_weights(
     metadata: dict[str, str],
     dtype: torch.dtype | None = None,
 ) -> None:
-    """Write a state dict as safetensors (optionally casting float tensors to ``dtype``), atomically."""
-    from safetensors.torch import save
-
+    """Write a state dict as safetensors (optionally casting float tensors to ``dtype``), atomically; the same
+    tensors and metadata always give the same bytes (``safetensors_bytes``)."""
     tensors = {}
     for k, v in state.items():
         v = v.detach().cpu()
         if dtype is not None and v.is_floating_point():
             v = v.to(dtype)
-        tensors[k] = v.contiguous().clone()
-    atomic_write_bytes(path, save(tensors, metadata=metadata))
+        tensors[k] = v.contiguous()
+    atomic_write_bytes(path, safetensors_bytes(tensors, metadata))
+
+
+#: torch dtype -> safetensors dtype name
+_SAFETENSORS_DTYPES = {
+    torch.float64: "F64", torch.float32: "F32", torch.float16: "F16", torch.bfloat16: "BF16", torch.int64: "I64",
+    torch.int32: "I32", torch.int16: "I16", torch.int8: "I8", torch.uint8: "U8", torch.bool: "BOOL",
+}  # fmt: skip
+
+
+def safetensors_bytes(tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> bytes:
+    """A safetensors file of ``tensors`` and ``metadata``, byte for byte determined by them: tensors in name
+    order, the header's keys sorted (the ``safetensors`` package writes its metadata in a varying order, so a
+    rebuild of the same network would get another sha256)."""
+    header: dict[str, Any] = {"__metadata__": {str(k): str(v) for k, v in sorted(metadata.items())}} if metadata else {}
+    blobs, offset = [], 0
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        if t.dtype not in _SAFETENSORS_DTYPES:
+            raise ValueError(f"tensor {name!r}: dtype {t.dtype} cannot be written as safetensors")
+        data = t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b""
+        header[name] = {
+            "dtype": _SAFETENSORS_DTYPES[t.dtype],
+            "shape": list(t.shape),
+            "data_offsets": [offset, offset + len(data)],
+        }
+        blobs.append(data)
+        offset += len(data)
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the data starts 8-byte aligned
+    return len(text).to_bytes(8, "little") + text + b"".join(blobs)
 
 
 def read_config(path: str | os.PathLike[str], expected_format: str) -> dict[str, Any]:

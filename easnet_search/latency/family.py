@@ -18,13 +18,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+from easnet_search.latency import catalog
 from easnet_search.latency.catalog import (
     DEFAULT_RESOLUTION,
     ResolutionNotProfiled,
     TableEntry,
     _device_kind,
     is_validated,
-    machine_model,
 )
 from easnet_search.latency.resize import ResizeNotMeasured
 from easnet_search.stereo import format_resolution, parse_resolution
@@ -153,7 +153,7 @@ def _best_per_resolution(runs: list[TableEntry]) -> list[TableEntry]:
 def _family_rank(family: TableFamily) -> tuple:
     top = family.entries[-1]
     meta = top.table.meta
-    here = machine_model(_device_kind(meta.get("device")))
+    here = catalog.machine_model(_device_kind(meta.get("device")))
     h, w = top.resolution
     return (
         meta.get("device_model") != here,
