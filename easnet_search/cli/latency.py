@@ -182,6 +182,9 @@ def _profile_resize_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", type=int, default=6, help="sub-networks timed as camera-size graphs (6)")
     parser.add_argument("--repetitions", type=int, default=60, help="alternating rounds per resize timing (60)")
     parser.add_argument("--e2e-repetitions", type=int, default=5, help="rounds per validated sub-network (5)")
+    parser.add_argument(
+        "--dtype", default=None, help="time in this dtype instead of the table's (a CPU without bf16: float32)"
+    )
     parser.add_argument("-o", "--output", required=True, help="table file to write (may be the table's own)")
     add_supernet_option(parser)
 
@@ -202,7 +205,14 @@ def _profile_resize(args: argparse.Namespace) -> int:
     cameras = [parse_resolution_option(c, "--camera") for c in args.camera] if args.camera else None
     table = TableCatalog().resolve(args.table).table
     table = profile_resize(
-        table, load_supernet(args.supernet), cameras, args.validate, None, args.repetitions, args.e2e_repetitions
+        table,
+        load_supernet(args.supernet),
+        cameras,
+        args.validate,
+        None,
+        args.repetitions,
+        args.e2e_repetitions,
+        args.dtype,
     )
     table.save(args.output)
     measured = ", ".join(f"{k}: {v:.2f} ms" for k, v in table.resize.measured.items())

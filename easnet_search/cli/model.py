@@ -70,6 +70,13 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
         choices=list(FORMATS.values()),
         help=f"{' or '.join(FORMATS.values())}; default: from the output suffix ({', '.join(FORMATS)})",
     )
+    parser.add_argument(
+        "--run-resolution",
+        default=None,
+        metavar="HxW",
+        help="run at HxW inside a graph that takes and returns --resolution (the pair resized down, the disparity "
+        "back up): an easnet-search answer's run_resolution",
+    )
     add_recalibrate_option(parser)
     add_supernet_option(parser)
 
@@ -80,10 +87,12 @@ def _export(args: argparse.Namespace) -> int:
     resolution = parse_resolution_option(args.resolution)
     fmt = resolve_format(args.output, args.format)  # fail fast, before any weights are loaded
     recalibrate = non_negative("--recalibrate", args.recalibrate)
-    sub = load_supernet(args.supernet).extract(arch, recalibrate).eval()
+    run = parse_resolution_option(args.run_resolution, "--run-resolution") if args.run_resolution else None
+    sub = load_supernet(args.supernet).extract(arch, recalibrate).eval().running_at(run)
     written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
     h, w = resolution
     detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()} at {h}x{w}"
+    detail += f", run at {run[0]}x{run[1]} inside" if run is not None and run != resolution else ""
     print(f"wrote {' and '.join(str(p) for p in written)} ({fmt}, {detail})")
     return EXIT_OK
 

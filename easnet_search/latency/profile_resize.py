@@ -22,7 +22,7 @@ from torch import nn
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import Backend, make_backend
 from easnet_search.latency.calibrate import WARMUP_ROUNDS
-from easnet_search.latency.profile import _image_pair, time_runs, validation_figures
+from easnet_search.latency.profile import _image_pair, device_model, time_runs, validation_figures
 from easnet_search.latency.table import LatencyTable
 from easnet_search.ops.disparity import resize, upsample_disparity
 from easnet_search.stereo import format_resolution
@@ -90,13 +90,21 @@ def profile_resize(
     validate_camera: tuple[int, int] | None = None,
     repetitions: int = 60,
     e2e_repetitions: int = 5,
-    backend: Backend | None = None,
+    dtype: str | None = None,
 ) -> LatencyTable:
     """``table`` with the resize cost measured here for each of ``cameras`` (default: ``DEFAULT_CAMERAS`` above
     its resolution) and, for ``validate`` sub-networks at ``validate_camera`` (default: the smallest camera),
-    the camera-size graphs validated end to end."""
+    the camera-size graphs validated end to end; on the table's backend, in ``dtype`` (default: the table's; a
+    CPU without bf16 can time the resizes in float32) — the table records which."""
     meta = table.meta
-    backend = backend if backend is not None else make_backend(meta["backend"], meta["device"], meta["dtype"])
+    dtype = dtype or meta["dtype"]
+    backend = make_backend(meta["backend"], meta["device"], dtype)
+    source = {
+        "device_model": device_model(meta["device"]),
+        "backend": meta["backend"],
+        "dtype": dtype,
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    }
     run = table.resolution
     cams = [tuple(c) for c in (cameras if cameras is not None else DEFAULT_CAMERAS)]
     cams = [c for c in cams if c != run and c[0] >= run[0] and c[1] >= run[1]]
@@ -107,7 +115,7 @@ def profile_resize(
         m = measure_resize(backend, run, cam, repetitions)  # type: ignore[arg-type]
         measured[format_resolution(cam)] = round(m["ms"], 4)
         log.info("%s: resize for %s: %.3f ms (%s)", table.name, format_resolution(cam), m["ms"], m)
-    updated = table.with_resize(table.resize.with_measured(measured, None))
+    updated = table.with_resize(table.resize.with_measured(measured, None, source))
     validation = None
     if validate > 0:
         cam = tuple(validate_camera) if validate_camera is not None else cams[0]

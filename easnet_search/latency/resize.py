@@ -31,6 +31,8 @@ class ResizeCost:
     measured: Mapping[str, float] = field(default_factory=dict)
     #: whole camera-size graphs measured against ``predict + resize``: n, within_10pct, mape, camera, samples
     validation: Mapping[str, Any] | None = None
+    #: where and how the figures were measured (device model, backend, dtype, date)
+    source: Mapping[str, Any] | None = None
 
     def __bool__(self) -> bool:
         return bool(self.measured)
@@ -54,13 +56,19 @@ class ResizeCost:
         k = sum(p * v for p, v in points) / sum(p * p for p, _ in points)
         return k * _pixels(cam)
 
-    def with_measured(self, measured: Mapping[str, float], validation: Mapping[str, Any] | None) -> ResizeCost:
-        """These costs with ``measured`` added (replacing cameras measured again) and the new validation."""
-        return ResizeCost({**self.measured, **{k: float(v) for k, v in measured.items()}}, validation)
+    def with_measured(
+        self,
+        measured: Mapping[str, float],
+        validation: Mapping[str, Any] | None,
+        source: Mapping[str, Any] | None = None,
+    ) -> ResizeCost:
+        """These costs with ``measured`` added (replacing cameras measured again), the new validation and source."""
+        merged = {**self.measured, **{k: float(v) for k, v in measured.items()}}
+        return ResizeCost(merged, validation, source if source is not None else self.source)
 
     def to_json(self) -> dict[str, Any]:
-        """``{"measured": {"HxW": ms}, "validation": ...}``."""
-        return {"measured": dict(sorted(self.measured.items())), "validation": self.validation}
+        """``{"measured": {"HxW": ms}, "validation": ..., "source": ...}``."""
+        return {"measured": dict(sorted(self.measured.items())), "validation": self.validation, "source": self.source}
 
     @classmethod
     def from_json(cls, data: Any, source: str) -> ResizeCost:
@@ -78,10 +86,11 @@ class ResizeCost:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1e7:
                 raise ValueError(f"{source}: resize.measured[{key!r}] must be milliseconds >= 0, got {value!r}")
             measured[format_resolution(res)] = float(value)
-        validation = data.get("validation")
-        if validation is not None and not isinstance(validation, dict):
-            raise ValueError(f"{source}: resize.validation must be an object or null")
-        return cls(measured, validation)
+        validation, where = data.get("validation"), data.get("source")
+        for name, value in (("validation", validation), ("source", where)):
+            if value is not None and not isinstance(value, dict):
+                raise ValueError(f"{source}: resize.{name} must be an object or null")
+        return cls(measured, validation, where)
 
 
 def _pixels(resolution: Sequence[int]) -> int:

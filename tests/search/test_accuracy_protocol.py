@@ -126,6 +126,22 @@ def test_a_tiny_dataset_is_deterministic_names_its_supernet_and_refuses_to_mix(t
         build_accuracy_dataset(tmp_path / "a.csv", 3, config=AccuracyConfig(target="synthetic-detail-4", val_pairs=4))
 
 
+@pytest.mark.slow
+def test_a_run_resolution_added_to_the_first_rows_keeps_their_target(tmp_path: Path) -> None:
+    from easnet_search.search.accuracy_dataset import AccuracyConfig, add_run_resolution, build_accuracy_dataset
+
+    pair = _write_pair(tmp_path / "pair")
+    config = AccuracyConfig(recalibrate=1, real_pair=str(pair), real_resolutions=((48, 96), (96, 192)))
+    rows = build_accuracy_dataset(tmp_path / "a.csv", 2, config=config)
+    added = add_run_resolution(tmp_path / "a.csv", (72, 128), 1, config=config)
+    assert [r["epe"] for r in added] == [r["epe"] for r in rows]
+    first, second = (json.loads(r["terms"]) for r in added)
+    assert {"real72_a", "real72_b", "real72_left", "real72_right"} <= set(first) and "real72_a" not in second
+    assert add_run_resolution(tmp_path / "a.csv", (72, 128), 1, config=config) == added  # resumed: nothing to do
+    with pytest.raises(ValueError, match="no rows"):
+        add_run_resolution(tmp_path / "none.csv", (72, 128), 1, config=config)
+
+
 def test_a_missing_real_pair_fails_before_any_work(tmp_path: Path) -> None:
     from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
 

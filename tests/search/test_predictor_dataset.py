@@ -42,9 +42,10 @@ def test_duplicates_are_averaged(tmp_path: Path) -> None:
     assert data.epe[0] == pytest.approx(float(first[epe_col]) + 0.5)
 
 
-def _rows_csv(path: Path, supernets: list[str], target: str = "real-pair", refine: float = 0.0) -> Path:
+def _rows_csv(path: Path, supernets: list[str], target: str = "real-pair", refine: float = 0.0, extra: int = 0) -> Path:
     """Rows whose real-pair terms follow ``synthetic_epe``; refinement stages cost ``refine`` px per stage run at
-    270x480 and save as much at 540x960."""
+    270x480 and save as much at 540x960; the first ``extra`` rows are also measured at 360x640 (1 px worse than
+    540x960)."""
     import csv
     import json
 
@@ -58,11 +59,13 @@ def _rows_csv(path: Path, supernets: list[str], target: str = "real-pair", refin
     with path.open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
-        for sha in supernets:
+        for i, sha in enumerate(supernets):
             a = Arch.sample(rng).canonical()
             base = synthetic_epe(a)
             terms = {"real270_a": base + refine * a.r, "real540_a": base - refine * a.r}
             terms |= {"real270_b": terms["real270_a"], "real540_b": terms["real540_a"]}
+            if i < extra:
+                terms |= {"real360_a": terms["real540_a"] + 1.0, "real360_b": terms["real540_a"] + 1.0}
             w.writerow(
                 {
                     "arch": json.dumps(a.to_json()),
@@ -115,3 +118,20 @@ def test_a_conditioned_target_fits_a_predictor_that_ranks_per_run_resolution(tmp
     back = P.AccuracyPredictor.from_json(predictor.to_json())
     assert back.resolutions == predictor.resolutions
     assert np.array_equal(back.at((540, 960)).predict(archs), at540)
+
+
+def test_rows_measured_at_an_extra_run_resolution_teach_the_predictor_that_resolution(tmp_path: Path) -> None:
+    """``--add-resolution``: a third of the rows also at 360x640; the predictor answers there with its own level."""
+    import numpy as np
+
+    from easnet_search.arch import Arch
+    from easnet_search.search.predictor import fit
+
+    path = _rows_csv(tmp_path / "ok.csv", ["ab" * 32] * 120, refine=1.5, extra=40)
+    predictor, report = fit(path, models=["gradient_boosting"])
+    assert predictor.resolutions == ((270, 480), (360, 640), (540, 960))
+    assert set(report.per_resolution) == {"270x480", "360x640", "540x960"}
+    mid = predictor.at((360, 640))
+    assert mid.resolution == (360, 640) and "360x640" in mid.unit
+    archs = [Arch.preset(p) for p in "LMS"]
+    assert np.all(mid.predict(archs) > predictor.at((540, 960)).predict(archs) + 0.5)  # learned: 1 px worse

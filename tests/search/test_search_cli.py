@@ -17,6 +17,8 @@ from easnet_search.search.encoding import arch_flops
 from easnet_search.search.find import SubnetChoice, find_subnet
 
 CHOICE_KEYS = {
+    "run_resolution",
+    "resize_ms",
     "arch",
     "predicted_epe",
     "predicted_epe_unit",
@@ -132,7 +134,7 @@ def test_default_device_and_resolution_choice(tables: Path, capsys: pytest.Captu
     ("argv", "message"),
     [
         (["--budget", "6ms", "--device", "fakecpu-96x192", "--resolution", "48x96"], "96x192"),
-        (["--budget", "6ms", "--device", "fakecpu"], "give a resolution"),
+        (["--budget", "6ms", "--device", "fakecpu", "--resolution", "48x96"], "at least 96x192"),
         (["--budget", "6ms", "--device", "nosuch"], "known latency tables: fakecpu-144x288"),
         (["--budget", "6ms", "--resolution", "480x480"], "available: fakecpu-144x288 (144x288)"),
         (["--budget", "1min"], "0.1s"),
@@ -342,3 +344,42 @@ def test_from_the_authors_checkpoint_to_answers(tables: Path, tmp_path: Path, ca
     assert "synthetic-detail" in out["predicted_epe_unit"]
     assert load_subnet(tmp_path / "sub.safetensors").arch == Arch.from_json(out["arch"])
     assert search_main(argv) == 2  # the fixture's default predictor records no supernet: refused for this one
+
+
+def test_a_camera_above_a_table_runs_below_it_and_exports_the_camera_size_graph(
+    tables: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With resize figures, a budget the 144x288 table cannot meet is answered at 96x192 for a 144x288 camera,
+    its latency includes the resizes, and --export writes a graph taking and giving 144x288."""
+    import onnx
+    import torch
+
+    from easnet_search.latency import LatencyTable, resolve_table
+    from easnet_search.latency.resize import ResizeCost
+
+    small = LatencyTable.load(tables / "fakecpu-96x192.json")
+    small.with_resize(ResizeCost({"144x288": 0.25})).save(tables / "fakecpu-96x192.json")
+    large = resolve_table("fakecpu-144x288")
+    budget = large.fastest()[1] * 0.99
+    out = _search_json(capsys, ["--budget", f"{budget}ms", "--device", "fakecpu", "--resolution", "144x288"])
+    assert out["resolution"] == "144x288" and out["run_resolution"] == "96x192" and out["resize_ms"] == 0.25
+    assert out["device"] == "fakecpu-96x192" and out["predicted_latency_ms"] <= budget
+    arch = Arch.from_json(out["arch"])
+    assert out["predicted_latency_ms"] == pytest.approx(resolve_table("fakecpu-96x192").predict(arch) + 0.25)
+    # the table alone, asked for its own resolution, answers as before (no resize)
+    assert _search_json(capsys, ["--budget", "6ms", "--device", "fakecpu-96x192"])["resize_ms"] == 0.0
+
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    monkeypatch.setattr(search_cli, "load_supernet", lambda path: net)
+    onnx_path, weights = tmp_path / "sub.onnx", tmp_path / "sub.safetensors"
+    argv = ["--budget", f"{budget}ms", "--device", "fakecpu", "--resolution", "144x288", "--recalibrate", "0"]
+    _search_json(capsys, [*argv, "--export", str(onnx_path), "--save-weights", str(weights)])
+    dims = [d.dim_value for d in onnx.load(str(onnx_path)).graph.input[0].type.tensor_type.shape.dim]
+    assert dims == [1, 3, 144, 288]
+    assert load_subnet(weights).run_resolution == (96, 192)
+    # nothing serves a camera below every run resolution, and a budget below every run's fastest names it
+    assert search_main(["--budget", "6ms", "--device", "fakecpu", "--resolution", "48x96"]) == 2
+    fastest = min(resolve_table("fakecpu-96x192").fastest()[1] + 0.25, large.fastest()[1])
+    assert search_main(["--budget", f"{fastest * 0.9}ms", "--device", "fakecpu", "--resolution", "144x288"]) == 2
+    assert f"{fastest:.3f} ms" in capsys.readouterr().err
