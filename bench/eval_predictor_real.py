@@ -59,14 +59,18 @@ def main() -> None:
     )
     print("|---|---|---|---|---|")
     for res in predictor.resolutions:
-        b = np.array([data.terms[i][f"real{res[0]}_b"] for i in rows])
-        right = np.array([data.terms[i][f"real{res[0]}_right"] for i in rows])
+        # an extra run resolution was measured on the first rows only: those of them held out
+        at = [i for i in rows if f"real{res[0]}_b" in data.terms[i]]
+        archs = [data.archs[i] for i in at]
+        b = np.array([data.terms[i][f"real{res[0]}_b"] for i in at])
+        right = np.array([data.terms[i][f"real{res[0]}_right"] for i in at])
         fig = {
             "shipped_vs_b": _tau(predictor.at(res).predict(archs), b),
             "synthetic_vs_b": _tau(old.at(res).predict(archs), b) if old is not None else None,
             "left_fit_vs_right": _tau(strict.at(res).predict(archs), right),
             "flops_vs_b": _tau(-np.array([arch_flops(a, res) for a in archs], dtype=float), b),
         }
+        fig["n"] = len(at)
         out["resolutions"][f"{res[0]}x{res[1]}"] = fig
         syn = f"{fig['synthetic_vs_b']:.3f}" if fig["synthetic_vs_b"] is not None else "-"
         print(

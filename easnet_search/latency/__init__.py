@@ -9,7 +9,9 @@ from easnet_search.latency.catalog import (
     list_tables,
     resolve_table,
 )
+from easnet_search.latency.family import TableFamily
 from easnet_search.latency.profile import measure_arch, profile_table
+from easnet_search.latency.resize import ResizeCost, ResizeNotMeasured
 from easnet_search.latency.table import Calibration, LatencyTable, TableError
 
 __all__ = [
@@ -17,10 +19,13 @@ __all__ = [
     "Calibration",
     "LatencyTable",
     "OnnxRuntimeBackend",
+    "ResizeCost",
+    "ResizeNotMeasured",
     "ResolutionNotProfiled",
     "TableCatalog",
     "TableEntry",
     "TableError",
+    "TableFamily",
     "TorchBackend",
     "UnknownDevice",
     "list_tables",

@@ -8,6 +8,8 @@ A file that is not a valid table is skipped with a logged reason; it never hides
 ``resolve`` accepts exactly: a table name (``cpu-xeon-2c-torch-bf16-540x960``), a table family, i.e. a name
 without its ``-HxW`` (``cpu-xeon-2c-torch-bf16``), a ``meta.device`` value (``cpu``, ``cuda``, ``cuda:0``), or,
 where the caller allows it, the path of a table file. The CLI, the HTTP service and the Python API all use it.
+For a search, ``resolve_family(device, camera)`` gives the tables of one family a camera resolution can run at
+(``easnet_search.latency.family``).
 """
 
 from __future__ import annotations

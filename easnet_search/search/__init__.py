@@ -2,7 +2,7 @@
 
 from easnet_search.search.budget import NoFeasibleArch, check_budget, parse_budget
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search, random_search
-from easnet_search.search.find import SubnetChoice, find_subnet
+from easnet_search.search.find import SubnetChoice, choose_subnet, find_subnet
 from easnet_search.search.predictor import AccuracyPredictor, PredictorReport
 from easnet_search.search.scoring import AccuracyModel, Candidate, LatencyModel, SearchResult
 
@@ -17,6 +17,7 @@ __all__ = [
     "SearchResult",
     "SubnetChoice",
     "check_budget",
+    "choose_subnet",
     "evolutionary_search",
     "find_subnet",
     "parse_budget",

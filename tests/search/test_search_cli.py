@@ -284,7 +284,9 @@ def test_accuracy_dataset_defaults_are_the_measurement_protocol_of_the_shipped_d
     from easnet_search.search.predictor import DEFAULT_DATA
 
     parser = argparse.ArgumentParser()
-    search_cli._accuracy_dataset_arguments(parser)
+    from easnet_search.cli import accuracy as accuracy_cli
+
+    accuracy_cli._accuracy_dataset_arguments(parser)
     args = parser.parse_args([])
     shipped = AccuracyConfig()
     assert (args.val_pairs, args.recalibrate, args.threads, args.val_set, args.target, args.real_pair) == (

@@ -97,3 +97,20 @@ def test_a_path_is_a_device_for_the_cli_and_the_api_but_not_over_http(http: Test
     assert search_main(["--budget", "600s", "--device", path, "--json"]) == 0
     r = http.post("/subnet", json={"device": path, "latency_ms": 1000.0})
     assert r.status_code == 404  # the server never opens a file a client names
+
+
+def test_a_camera_larger_than_a_table_is_served_below_it_over_http(http: TestClient) -> None:
+    """The default device for a 540x960 camera: a budget the 540x960 table cannot meet runs lower, resizes
+    included; GET /devices says which budgets each family answers per camera."""
+    r = http.post("/subnet", json={"device": "cpu", "latency_ms": 150.0})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["resolution"] == "540x960" and out["run_resolution"] in {"270x480", "360x640"}
+    assert out["device"] == f"{OPENVINO}-{out['run_resolution']}" and 0 < out["resize_ms"] < out["predicted_latency_ms"]
+    assert out["predicted_latency_ms"] <= 150.0
+    families = {(f["family"], f["camera"]): f for f in http.get("/devices").json()["families"]}
+    camera = families[(OPENVINO, "540x960")]
+    assert [run["run_resolution"] for run in camera["runs"]] == ["270x480", "360x640", "540x960"]
+    assert camera["fastest_ms"] == min(run["fastest_ms"] for run in camera["runs"]) < 150.0
+    r = http.post("/subnet", json={"device": "cpu", "latency_ms": camera["fastest_ms"] * 0.9})
+    assert r.status_code == 422 and r.json()["fastest_ms"] == pytest.approx(camera["fastest_ms"])

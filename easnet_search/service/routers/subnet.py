@@ -10,6 +10,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
+from easnet_search.service.answers import check_request_limit, subnet_record
 from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
     CacheDep,
@@ -21,7 +22,7 @@ from easnet_search.service.deps import (
     SettingsDep,
 )
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, check_request_limit, subnet_record
+from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
 from easnet_search.stereo import parse_resolution
 
 log = logging.getLogger(__name__)

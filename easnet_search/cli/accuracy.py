@@ -1,0 +1,141 @@
+"""The accuracy predictor's commands: ``easnet accuracy-dataset`` (its measured rows) and ``accuracy-predictor``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from easnet_search.cli.core import EXIT_OK, add_verbose_option, register
+from easnet_search.cli.options import (
+    add_recalibrate_option,
+    add_supernet_option,
+    non_negative,
+    parse_resolution_option,
+)
+
+
+# easnet accuracy-dataset ---------------------------------------------------------------------------
+def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
+    add_supernet_option(parser)
+    # the defaults reproduce the shipped dataset: AccuracyConfig's (a test keeps them equal; literals here, since
+    # building the parser must not import torch)
+    parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400, as shipped)")
+    parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
+    parser.add_argument(
+        "--val-pairs", type=int, default=0, help="synthetic validation scenes per sub-network (default: 0)"
+    )
+    parser.add_argument(
+        "--resolution", default="288x576", help="resolution the sub-networks run at (default: 288x576, native)"
+    )
+    add_recalibrate_option(parser, default=8)
+    parser.add_argument(
+        "--val-set",
+        default="synthetic-detail",
+        choices=("synthetic", "synthetic-detail"),
+        help="the fixed validation set that scores each sub-network (default: synthetic-detail)",
+    )
+    parser.add_argument(
+        "--target",
+        default="real-pair",
+        help="what a row's epe is (easnet_search.search.accuracy_target.TARGETS): real-pair (default, needs the "
+        "Scene Flow sample pair) or synthetic-detail-4 (synthetic scenes only)",
+    )
+    parser.add_argument(
+        "--real-pair",
+        default=None,
+        metavar="DIR",
+        help="folder of the real pair (left.png, right.png, disp.pfm); default: $EASNET_SAMPLE_DIR or "
+        "../shared/data/sceneflow-sample beside the repository",
+    )
+    parser.add_argument(
+        "--add-resolution",
+        default=None,
+        metavar="HxW",
+        help="instead of new rows: add the real pair's terms at this run resolution to the first --n rows of "
+        "--output (e.g. 360x640), so that the predictor also learns it",
+    )
+    parser.add_argument("--no-progress", action="store_true")
+
+
+@register(
+    "accuracy-dataset",
+    "measure the EPE of sampled sub-networks (the accuracy predictor's data)",
+    _accuracy_dataset_arguments,
+)
+def _accuracy_dataset(args: argparse.Namespace) -> int:
+    from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
+
+    config = AccuracyConfig(
+        val_pairs=args.val_pairs,
+        resolution=parse_resolution_option(args.resolution),
+        recalibrate=args.recalibrate,
+        threads=args.threads,
+        val_set=args.val_set,
+        target=args.target,
+        real_pair=args.real_pair,
+    )
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
+            return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
+
+    if args.add_resolution is not None:
+        from easnet_search.search.accuracy_dataset import add_run_resolution
+
+        res = parse_resolution_option(args.add_resolution)
+        rows = add_run_resolution(args.output, res, args.n, args.supernet, config, args.workers, progress)
+        print(
+            f"{args.output}: {len(rows)} sub-networks, the first {min(args.n, len(rows))} also run at {args.add_resolution}"
+        )
+        return EXIT_OK
+    rows = build_accuracy_dataset(args.output, args.n, args.supernet, args.seed, config, args.workers, progress)
+    print(f"{args.output}: {len(rows)} sub-networks")
+    return EXIT_OK
+
+
+# easnet accuracy-predictor fit ---------------------------------------------------------------------
+def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
+    from easnet_search.search.predictor import CANDIDATE_NAMES, DEFAULT_DATA, DEFAULT_PATH
+
+    actions = parser.add_subparsers(dest="predictor_action", metavar="ACTION", required=True)
+    fit = actions.add_parser(
+        "fit", help="fit the predictor on an accuracy CSV", description="fit the predictor on an accuracy CSV"
+    )
+    add_verbose_option(fit, default=argparse.SUPPRESS)
+    fit.add_argument("--data", default=str(DEFAULT_DATA), help=f"accuracy CSV (default: {DEFAULT_DATA})")
+    fit.add_argument(
+        "-o", "--output", default=str(DEFAULT_PATH), help=f"predictor JSON to write (default: {DEFAULT_PATH})"
+    )
+    fit.add_argument("--seed", type=int, default=0, help="held-out split, CV folds and model seeds (default 0)")
+    fit.add_argument(
+        "--models",
+        default=None,
+        help=f"comma-separated candidates to compare (default: all of {','.join(CANDIDATE_NAMES)})",
+    )
+    fit.add_argument(
+        "--target",
+        default=None,
+        help="recompute each row's target from its terms (easnet_search.search.accuracy_target.TARGETS); "
+        "default: the CSV's own",
+    )
+    fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+@register("accuracy-predictor", "fit the accuracy predictor the search uses", _accuracy_predictor_arguments)
+def _accuracy_predictor(args: argparse.Namespace) -> int:
+    from easnet_search.search.predictor import fit
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
+    predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models, target=args.target)
+    predictor.save(args.output)
+    if args.json:
+        print(json.dumps({**report.to_json(), "output": args.output}))
+    else:
+        print(report.summary())
+        print(f"wrote {args.output}")
+    return EXIT_OK

@@ -1,0 +1,135 @@
+"""The one operation behind ``POST /subnet``: the best sub-network for a camera on a device within a budget, as a
+stored record whose files are built once (``subnet_record``), and the request limit it checks first."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from fastapi.exceptions import RequestValidationError
+
+from easnet_search.arch import Arch
+from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.services import ARTIFACT_FORMAT, ONNX_FILE, WEIGHTS_FILE, Choice, Services
+from easnet_search.service.settings import Settings
+
+if TYPE_CHECKING:
+    from easnet_search.service.deps import Offload
+
+log = logging.getLogger(__name__)
+
+
+def artifact_key(
+    arch: Arch,
+    supernet_id: str,
+    resolution: tuple[int, int],
+    recalibrate: int,
+    run_resolution: tuple[int, int] | None = None,
+) -> str:
+    """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
+    recalibration, and the run resolution when it is lowered (so a network run at its camera's keeps its key)."""
+    payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
+    if run_resolution is not None and tuple(run_resolution) != tuple(resolution):
+        payload += f"|run={format_resolution(run_resolution)}"
+    return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+def check_request_limit(budget_ms: float, settings: Settings) -> None:
+    """422 (as a validation error of ``latency_ms``) for a budget over the server's ``EASNET_MAX_LATENCY_MS``."""
+    if budget_ms > settings.max_latency_ms:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "less_than_equal",
+                    "loc": ("body", "latency_ms"),
+                    "msg": f"Input should be less than or equal to {settings.max_latency_ms:g} "
+                    "(the server's EASNET_MAX_LATENCY_MS)",
+                    "input": budget_ms,
+                    "ctx": {"le": settings.max_latency_ms},
+                }
+            ]
+        )
+
+
+def _table_variant(entry: TableEntry, lowered: bool) -> str:
+    """What of ``entry``'s table an answer depends on: all of it, less the resize costs for an answer run at the
+    camera's resolution (so adding resize figures to a table keeps those answers' ids)."""
+    doc = entry.table.to_json()
+    if lowered or "resize" not in doc:
+        return entry.fingerprint
+    doc.pop("resize")
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _search_family(services: Services, family: Any, budget_ms: float) -> tuple[Choice, TableEntry, float, str]:
+    from easnet_search.search.find import best_over_runs
+
+    choice, entry, resize_ms = best_over_runs(family, budget_ms, services.search)
+    return choice, entry, resize_ms, _table_variant(entry, entry.resolution != family.camera)
+
+
+async def subnet_record(
+    services: Services,
+    cache: ArtifactCache,
+    memo: MemoLRU[Any, Any],
+    offload: Offload,
+    family: Any,
+    budget_ms: float,
+) -> dict[str, Any]:
+    """The stored record of the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
+    resolutions: ``easnet_search.search.find.best_over_runs``), its files built once.
+
+    The search is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
+    """
+    tables = tuple((e.name, e.fingerprint) for e in family.entries)
+    choice, entry, resize_ms, variant = await memo.get(
+        (tables, family.camera, budget_ms), partial(offload.cpu, _search_family, services, family, budget_ms)
+    )
+    camera, run = family.camera, entry.resolution
+    lowered = run != camera
+    key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run)
+    record: dict[str, Any] = {
+        "arch": choice.arch.to_json(),
+        "predicted_epe": float(choice.predicted_epe),
+        "predicted_epe_unit": str(getattr(choice, "epe_unit", "px")),
+        "predicted_latency_ms": float(choice.predicted_latency_ms) + resize_ms,
+        "params": int(choice.params),
+        "flops": int(choice.flops),
+        "device": entry.name,
+        "resolution": format_resolution(camera),
+    }
+    lowered_fields = {"run_resolution": format_resolution(run), "resize_ms": float(resize_ms)}
+    # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
+    variant_fields = {**record, **(lowered_fields if lowered else {}), "table": variant}
+    record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
+    record.update(lowered_fields)
+    meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}
+    if lowered:
+        meta["run_resolution"] = format_resolution(run)
+    build = partial(services.build, choice.arch, camera, **({"run_resolution": run} if lowered else {}))
+    try:
+        return await _build_and_store(cache, offload, key, build, meta, record)
+    except FileNotFoundError:  # evicted by a concurrent build before its record was written: build again, once
+        log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+        return await _build_and_store(cache, offload, key, build, meta, record)
+
+
+async def _build_and_store(
+    cache: ArtifactCache,
+    offload: Offload,
+    key: str,
+    build: Callable[[Path], None],
+    meta: dict[str, Any],
+    record: dict[str, Any],
+) -> dict[str, Any]:
+    """Build (or reuse) the cache entry ``key`` and store ``record`` with its files' sha256."""
+    built = await cache.ensure(key, build, meta, offload.executor)
+    record = {**record, "sha256": {"weights": built.sha256(WEIGHTS_FILE), "onnx": built.sha256(ONNX_FILE)}}
+    await offload.io(cache.put_record, record["subnet_id"], record)
+    return record
