@@ -353,6 +353,8 @@ def test_a_camera_above_a_table_runs_below_it_and_exports_the_camera_size_graph(
 ) -> None:
     """With resize figures, a budget the 144x288 table cannot meet is answered at 96x192 for a 144x288 camera,
     its latency includes the resizes, and --export writes a graph taking and giving 144x288."""
+    from dataclasses import replace
+
     import onnx
     import torch
 
@@ -360,7 +362,8 @@ def test_a_camera_above_a_table_runs_below_it_and_exports_the_camera_size_graph(
     from easnet_search.latency.resize import ResizeCost
 
     small = LatencyTable.load(tables / "fakecpu-96x192.json")
-    small.with_resize(ResizeCost({"144x288": 0.25})).save(tables / "fakecpu-96x192.json")
+    half = {k: {**v, "mean_ms": v["mean_ms"] / 2, "median_ms": v["median_ms"] / 2} for k, v in small.entries.items()}
+    replace(small, entries=half).with_resize(ResizeCost({"144x288": 0.25})).save(tables / "fakecpu-96x192.json")
     large = resolve_table("fakecpu-144x288")
     budget = large.fastest()[1] * 0.99
     out = _search_json(capsys, ["--budget", f"{budget}ms", "--device", "fakecpu", "--resolution", "144x288"])

@@ -146,8 +146,11 @@ class FakeBuild:
         self.started = threading.Event()
         self.counter = Counter()
 
-    def __call__(self, arch: Arch, resolution: tuple[int, int], folder: Path) -> None:
-        """Write ``weights.safetensors`` and ``model.onnx`` into ``folder``."""
+    def __call__(
+        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+    ) -> None:
+        """Write ``weights.safetensors`` and ``model.onnx`` into ``folder`` (``run_resolution``: as the builder
+        takes it for a camera larger than the table)."""
         self.counter.add(arch.id)
         self.started.set()
         if self.gate is not None and not self.gate.wait(30):

@@ -134,7 +134,7 @@ def _design(data: AccuracyData) -> _Design:
 def _ranked(pred: np.ndarray, y: np.ndarray, res: np.ndarray) -> tuple[float, float, float]:
     """``rank_metrics`` within each run resolution: overall RMSE, mean tau and rho (rankings are per table)."""
     rmse = float(np.sqrt(np.mean((pred - y) ** 2)))
-    per = [rank_metrics(pred[res == r], y[res == r]) for r in np.unique(res) if np.sum(res == r) >= 3]
+    per = [rank_metrics(pred[res == r], y[res == r]) for r in np.unique(res)]
     return rmse, float(np.mean([p[1] for p in per])), float(np.mean([p[2] for p in per]))
 
 
@@ -191,13 +191,16 @@ def _fit(
         pred_test[at] = model_at.predict([a for a, m in zip(test_archs, at) if m])
     rmse, tau, rho = _ranked(pred_test, d.y[test], d.res[test])
 
+    from easnet_search.search.accuracy_target import TARGETS
+
+    base = set(TARGETS[data.target].resolutions) if data.target in TARGETS else set()
     # the FLOPs baseline at each run resolution (its FLOPs there; the reference resolution when not conditioned)
     f_rmses, f_taus, f_rhos = [], [], []
     per_resolution: dict[str, dict[str, float]] = {}
     for k, res in enumerate(d.resolutions or [REFERENCE_RESOLUTION]):
         tr, te = train[d.res[train] == k], test[d.res[test] == k]
-        if len(tr) < 3 or len(te) < 3:  # an extra run resolution measured on few rows: no figures of its own
-            continue
+        if tuple(res) not in base and (len(tr) < 2 or len(te) < 2):
+            continue  # an extra run resolution measured on too few rows: no figures of its own
         flops = np.array([arch_flops(data.archs[i], tuple(res)) for i in d.row], dtype=float) / 1e9
         slope, intercept = np.polyfit(flops[tr], d.y[tr], 1)
         f_rmse, _, _ = rank_metrics(slope * flops[te] + intercept, d.y[te])
