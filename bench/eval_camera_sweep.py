@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from eval_search_regret import _init, _score, score_key  # noqa: E402
+from eval_search_regret import score_key, score_missing  # noqa: E402
 
 from easnet_search.io import atomic_write_bytes  # noqa: E402
 
@@ -62,12 +61,7 @@ def main() -> None:
             k = score_key(c.arch, c.run)
             if k not in cache:
                 todo[k] = (k, c.arch.to_json(), tuple(c.run))
-    print(f"{len(todo)} sub-networks to score ({len(cache)} cached)", flush=True)
-    if todo:
-        with mp.get_context("spawn").Pool(args.workers, initializer=_init) as pool:
-            for k, v in pool.imap_unordered(_score, list(todo.values())):
-                cache[k] = v
-                atomic_write_bytes(args.cache, json.dumps(cache, indent=1, sort_keys=True).encode())
+    score_missing(todo, cache, args.cache, args.workers)
 
     rows = []
     for budget, choice, alone in plan:

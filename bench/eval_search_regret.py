@@ -56,6 +56,16 @@ def score_key(arch, res) -> str:
     return f"{arch.id}@{res[0]}x{res[1]}"
 
 
+def score_missing(todo: dict, cache: dict, path: Path, workers: int) -> None:
+    """Score ``todo`` (key -> (key, arch JSON, run resolution)) into ``cache``, saved to ``path`` after each."""
+    print(f"{len(todo)} sub-networks to score ({len(cache)} cached)", flush=True)
+    if todo:
+        with mp.get_context("spawn").Pool(workers, initializer=_init) as pool:
+            for k, v in pool.imap_unordered(_score, list(todo.values())):
+                cache[k] = v
+                atomic_write_bytes(path, json.dumps(cache, indent=1, sort_keys=True).encode())
+
+
 def main() -> None:
     from easnet_search import Arch
     from easnet_search.latency.catalog import resolve_table
@@ -103,12 +113,7 @@ def main() -> None:
             k = score_key(arch, res)
             if k not in cache:
                 todo[k] = (k, arch.to_json(), res)
-    print(f"{len(todo)} sub-networks to score ({len(cache)} cached)", flush=True)
-    if todo:
-        with mp.get_context("spawn").Pool(args.workers, initializer=_init) as pool:
-            for k, v in pool.imap_unordered(_score, list(todo.values())):
-                cache[k] = v
-                atomic_write_bytes(args.cache, json.dumps(cache, indent=1, sort_keys=True).encode())
+    score_missing(todo, cache, args.cache, args.workers)
 
     out = {"predictor": args.predictor or "shipped", "predictor_target": predictor.target, "tables": {}}
     for name, (table, _budgets, answers) in plan.items():

@@ -39,11 +39,6 @@ class TableFamily:
     entries: tuple[TableEntry, ...]
 
     @property
-    def tables(self) -> list:
-        """The tables, smallest run resolution first."""
-        return [e.table for e in self.entries]
-
-    @property
     def top(self) -> TableEntry:
         """The table at the largest run resolution."""
         return self.entries[-1]
@@ -151,7 +146,7 @@ def _best_per_resolution(runs: list[TableEntry]) -> list[TableEntry]:
 
 
 def _family_rank(family: TableFamily) -> tuple:
-    top = family.entries[-1]
+    top = family.top
     meta = top.table.meta
     here = catalog.machine_model(_device_kind(meta.get("device")))
     h, w = top.resolution

@@ -235,8 +235,9 @@ def best_over_runs(
         if best is None or rank < best[0]:
             best = (rank, choice, entry, resize_ms)
     if best is None:
-        camera = None if family.entries[-1].resolution == family.camera and len(family.entries) == 1 else family.camera
-        raise NoFeasibleArch(budget_ms, min(fastest), family.name, camera and format_resolution(camera))
+        # one table at its own resolution: named alone, as before cameras were searched
+        alone = len(family.entries) == 1 and family.top.resolution == family.camera
+        raise NoFeasibleArch(budget_ms, min(fastest), family.name, None if alone else format_resolution(family.camera))
     return best[1], best[2], best[3]
 
 
