@@ -5,13 +5,12 @@
 # textureless layers, at Scene Flow's half and full scales. Two time-boxed phases, each checkpointed every 50
 # steps, so whatever the time allows comes back:
 #   1. the full network (`large`) for LARGE_SECONDS;
-#   2. the full-space stage (`scale`) with the full sandwich rule (largest + smallest + 4 sampled) for
-#      SHRINK_SECONDS, from phase 1's weights.
+#   2. the full-space stage (`scale`) with the full sandwich rule (largest + smallest + 4 sampled) and in-place
+#      distillation to the largest (`--distill DISTILL`, 0 turns it off) for SHRINK_SECONDS, from phase 1's weights.
 # Device call:   run(command="bash scripts/train_gpu.sh", timeout_s=600)   (needs nothing installed: torch,
 #                numpy, safetensors and tqdm are in the machine's image; the package runs from the checkout)
-# Local check:   DEVICE=cpu LARGE_SECONDS=60 SHRINK_SECONDS=75 BATCH=1 WORKERS=1 OUT=/tmp/gpu PYTHON=.venv/bin/python \
-#                bash scripts/train_gpu.sh   (session 9: 50 large steps, the shrink phase too short for a checkpoint,
-#                so the large weights came back; 2.4 min)
+# Tested on the CPU at a tiny size (tests/train/test_train_gpu_script.py): DEVICE=cpu LARGE_STEPS=1 SHRINK_STEPS=1
+#                CROP=48x96 SCENE=96x192 DISP=24 BATCH=1 WORKERS=0 OUT=/tmp/gpu bash scripts/train_gpu.sh
 # Back here:     python bench/eval_population.py $files_at/supernet_fp16.safetensors --thin 0.3 --plain 0.1, and
 #                bench/eval_candidate.py the same way, against the shipped supernet.
 set -uo pipefail
@@ -21,12 +20,18 @@ out=${OUT:-runs/gpu}
 device=${DEVICE:-cuda}
 large_s=${LARGE_SECONDS:-300}
 shrink_s=${SHRINK_SECONDS:-170}
+large_steps=${LARGE_STEPS:-100000}
+shrink_steps=${SHRINK_STEPS:-100000}
+distill=${DISTILL:-1}
+crop=${CROP:-144x288}
+scene=${SCENE:-288x576}
+disp=${DISP:-96}
 batch=${BATCH:-16}
 workers=${WORKERS:-14}
 work=${WORK:-/tmp/easnet-gpu}
 mkdir -p "$out" "$work"
 py=${PYTHON:-python3}
-world=(--data synthetic --crop 144x288 --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28
+world=(--data synthetic --crop "$crop" --synthetic-size "$scene" --synthetic-max-disp "$disp" --synthetic-layers 10-28
   --synthetic-thin 0.3 --synthetic-plain 0.1 --synthetic-scales 1,1.875 --batch-size "$batch" --workers "$workers"
   --device "$device" --checkpoint-every 50 --log-every 10 --no-progress)
 
@@ -54,13 +59,14 @@ PY
 }
 
 nvidia-smi -L 2>/dev/null || true
-# Step counts far beyond what the time allows: the timeout ends each phase, and the rate halves only late
+# Step counts (by default) far beyond what the time allows: the timeout ends each phase, and the rate halves only late
 # (after 40 % of the steps), so each phase runs at its starting rate.
 timeout --signal=INT "$large_s" "$py" -m easnet_search train --out "$work/large" "${world[@]}" --stages large \
-  --large-steps 100000 --lr-large 2.5e-4 --seed 11 --init easnet_search/assets/supernet.safetensors
+  --large-steps "$large_steps" --lr-large 2.5e-4 --seed 11 --init easnet_search/assets/supernet.safetensors
 export_weights "$work/large" "$work/large.safetensors" || exit 1
 timeout --signal=INT "$shrink_s" "$py" -m easnet_search train --out "$work/shrink" "${world[@]}" --stages scale \
-  --stage-steps 100000 --lr-stage 1e-4 --sandwich --sandwich-smallest --seed 12 --init "$work/large.safetensors"
+  --stage-steps "$shrink_steps" --lr-stage 1e-4 --sandwich --sandwich-smallest --distill "$distill" --seed 12 \
+  --init "$work/large.safetensors"
 export_weights "$work/shrink" "$out/supernet_fp16.safetensors" || export_weights "$work/large" \
   "$out/supernet_fp16.safetensors"
 cp "$work/large/metrics.jsonl" "$out/large_metrics.jsonl" 2>/dev/null

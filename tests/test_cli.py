@@ -230,6 +230,8 @@ def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str) -> 
         (["--crop", "100x200"], "multiple of 48"),
         (["--synthetic-scales", "1,x"], "--synthetic-scales"),
         (["--synthetic-scales", "0.5"], "in [1, 8]"),
+        (["--distill", "-1"], "--distill"),
+        (["--subnets-per-step", "0"], "--subnets-per-step"),
     ],
 )
 def test_train_option_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], needle: str) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from easnet_search.cli.core import EXIT_OK, register
@@ -67,6 +68,24 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         help="shrinking stages also train the stage's smallest sub-network every step (with --sandwich: BigNAS's "
         "full sandwich rule, largest + smallest + sampled)",
     )
+    parser.add_argument(
+        "--distill",
+        type=float,
+        nargs="?",
+        const=1.0,
+        default=0.0,
+        metavar="WEIGHT",
+        help="in-place distillation in the shrinking stages: every sub-network of a step also learns the largest "
+        "one's detached outputs of that step (smooth-L1 at every supervised scale), times WEIGHT (default 1 when "
+        "given); turns --sandwich on, since the largest sub-network is the teacher",
+    )
+    parser.add_argument(
+        "--subnets-per-step",
+        type=int,
+        default=None,
+        help="sub-networks per step in every shrinking stage, the sandwich's included "
+        "(default: the reference's 1, 2, 4, 6 for kernel, depth, width, scale)",
+    )
     parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -126,6 +145,12 @@ def _train(args: argparse.Namespace) -> int:
     else:
         stages = scaled_stages(args.large_steps, args.stage_steps, args.lr_large, args.lr_stage)
     stages = [s for s in stages if s.name in names]
+    if args.subnets_per_step is not None:
+        if args.subnets_per_step < 1:
+            raise ValueError(f"--subnets-per-step: {args.subnets_per_step} is not a count; give 1 or more")
+        stages = [s if s.name == "large" else replace(s, subnets_per_step=args.subnets_per_step) for s in stages]
+    if args.distill < 0:
+        raise ValueError(f"--distill: {args.distill} is not a weight; give a number >= 0 (e.g. 1)")
     cfg = TrainConfig(
         out_dir=Path(args.out),
         stages=stages,
@@ -138,7 +163,8 @@ def _train(args: argparse.Namespace) -> int:
         synthetic_thin=_share(args.synthetic_thin, "--synthetic-thin"),
         synthetic_plain=_share(args.synthetic_plain, "--synthetic-plain"),
         synthetic_scales=_scales(args.synthetic_scales),
-        sandwich=args.sandwich,
+        sandwich=args.sandwich or args.distill > 0,
+        distill=args.distill,
         sandwich_smallest=args.sandwich_smallest,
         num_workers=args.workers,
         seed=args.seed,

@@ -1,4 +1,4 @@
-"""The multi-scale smooth-L1 disparity loss of the paper (section 3.2)."""
+"""The multi-scale smooth-L1 disparity loss of the paper (section 3.2), and in-place distillation to the largest net."""
 
 from __future__ import annotations
 
@@ -32,4 +32,24 @@ def multiscale_loss(outputs: list[torch.Tensor], gt: torch.Tensor, max_disp: flo
     for w, out in zip(output_weights(len(outputs)), outputs):
         full = upsample_disparity(out.float().unsqueeze(1), size).squeeze(1)
         total = total + w * F.smooth_l1_loss(full[mask], gt[mask], reduction="mean")
+    return total
+
+
+def distillation_loss(outputs: list[torch.Tensor], teacher: list[torch.Tensor]) -> torch.Tensor:
+    """In-place distillation: smooth-L1 of each output to the teacher's output at the same scale, at full resolution.
+
+    Outputs are matched from the finest end (both lists end with the refined 1/2 and full-resolution maps; a
+    sub-network with fewer scales lacks only the teacher's coarsest), weighted as ``multiscale_loss`` weights them,
+    over every pixel: the teacher's dense answer teaches where the ground truth is missing too. The targets are
+    detached, so no gradient reaches the teacher through its own answer.
+    """
+    if len(teacher) < len(outputs):
+        raise ValueError(f"the teacher has {len(teacher)} outputs, fewer than the student's {len(outputs)}")
+    targets = [t.detach().float() for t in teacher[len(teacher) - len(outputs) :]]
+    size = tuple(targets[-1].shape[-2:])
+    total = targets[-1].new_zeros(())
+    for w, out, target in zip(output_weights(len(outputs)), outputs, targets):
+        student = upsample_disparity(out.float().unsqueeze(1), size).squeeze(1)
+        goal = upsample_disparity(target.unsqueeze(1), size).squeeze(1)
+        total = total + w * F.smooth_l1_loss(student, goal, reduction="mean")
     return total

@@ -21,7 +21,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from easnet_search.arch import Arch
 from easnet_search.supernet import EASNet
 from easnet_search.train.checkpoint import load_checkpoint, save_checkpoint
-from easnet_search.train.loss import multiscale_loss, valid_mask
+from easnet_search.train.loss import distillation_loss, multiscale_loss, valid_mask
 from easnet_search.train.stages import StageConfig, sample_stage_arch, stage_smallest
 
 log = logging.getLogger(__name__)
@@ -56,6 +56,9 @@ class TrainConfig:
     #: the full sandwich rule (BigNAS): every shrinking step also trains the stage's smallest sub-network, after
     #: the largest when ``sandwich`` is on; the step then holds at least one sampled sub-network besides
     sandwich_smallest: bool = False
+    #: in-place distillation (once-for-all, BigNAS): the weight of a term pulling every other sub-network of a
+    #: shrinking step towards the largest one's detached outputs of the same step (0: off); needs ``sandwich``
+    distill: float = 0.0
     num_workers: int = 1
     seed: int = 0
     device: str = "cpu"
@@ -71,6 +74,10 @@ class TrainConfig:
             raise ValueError(f"synthetic_size {tuple(size)} must be at least the crop {tuple(self.crop)}")
         if not self.synthetic_scales or any(not (1.0 <= z <= 8.0) for z in self.synthetic_scales):
             raise ValueError(f"synthetic_scales must be factors in [1, 8], got {tuple(self.synthetic_scales)!r}")
+        if not (math.isfinite(self.distill) and self.distill >= 0):
+            raise ValueError(f"distill is the weight of the distillation term, a number >= 0; got {self.distill!r}")
+        if self.distill and not self.sandwich:
+            raise ValueError("distill needs sandwich: the teacher is the largest sub-network trained in the same step")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable view (for the checkpoint and the metrics log)."""
@@ -178,6 +185,54 @@ def _batch_to(batch: dict[str, torch.Tensor], dev: torch.device, channels_last: 
 
 
 @dataclass
+class StepLosses:
+    """What one training step's sub-networks gave: summed losses, summed distillation terms, the last outputs."""
+
+    total: float
+    distill: float
+    outputs: list[torch.Tensor]
+
+
+def train_step(
+    model: torch.nn.Module,
+    left: torch.Tensor,
+    right: torch.Tensor,
+    gt: torch.Tensor,
+    archs: list[Arch],
+    amp: contextlib.AbstractContextManager[Any],
+    distill: float = 0.0,
+    world: int = 1,
+) -> StepLosses:
+    """Forward and backward of every sub-network of one step (gradients summed; the optimizer step is the caller's).
+
+    With ``distill`` > 0 the first sub-network must be the largest (the sandwich rule) and is the teacher: every
+    later one adds ``distill`` times its distillation loss against the teacher's detached outputs.
+    """
+    if distill and (not archs or archs[0] != Arch.largest()):
+        raise ValueError("distillation needs the largest sub-network first in the step (the sandwich rule)")
+    total = kd_total = 0.0
+    teacher: list[torch.Tensor] | None = None
+    outputs: list[torch.Tensor] = []
+    for k, arch in enumerate(archs):
+        last = k == len(archs) - 1
+        # DDP reduces gradients once, on the step's last backward
+        sync = model.no_sync() if (world > 1 and not last) else contextlib.nullcontext()  # type: ignore[operator]
+        with sync:
+            with amp:
+                outputs = model(left, right, arch)
+            loss = multiscale_loss(outputs, gt)
+            if teacher is not None:
+                kd = distillation_loss(outputs, teacher)
+                kd_total += float(kd.detach())
+                loss = loss + distill * kd
+            loss.backward()
+        if distill and k == 0:
+            teacher = [o.detach() for o in outputs]
+        total += float(loss.detach())
+    return StepLosses(total, kd_total, outputs)
+
+
+@dataclass
 class TrainResult:
     """What a training run leaves: the trained supernet (this process's replica) and where it was written."""
 
@@ -279,23 +334,15 @@ def _run_stage(
     for step, batch in enumerate(loader, start=start):
         left, right, gt = _batch_to(batch, dev, cfg.channels_last)
         opt.zero_grad(set_to_none=True)
-        total = 0.0
         archs = step_archs(stage, cfg.sandwich, cfg.sandwich_smallest, arch_rng)
-        for k, arch in enumerate(archs):
-            last = k == len(archs) - 1
-            sync = model.no_sync() if (world > 1 and not last) else contextlib.nullcontext()
-            with sync:
-                with amp:
-                    outputs = model(left, right, arch)
-                loss = multiscale_loss(outputs, gt)
-                loss.backward()  # gradients of the sampled sub-networks are summed
-            total += float(loss.detach())
+        losses = train_step(model, left, right, gt, archs, amp, distill=cfg.distill, world=world)
+        total = losses.total
         opt.step()
         sched.step()
         steps_since += 1
         with torch.no_grad():
             mask = valid_mask(gt)
-            epe = float((outputs[-1].detach().float() - gt).abs()[mask].mean()) if bool(mask.any()) else math.nan
+            epe = float((losses.outputs[-1].detach().float() - gt).abs()[mask].mean()) if bool(mask.any()) else math.nan
         if rank == 0:
             done = step + 1
             if done % cfg.log_every == 0 or done == stage.steps:
@@ -307,6 +354,7 @@ def _run_stage(
                     "stage_index": si,
                     "step": done,
                     "loss": total / len(archs),
+                    "distill": losses.distill / max(1, len(archs) - 1) if cfg.distill else None,
                     "epe": epe,
                     "lr": sched.get_last_lr()[0],
                     "steps_per_s": rate,
