@@ -4,12 +4,15 @@ An entry is a folder ``<root>/<key>/`` holding the built files, ``entry.json`` (
 ``records/`` (the JSON answers that point at it). It is built in a staging folder and renamed into place, so a
 crash mid-build leaves at most a ``.staging-*`` folder, removed at the next start. The mtime of ``entry.json``
 is the entry's last use; when the cache grows past its bound the least recently used entries are removed.
-Builds of one key are de-duplicated within a process (one future per key) and across worker processes
-(an ``flock`` per key bucket).
+Builds of one key are de-duplicated within a process (one future per key, ``single_flight.SingleFlight``) and
+across worker processes (an ``flock`` per key bucket).
 
 Nothing on disk is trusted blindly: an entry is served only while each file's size matches ``entry.json``, and its
-SHA-256 is re-checked the first time a process reads the entry and whenever a file's size or mtime changes. A
-damaged entry (unreadable ``entry.json``, a file missing, truncated or altered) is moved aside and built again.
+SHA-256 is re-checked the first time a process reads the entry, whenever a file's size, mtime, ctime or inode
+changes (ctime catches an edit whose mtime was put back, since no user call sets it) and whenever ``entry.json``
+claims another SHA-256 than the one checked. A damaged entry (unreadable ``entry.json``, a file missing,
+truncated or altered) is moved aside and built again; a damaged record is removed (the next POST writes it again)
+and a lost ``records/`` folder is made again.
 """
 
 from __future__ import annotations
@@ -27,21 +30,18 @@ import shutil
 import tempfile
 import threading
 import time
-from collections import OrderedDict
-from collections.abc import Awaitable, Callable, Hashable, Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Generic, TypeVar
+from typing import Any
 
 from easnet_search.io import atomic_write_bytes, sha256_file
+from easnet_search.service.cache_entry import ENTRY_FILE, Entry, file_signature, parse_entry, read_record, tree_bytes
+from easnet_search.service.single_flight import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
+__all__ = ["ArtifactCache", "CacheUnavailable", "Entry", "MemoLRU", "SingleFlight"]
 
-T = TypeVar("T")
-K = TypeVar("K", bound=Hashable)
-
-ENTRY_FILE = "entry.json"
 RECORDS_DIR = "records"
 STAGING_PREFIX = ".staging-"
 TRASH_PREFIX = ".trash-"
@@ -60,92 +60,6 @@ class CacheUnavailable(OSError):
     """The cache could not store a build (disk full, read-only, over quota); nothing was kept, retry later."""
 
 
-class SingleFlight(Generic[K, T]):
-    """Run at most one computation per key at a time; concurrent callers of the same key await the same result.
-
-    The computation runs as its own task, so a caller that goes away (a cancelled request) does not cancel it
-    for the others.
-    """
-
-    def __init__(self) -> None:
-        self._inflight: dict[K, asyncio.Task[T]] = {}
-
-    async def run(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
-        """The result of ``compute()`` for ``key``, started only if no call for ``key`` is in flight."""
-        task = self._inflight.get(key)
-        if task is None:
-            task = asyncio.ensure_future(compute())
-            self._inflight[key] = task
-            task.add_done_callback(lambda t: self._done(key, t))
-        return await asyncio.shield(task)
-
-    def _done(self, key: K, task: asyncio.Task[T]) -> None:
-        if self._inflight.get(key) is task:
-            del self._inflight[key]
-        if not task.cancelled():
-            task.exception()  # retrieved: the awaiting callers re-raise it
-
-    def __len__(self) -> int:
-        """How many keys are in flight."""
-        return len(self._inflight)
-
-
-class MemoLRU(Generic[K, T]):
-    """An in-memory LRU memo of async computations, with single-flight per key."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self._items: OrderedDict[K, T] = OrderedDict()
-        self._flight: SingleFlight[K, T] = SingleFlight()
-
-    async def get(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
-        """The memoised value of ``key``, computing it (once) when absent."""
-        if key in self._items:
-            self._items.move_to_end(key)
-            return self._items[key]
-
-        async def compute_and_store() -> T:
-            value = await compute()
-            if self.size > 0:
-                self._items[key] = value
-                while len(self._items) > self.size:
-                    self._items.popitem(last=False)
-            return value
-
-        return await self._flight.run(key, compute_and_store)
-
-    def __len__(self) -> int:
-        """How many values are memoised."""
-        return len(self._items)
-
-
-@dataclass(frozen=True)
-class Entry:
-    """A complete cache entry: its folder and the SHA-256 and size of each built file."""
-
-    key: str
-    path: Path
-    files: dict[str, dict[str, Any]]  # name -> {"bytes": int, "sha256": str}
-    meta: dict[str, Any]
-
-    def file(self, name: str) -> Path:
-        """The path of built file ``name``."""
-        return self.path / name
-
-    def sha256(self, name: str) -> str:
-        """The SHA-256 of built file ``name``."""
-        return str(self.files[name]["sha256"])
-
-
-def _tree_bytes(path: Path) -> int:
-    total = 0
-    for dirpath, _, names in os.walk(path):
-        for n in names:
-            with contextlib.suppress(FileNotFoundError):
-                total += os.stat(os.path.join(dirpath, n)).st_size
-    return total
-
-
 class ArtifactCache:
     """The on-disk cache of built sub-networks under ``root``, bounded to ``max_bytes``."""
 
@@ -156,8 +70,8 @@ class ArtifactCache:
         self._evict_lock = threading.Lock()
         self.builds = 0  # entries this process built (not found ready)
         self.quarantined = 0  # damaged entries this process moved aside
-        # key -> file name -> (size, mtime_ns) whose SHA-256 this process checked
-        self._verified: dict[str, dict[str, tuple[int, int]]] = {}
+        # key -> file name -> (file signature, SHA-256) this process hashed and found equal
+        self._verified: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {}
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -170,12 +84,29 @@ class ArtifactCache:
                     shutil.rmtree(p, ignore_errors=True)
                 elif KEY_RE.fullmatch(p.name) and p.is_dir():
                     try:
-                        _parse_entry(p.name, (p / ENTRY_FILE).read_bytes())
+                        parse_entry(p.name, (p / ENTRY_FILE).read_bytes())
                     except (OSError, ValueError) as exc:
                         log.warning("removing incomplete or damaged cache entry %s (%s)", p, exc)
                         shutil.rmtree(p, ignore_errors=True)
+                        continue
+                    self._repair_records(p)
             for p in self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"):
                 p.unlink(missing_ok=True)
+
+    @staticmethod
+    def _repair_records(entry_dir: Path) -> None:
+        """Make a lost ``records/`` folder again and remove records that are not JSON objects."""
+        records = entry_dir / RECORDS_DIR
+        if not records.is_dir():
+            if records.exists():
+                records.unlink()
+            log.warning("cache entry %s had no %s folder; made it again", entry_dir.name, RECORDS_DIR)
+            records.mkdir()
+            return
+        for path in records.glob("*.json"):
+            if read_record(path) is None:
+                log.warning("removing damaged record %s", path)
+                path.unlink(missing_ok=True)
 
     # lookups --------------------------------------------------------------------------------
     def lookup(self, key: str, touch: bool = True) -> Entry | None:
@@ -184,7 +115,7 @@ class ArtifactCache:
             return None
         path = self.root / key
         try:
-            entry = _parse_entry(key, (path / ENTRY_FILE).read_bytes(), path)
+            entry = parse_entry(key, (path / ENTRY_FILE).read_bytes(), path)
         except (FileNotFoundError, NotADirectoryError):
             return None
         except (OSError, ValueError) as exc:
@@ -209,11 +140,11 @@ class ArtifactCache:
                 return f"{name} is missing"
             if st.st_size != info["bytes"]:
                 return f"{name} has {st.st_size} bytes, {ENTRY_FILE} says {info['bytes']}"
-            signature = (st.st_size, st.st_mtime_ns)
-            if checked.get(name) != signature:
+            claim = (file_signature(st), info["sha256"])
+            if checked.get(name) != claim:
                 if sha256_file(entry.file(name)) != info["sha256"]:
                     return f"{name} does not match its SHA-256"
-                checked[name] = signature
+                checked[name] = claim
         return None
 
     def _quarantine(self, key: str, reason: str) -> None:
@@ -241,7 +172,7 @@ class ArtifactCache:
         except FileNotFoundError:  # evicted between the lookup and the open
             return None
         st = os.fstat(handle.fileno())
-        if self._verified.get(key, {}).get(name) != (st.st_size, st.st_mtime_ns):
+        if self._verified.get(key, {}).get(name) != (file_signature(st), entry.sha256(name)):
             handle.close()
             self._quarantine(key, f"{name} changed while it was being opened")
             return None
@@ -289,8 +220,8 @@ class ArtifactCache:
                 if (self.root / key).exists():  # a damaged entry lookup could not read: set it aside first
                     self._quarantine(key, "replaced by a fresh build")
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
-                # hashed just now, from these very files (a rename keeps their size and mtime)
-                self._verified[key] = {n: (st.st_size, st.st_mtime_ns) for n, st in stats.items()}
+                # hashed just now, from these very files (renaming their folder changes none of their signatures)
+                self._verified[key] = {n: (file_signature(st), files[n]["sha256"]) for n, st in stats.items()}
             except OSError as exc:
                 shutil.rmtree(staging, ignore_errors=True)
                 if exc.errno in STORAGE_ERRNOS:
@@ -330,7 +261,10 @@ class ArtifactCache:
             raise ValueError(f"malformed record id {record_id!r}")
         records = self.root / key / RECORDS_DIR
         if not records.is_dir():
-            raise FileNotFoundError(f"cache entry {key} is gone")
+            if self.lookup(key, touch=False) is None:
+                raise FileNotFoundError(f"cache entry {key} is gone")
+            log.warning("cache entry %s had lost its %s folder; made it again", key, RECORDS_DIR)
+            records.mkdir(exist_ok=True)
         path = records / f"{record_id}.json"
         data = json.dumps(record, indent=2).encode()
         try:
@@ -349,10 +283,13 @@ class ArtifactCache:
         key = self._record_key(record_id)
         if key is None or self.lookup(key) is None:
             return None
-        try:
-            return json.loads((self.root / key / RECORDS_DIR / f"{record_id}.json").read_text())
-        except (FileNotFoundError, NotADirectoryError):
-            return None
+        path = self.root / key / RECORDS_DIR / f"{record_id}.json"
+        record = read_record(path)
+        if record is None and path.exists():
+            log.warning("removing damaged record %s (the next POST for it writes it again)", path)
+            with contextlib.suppress(OSError):
+                path.unlink()
+        return record
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:
@@ -370,7 +307,7 @@ class ArtifactCache:
                 used = (p / ENTRY_FILE).stat().st_mtime
             except (FileNotFoundError, NotADirectoryError):
                 continue
-            out.append((used, _tree_bytes(p), p.name))
+            out.append((used, tree_bytes(p), p.name))
         return sorted(out)
 
     def total_bytes(self) -> int:
@@ -422,30 +359,6 @@ def _raise_storage_error(exc: OSError) -> None:
     """Raise ``CacheUnavailable`` from ``exc`` when it is a full or read-only disk (else return: re-raise it)."""
     if exc.errno in STORAGE_ERRNOS and not isinstance(exc, CacheUnavailable):
         raise CacheUnavailable(exc.errno, f"the sub-network cache cannot be written: {exc.strerror or exc}") from exc
-
-
-def _parse_entry(key: str, raw: bytes, path: Path | None = None) -> Entry:
-    """The ``Entry`` that ``entry.json`` bytes describe; ``ValueError`` when they are not a valid one."""
-    doc = json.loads(raw)
-    files = doc.get("files") if isinstance(doc, dict) else None
-    if not isinstance(files, dict) or not files:
-        raise ValueError("no 'files' object")
-    for name, info in files.items():
-        ok = (
-            isinstance(name, str)
-            and "/" not in name
-            and not name.startswith(".")
-            and isinstance(info, dict)
-            and isinstance(info.get("bytes"), int)
-            and isinstance(info.get("sha256"), str)
-            and re.fullmatch(r"[0-9a-f]{64}", info["sha256"]) is not None
-        )
-        if not ok:
-            raise ValueError(f"bad file record {name!r}")
-    if doc.get("key") != key:
-        raise ValueError(f"entry.json names key {doc.get('key')!r}")
-    meta = doc.get("meta", {})
-    return Entry(key=key, path=path or Path(key), files=files, meta=meta if isinstance(meta, dict) else {})
 
 
 def _umask() -> int:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,9 +29,25 @@ def _flip(path: Path) -> None:
     path.write_bytes(bytes(data))
 
 
+def _flip_keeping_mtime(path: Path) -> None:
+    """A bit flipped and the file's times put back: only its ctime tells."""
+    st = path.stat()
+    _flip(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+
+
+def _forge_sha(path: Path) -> None:
+    """``entry.json`` claims another SHA-256 for the weights, in the same valid format."""
+    doc = json.loads(path.read_text())
+    doc["files"][WEIGHTS_FILE]["sha256"] = "0" * 64
+    path.write_text(json.dumps(doc))
+
+
 DAMAGE: dict[str, tuple[str, Callable[[Path], None]]] = {
     "truncated weights": (WEIGHTS_FILE, _truncate),
     "flipped onnx byte": (ONNX_FILE, _flip),
+    "flipped weights byte, mtime put back": (WEIGHTS_FILE, _flip_keeping_mtime),
+    "forged sha256 in entry.json": ("entry.json", _forge_sha),
     "deleted onnx": (ONNX_FILE, Path.unlink),
     "truncated entry.json": ("entry.json", _truncate),
     "garbage entry.json": ("entry.json", lambda p: p.write_bytes(b"\xff{not json")),
@@ -49,6 +67,7 @@ def _downloads_match_or_fail(client: TestClient, out: dict) -> None:
         if r.status_code == 200:
             assert hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
             assert int(r.headers["content-length"]) == len(r.content)
+            assert r.headers["etag"] == f'"{out["sha256"][kind]}"'
 
 
 @pytest.mark.parametrize("damage", list(DAMAGE))
@@ -101,3 +120,58 @@ def test_an_intact_entry_is_hashed_once_unless_it_changes(tmp_path: Path, monkey
         os.utime(weights, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # touched: verified again, still intact
         assert client.get(out["weights_url"]).status_code == 200
         assert len(calls) == 3
+
+
+def test_a_forged_sha256_is_never_advertised_nor_revalidated(tmp_path: Path) -> None:
+    app, _ = make_app(tmp_path, api_token=TOKEN)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        _forge_sha(_entry_dir(tmp_path / "data", out) / "entry.json")
+        # a client holding the forged tag is not told its copy is current
+        r = client.get(out["weights_url"], headers={"If-None-Match": '"' + "0" * 64 + '"'})
+        assert r.status_code != 304
+        again = client.post("/subnet", json=BODY).json()
+        assert again["sha256"]["weights"] == out["sha256"]["weights"] != "0" * 64
+
+
+def _record(data: Path, out: dict) -> Path:
+    return _entry_dir(data, out) / "records" / f"{out['subnet_id']}.json"
+
+
+@pytest.mark.parametrize("restart", [False, True], ids=["same-process", "after-restart"])
+@pytest.mark.parametrize("damage", ["garbage record", "record not an object", "records folder removed"])
+def test_a_damaged_record_is_never_a_500_and_the_next_post_repairs_it(tmp_path: Path, damage: str, restart: bool):
+    def hurt(out: dict) -> None:
+        record = _record(tmp_path / "data", out)
+        if damage == "garbage record":
+            record.write_bytes(b"\xff{not json")
+        elif damage == "record not an object":
+            record.write_text("[1, 2]")
+        else:
+            shutil.rmtree(record.parent)
+
+    def check(client: TestClient, out: dict) -> None:
+        got = client.get(f"/subnet/{out['subnet_id']}")
+        assert got.status_code in (200, 404), got.text
+        assert client.get(out["weights_url"]).status_code in (200, 404)
+        again = client.post("/subnet", json=BODY)
+        assert again.status_code == 200, again.text
+        assert again.json()["subnet_id"] == out["subnet_id"]
+        assert client.get(f"/subnet/{out['subnet_id']}").status_code == 200
+        assert client.get(out["weights_url"]).status_code == 200
+
+    app, fakes = make_app(tmp_path, api_token=TOKEN)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        hurt(out)
+        if not restart:
+            check(client, out)
+            assert len(fakes.build.counter) == 1  # the entry itself was intact: nothing rebuilt
+    if restart:
+        app, fakes = make_app(tmp_path, api_token=TOKEN)
+        with TestClient(app, raise_server_exceptions=False) as client:
+            wait_ready(client)
+            check(client, out)
+        assert len(fakes.build.counter) == 0

@@ -43,6 +43,17 @@ def test_head_on_a_download_gives_its_headers(tmp_path: Path) -> None:
         assert head.headers["etag"] == full.headers["etag"] and head.headers["content-length"] == str(len(full.content))
 
 
+def test_only_bytes_fixed_by_the_id_are_cached_as_immutable(tmp_path: Path) -> None:
+    """Safetensors bytes are deterministic; an ONNX export may differ when rebuilt, so it is revalidated."""
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        assert "immutable" in client.get(out["weights_url"]).headers["cache-control"]
+        onnx = client.get(out["onnx_url"])
+        assert "immutable" not in onnx.headers["cache-control"] and "no-cache" in onnx.headers["cache-control"]
+        assert client.get(out["onnx_url"], headers={"If-None-Match": onnx.headers["etag"]}).status_code == 304
+
+
 def test_byte_ranges_resume_a_download(tmp_path: Path) -> None:
     with _client(tmp_path) as client:
         wait_ready(client)

@@ -29,9 +29,13 @@ log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/subnet", tags=["subnets"])
 
-DOWNLOADS: dict[str, tuple[str, str, str]] = {  # kind -> (cached file, media type, download suffix)
-    "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors"),
-    "onnx": (ONNX_FILE, "application/octet-stream", ".onnx"),
+#: ``immutable`` only for bytes that are a function of the id alone: safetensors are written deterministically
+#: (``io.safetensors_bytes``); an ONNX export may differ byte for byte when rebuilt, so clients revalidate it
+IMMUTABLE = "public, max-age=31536000, immutable"
+REVALIDATE = "public, no-cache"
+DOWNLOADS: dict[str, tuple[str, str, str, str]] = {  # kind -> (cached file, media type, suffix, Cache-Control)
+    "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors", IMMUTABLE),
+    "onnx": (ONNX_FILE, "application/octet-stream", ".onnx", REVALIDATE),
 }
 NOT_FOUND = {404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}}
 UNAVAILABLE = {503: {"model": ErrorBody, "description": "the service is loading"}}
@@ -160,7 +164,7 @@ def _byte_range(header: str | None, size: int) -> tuple[int, int] | None | str:
 
 
 async def _download(kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> Response:
-    name, media_type, suffix = DOWNLOADS[kind]
+    name, media_type, suffix, cache_control = DOWNLOADS[kind]
     record = await offload.io(cache.get_record, subnet_id)
     opened = await offload.io(cache.open_file, subnet_id.split("-")[0], name) if record is not None else None
     if opened is None:
@@ -173,7 +177,7 @@ async def _download(kind: str, subnet_id: str, request: Request, cache: Artifact
         "ETag": etag,
         "Accept-Ranges": "bytes",
         "Content-Disposition": f'attachment; filename="easnet-{subnet_id}{suffix}"',
-        "Cache-Control": "public, max-age=31536000, immutable",
+        "Cache-Control": cache_control,
     }
     if _etag_matches(request.headers.get("if-none-match", ""), etag):
         handle.close()

@@ -1,0 +1,79 @@
+"""One cache entry on disk: its description (``entry.json``), file signatures and records, read defensively."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ENTRY_FILE = "entry.json"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A complete cache entry: its folder and the SHA-256 and size of each built file."""
+
+    key: str
+    path: Path
+    files: dict[str, dict[str, Any]]  # name -> {"bytes": int, "sha256": str}
+    meta: dict[str, Any]
+
+    def file(self, name: str) -> Path:
+        """The path of built file ``name``."""
+        return self.path / name
+
+    def sha256(self, name: str) -> str:
+        """The SHA-256 of built file ``name``."""
+        return str(self.files[name]["sha256"])
+
+
+def tree_bytes(path: Path) -> int:
+    """Bytes of every file under ``path`` (files that vanish meanwhile count nothing)."""
+    total = 0
+    for dirpath, _, names in os.walk(path):
+        for n in names:
+            with contextlib.suppress(FileNotFoundError):
+                total += os.stat(os.path.join(dirpath, n)).st_size
+    return total
+
+
+def parse_entry(key: str, raw: bytes, path: Path | None = None) -> Entry:
+    """The ``Entry`` that ``entry.json`` bytes describe; ``ValueError`` when they are not a valid one."""
+    doc = json.loads(raw)
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, dict) or not files:
+        raise ValueError("no 'files' object")
+    for name, info in files.items():
+        ok = (
+            isinstance(name, str)
+            and "/" not in name
+            and not name.startswith(".")
+            and isinstance(info, dict)
+            and isinstance(info.get("bytes"), int)
+            and isinstance(info.get("sha256"), str)
+            and re.fullmatch(r"[0-9a-f]{64}", info["sha256"]) is not None
+        )
+        if not ok:
+            raise ValueError(f"bad file record {name!r}")
+    if doc.get("key") != key:
+        raise ValueError(f"entry.json names key {doc.get('key')!r}")
+    meta = doc.get("meta", {})
+    return Entry(key=key, path=path or Path(key), files=files, meta=meta if isinstance(meta, dict) else {})
+
+
+def file_signature(st: os.stat_result) -> tuple[int, ...]:
+    """What changes when a file's bytes may have: size, mtime, ctime (no user call sets it back) and inode."""
+    return (st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+
+
+def read_record(path: Path) -> dict[str, Any] | None:
+    """The JSON object stored at ``path``; None when it is missing, unreadable or not a JSON object."""
+    try:
+        record = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
