@@ -6,7 +6,8 @@
 # (every sub-network but L also learns L's detached outputs of the same step). Resumable: run it again after an
 # interruption. Then bench/eval_supernets.py compares them with the shipped supernet (BENCHMARKS.md,
 # "In-place distillation").
-# Usage: scripts/train_experiment_distill.sh [OUT_DIR]   (env: STEPS, LR, SUBNETS, WEIGHT, PRECISION=--fp32 or "")
+# Usage: scripts/train_experiment_distill.sh [OUT_DIR]
+#   env: STEPS, LR, SUBNETS, WEIGHT, PRECISION (--fp32, the faster here, or ""), ARMS ("plain distill", or one)
 set -euo pipefail
 out=${1:-runs/distill}
 . "$(dirname "$0")/train_common.sh"
@@ -20,5 +21,10 @@ zoom=(--synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 
 # the rate starts at twice the 2.5e-5 that run 10 ended at and halves after 40 % and 80 % of the steps
 arm=("${zoom[@]}" --stages scale --stage-steps "$steps" --lr-stage "$lr" --subnets-per-step "$subnets" --seed 29
   --sandwich --sandwich-smallest --no-progress --init easnet_search/assets/supernet.safetensors $precision)
-run "$out/plain" "${arm[@]}"
-run "$out/distill" "${arm[@]}" --distill "$weight"
+for name in ${ARMS:-plain distill}; do
+  case $name in
+    plain) run "$out/plain" "${arm[@]}" ;;
+    distill) run "$out/distill" "${arm[@]}" --distill "$weight" ;;
+    *) echo "unknown arm $name (plain, distill)" >&2; exit 2 ;;
+  esac
+done

@@ -73,11 +73,25 @@ def _check_bounds(source: str, section: str, value: Any) -> None:
                 raise TableError(f"{source}: '{section}' nests deeper than {MAX_NESTING} levels")
             stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
     try:
-        size = len(json.dumps(value, allow_nan=True, default=str))
+        # standard JSON only: a NaN or Infinity literal is Python's extension, which other readers refuse
+        size = len(json.dumps(value, allow_nan=False))
     except (TypeError, ValueError) as exc:
-        raise TableError(f"{source}: '{section}' is not plain JSON ({exc})") from None
+        raise TableError(f"{source}: '{section}' is not standard JSON ({exc})") from None
     if size > MAX_SECTION_BYTES:
         raise TableError(f"{source}: '{section}' holds {size} bytes of JSON; the limit is {MAX_SECTION_BYTES}")
+
+
+MAX_TEXT = 200  #: longest meta string (device names, versions, dates)
+
+
+def _check_text(source: str, where: str, value: str) -> None:
+    """``TableError`` unless ``value`` is printable text that UTF-8 can write (no lone surrogate) of sane length."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise TableError(f"{source}: {where} is not valid Unicode text (a lone surrogate?), got {value!r}") from None
+    if not value.isprintable() or len(value) > MAX_TEXT:
+        raise TableError(f"{source}: {where} must be printable text of at most {MAX_TEXT} characters, got {value!r}")
 
 
 class TableError(ValueError):
@@ -238,7 +252,7 @@ class LatencyTable:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the table as JSON, atomically."""
-        atomic_write_bytes(path, (json.dumps(self.to_json(), indent=1) + "\n").encode())
+        atomic_write_bytes(path, (json.dumps(self.to_json(), indent=1, allow_nan=False) + "\n").encode())
 
     @classmethod
     def from_json(cls, data: Any, source: str = "<table>", name: str | None = None) -> LatencyTable:
@@ -259,6 +273,8 @@ class LatencyTable:
                 raise TableError(f"{source}: meta.{key} is missing")
             if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
                 raise TableError(f"{source}: meta.{key} must be {kind.__name__}, got {meta[key]!r}")
+            if isinstance(meta[key], str):
+                _check_text(source, f"meta.{key}", meta[key])
         res = meta["resolution"]
         if len(res) != 2 or not all(
             isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res

@@ -57,6 +57,33 @@ def check_request_limit(budget_ms: float, settings: Settings) -> None:
         )
 
 
+def pixel_limit_problem(resolution: tuple[int, int], settings: Settings, what: str) -> str | None:
+    """Why ``resolution`` is over the server's ``EASNET_MAX_PIXELS`` (None when it is within)."""
+    h, w = resolution
+    if h * w <= settings.max_pixels:
+        return None
+    return (
+        f"{what} {h}x{w} has {h * w} pixels, over this server's limit of {settings.max_pixels} "
+        "(EASNET_MAX_PIXELS; 1080x1920 by default)"
+    )
+
+
+def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -> None:
+    """422 (as a validation error of ``resolution``) for a camera over the server's ``EASNET_MAX_PIXELS``."""
+    problem = None if resolution is None else pixel_limit_problem(resolution, settings, "the resolution")
+    if problem is not None:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "value_error",
+                    "loc": ("body", "resolution"),
+                    "msg": problem,
+                    "input": format_resolution(resolution),
+                }
+            ]
+        )
+
+
 def _table_variant(entry: TableEntry, lowered: bool) -> str:
     """What of ``entry``'s table an answer depends on: all of it, less the resize costs for an answer run at the
     camera's resolution (so adding resize figures to a table keeps those answers' ids)."""

@@ -39,6 +39,12 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(2 * MIB, gt=0, description="largest accepted request body (413 above)")
     cache_max_bytes: int = Field(2048 * MIB, gt=0, description="size bound of the sub-network cache (LRU eviction)")
     max_latency_ms: float = Field(60_000.0, gt=0, allow_inf_nan=False, description="largest accepted latency_ms")
+    max_pixels: int = Field(
+        1080 * 1920,
+        ge=48 * 48,
+        description="largest camera resolution of a request and run resolution of an uploaded table, in pixels "
+        "(H x W; what a build may cost grows with it; 422 above)",
+    )
     supernet_weights: Path | None = Field(None, description="supernet file (EASNet.save); default: the shipped one")
     accuracy_predictor: Path | None = Field(
         None,

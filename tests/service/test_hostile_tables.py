@@ -26,8 +26,8 @@ def _nested(depth: int) -> object:
     return value
 
 
-def _app(tmp_path: Path) -> tuple[object, Settings]:
-    settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2)
+def _app(tmp_path: Path, **overrides: object) -> tuple[object, Settings]:
+    settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2, **overrides)
 
     def loader(s: Settings) -> Services:
         catalog = TableCatalog([], s.extra_tables_dirs, s.resolved_upload_dir)
@@ -56,6 +56,13 @@ HOSTILE = {
     ),
     "huge resolution": (_with(meta__resolution=[100000, 100000]), "48.."),
     "huge meta": (_with(meta__extra="x" * 300_000), "limit is"),
+    "NaN in meta": (_with(meta__extra=float("nan")), "standard JSON"),
+    "Infinity in validation": (
+        _with(validation={"n": 1, "within_10pct": 1, "mape": 1, "kendall_tau": 1, "x": float("inf")}),
+        "standard JSON",
+    ),
+    "lone surrogate device name": (_with(meta__device="\ud800"), "valid Unicode"),
+    "control characters in the device name": (_with(meta__device="cpu\x00\n"), "printable"),
 }
 
 
@@ -77,10 +84,36 @@ def test_a_hostile_upload_is_422_and_written_nowhere(tmp_path: Path, case: str) 
     doc, _ = HOSTILE[case]
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_ready(client, allow_no_tables=True)
-        r = client.post("/devices/evil/latency-table", json=doc, headers=AUTH)
+        # json.dumps writes NaN and Infinity literals (httpx's json= refuses them), as a careless client would
+        body = json.dumps(doc).encode()
+        r = client.post(
+            "/devices/evil/latency-table", content=body, headers={**AUTH, "content-type": "application/json"}
+        )
         assert r.status_code == 422, r.text
         assert not (settings.resolved_upload_dir / "evil.json").exists()
         assert client.get("/devices").status_code == 200
+
+
+def test_a_table_over_the_pixel_limit_is_422_naming_the_setting(tmp_path: Path) -> None:
+    """A valid table whose builds would be too costly: refused at upload, accepted when the operator allows it."""
+    doc = _with(meta__resolution=[2160, 3840])
+    assert LatencyTable.from_json(doc, "upload").resolution == (2160, 3840)
+    app, settings = _app(tmp_path)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client, allow_no_tables=True)
+        r = client.post("/devices/big/latency-table", json=doc, headers=AUTH)
+        assert r.status_code == 422 and "EASNET_MAX_PIXELS" in r.text and "2160x3840" in r.text
+        assert not (settings.resolved_upload_dir / "big.json").exists()
+    app, _ = _app(tmp_path, max_pixels=2160 * 3840)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client, allow_no_tables=True)
+        assert client.post("/devices/big/latency-table", json=doc, headers=AUTH).status_code == 201
+
+
+def test_a_saved_table_is_standard_json(tmp_path: Path) -> None:
+    table = LatencyTable.from_json(real_table_json(), "upload")
+    table.save(tmp_path / "t.json")
+    json.loads((tmp_path / "t.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-standard {c}"))
 
 
 def test_a_very_deep_upload_body_is_422(tmp_path: Path) -> None:

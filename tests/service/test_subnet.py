@@ -125,6 +125,17 @@ def test_the_latency_limit_is_a_setting(tmp_path: Path) -> None:
         assert client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 500}).status_code == 200
 
 
+def test_a_camera_over_the_pixel_limit_is_422_naming_the_setting(tmp_path: Path) -> None:
+    app, fakes = make_app(tmp_path)
+    with TestClient(app) as client:
+        wait_ready(client)
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100, "resolution": "2160x3840"})
+        assert r.status_code == 422, r.text
+        detail = r.json()["detail"][0]
+        assert detail["loc"][-1] == "resolution" and "EASNET_MAX_PIXELS" in detail["msg"]
+        assert len(fakes.build.counter) == 0
+
+
 def test_a_budget_nothing_meets_is_422_with_the_fastest_latency(served: Served) -> None:
     client, fakes, _ = served
     fastest = FakeTable("cpu-fake").fastest()[1]

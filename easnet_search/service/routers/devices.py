@@ -12,7 +12,8 @@ from fastapi.responses import JSONResponse
 
 from easnet_search.latency.catalog import TableEntry, format_resolution
 from easnet_search.latency.family import camera_offers
-from easnet_search.service.deps import CatalogDep, OffloadDep, ServicesDep, require_upload_token
+from easnet_search.service.answers import pixel_limit_problem
+from easnet_search.service.deps import CatalogDep, OffloadDep, ServicesDep, SettingsDep, require_upload_token
 from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
 from easnet_search.service.services import (
     TABLE_NAME_RE,
@@ -111,6 +112,7 @@ async def upload_table(
     response: Response,
     catalog: CatalogDep,
     offload: OffloadDep,
+    settings: SettingsDep,
     replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
 ) -> TableUploaded | JSONResponse:
     """Add a latency table profiled elsewhere with ``easnet profile`` (needs the bearer token)."""
@@ -134,6 +136,9 @@ async def upload_table(
     except (TypeError, KeyError, IndexError, AttributeError) as exc:  # the parser should have said TableError
         log.warning("LatencyTable.from_json raised %s instead of TableError", type(exc).__name__, exc_info=True)
         return _error(UNPROCESSABLE, f"not a valid latency table: {type(exc).__name__}: {exc}")
+    too_large = pixel_limit_problem(table.resolution, settings, "the table's resolution")
+    if too_large is not None:  # every build for it would run at that size
+        return _error(UNPROCESSABLE, too_large)
 
     if catalog.upload_dir is None:
         return _error(status.HTTP_403_FORBIDDEN, "this server has no upload folder for latency tables")

@@ -10,7 +10,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
-from easnet_search.service.answers import check_request_limit, subnet_record
+from easnet_search.service.answers import check_camera_limit, check_request_limit, subnet_record
 from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
     CacheDep,
@@ -90,7 +90,9 @@ async def create_subnet(
     """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
     (the run resolution chosen with it); build and cache its files."""
     check_request_limit(body.latency_ms, settings)
-    family = catalog.resolve_family(body.device, _resolution(body.resolution), allow_paths=False)
+    camera = _resolution(body.resolution)
+    check_camera_limit(camera, settings)
+    family = catalog.resolve_family(body.device, camera, allow_paths=False)
     record = await subnet_record(services, cache, memo, offload, family, body.latency_ms)
     return _response(request, record)
 
