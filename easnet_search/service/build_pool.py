@@ -11,6 +11,7 @@ import logging
 import multiprocessing
 import os
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -21,11 +22,32 @@ from easnet_search.arch import Arch
 log = logging.getLogger(__name__)
 
 _builder = None  # the worker process's SubnetBuilder (set by _init_worker)
+ORPHAN_CHECK_S = 1.0  #: how often a worker checks that its server is alive
 
 
-def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int) -> None:
-    """Load the supernet once per worker process, cap torch's threads and lower the priority."""
+def start_orphan_watch(parent: int, interval: float = ORPHAN_CHECK_S) -> threading.Thread:
+    """In a worker process: exit at once when the process ``parent`` (its server) is gone.
+
+    A server killed with SIGKILL cannot stop its workers, and a worker in the middle of a build would otherwise
+    run on for minutes holding its memory; once orphaned, its parent pid is no longer ``parent``.
+    """
+
+    def watch() -> None:
+        while True:
+            time.sleep(interval)
+            if os.getppid() != parent:
+                os._exit(3)
+
+    thread = threading.Thread(target=watch, name="orphan-watch", daemon=True)
+    thread.start()
+    return thread
+
+
+def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int, parent: int | None = None) -> None:
+    """Exit with the server, load the supernet once per worker process, cap torch's threads, lower the priority."""
     global _builder
+    if parent is not None:
+        start_orphan_watch(parent)
     import torch
 
     from easnet_search.service.services import SubnetBuilder
@@ -79,7 +101,7 @@ class ProcessSubnetBuilder:
             self.processes,
             mp_context=multiprocessing.get_context("spawn"),  # never fork a process that runs threads
             initializer=_init_worker,
-            initargs=self.args,
+            initargs=(*self.args, os.getpid()),
         )
 
     def start(self, timeout: float = 300.0) -> None:

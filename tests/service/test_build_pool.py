@@ -42,3 +42,45 @@ def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_wor
         assert fingerprint["resolution"] == [48, 96] and fingerprint["threads"] == 1
     finally:
         pool.close()
+
+
+_SERVER = """
+import os, sys, time, multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from easnet_search.service.build_pool import start_orphan_watch
+
+pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=start_orphan_watch,
+                           initargs=(os.getpid(), 0.2))
+print(pool.submit(os.getpid).result(), flush=True)
+pool.submit(time.sleep, 120)  # a long build in flight when the server dies
+time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:  # a zombie is gone in all but name
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_a_busy_worker_exits_when_its_server_is_killed() -> None:
+    import subprocess
+    import sys
+    import time
+
+    server = subprocess.Popen([sys.executable, "-c", _SERVER], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(server.stdout.readline())  # type: ignore[union-attr]
+        time.sleep(0.5)  # the sleep task has started
+        assert _alive(worker)
+        server.kill()  # SIGKILL: the server cannot clean up
+        server.wait(10)
+        deadline = time.monotonic() + 10
+        while _alive(worker) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(worker), "the build worker outlived its server"
+    finally:
+        server.kill()
