@@ -57,10 +57,12 @@ def log_config(level: str) -> dict[str, Any]:
     config = copy.deepcopy(LOGGING_CONFIG)
     config["formatters"]["easnet"] = {
         "()": "logging.Formatter",
-        "fmt": "%(asctime)s %(levelname)s %(name)s: %(message)s",
+        "fmt": "%(asctime)s %(levelname)s %(name)s [%(request_id)s]: %(message)s",
     }
+    config.setdefault("filters", {})["request_id"] = {"()": "easnet_search.service.request_id.RequestIdFilter"}
     config["handlers"]["easnet"] = {
         "formatter": "easnet",
+        "filters": ["request_id"],
         "class": "logging.StreamHandler",
         "stream": "ext://sys.stderr",
     }

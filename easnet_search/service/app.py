@@ -23,6 +23,7 @@ from easnet_search import __version__
 from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service.cache import ArtifactCache, CacheUnavailable, MemoLRU
+from easnet_search.service.request_id import HEADER, REQUEST_ID, current_request_id, request_id_for
 from easnet_search.service.routers import devices, health, subnet
 from easnet_search.service.services import MachineChecks, ServicesLoader, load_services
 from easnet_search.service.settings import Settings
@@ -120,8 +121,13 @@ class HeadMiddleware:
         await self.app({**scope, "method": "GET"}, receive, headers_only)
 
 
+#: health probes answered 200 are logged at DEBUG: a load balancer polling them must not flood the INFO log
+PROBE_PATHS = frozenset({"/healthz", "/readyz"})
+
+
 class AccessLogMiddleware:
-    """One structured (JSON) line per request on the ``easnet_search.access`` logger."""
+    """One structured (JSON) line per request on the ``easnet_search.access`` logger, with the request's id
+    (``X-Request-ID``: the client's when sane, else a new one; sent back on the answer)."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -134,10 +140,14 @@ class AccessLogMiddleware:
         loop = asyncio.get_running_loop()
         start = loop.time()
         seen = {"status": 500, "bytes": 0}
+        rid = request_id_for(dict(scope.get("headers") or []).get(HEADER.encode()))
+        REQUEST_ID.set(rid)  # each request runs in a task of its own: this is its context
 
         async def counting(message: Message) -> None:
             if message["type"] == "http.response.start":
                 seen["status"] = message["status"]
+                headers = [(k, v) for k, v in message.get("headers", []) if k.lower() != HEADER.encode()]
+                message = {**message, "headers": [*headers, (HEADER.encode(), rid.encode())]}
             elif message["type"] == "http.response.body":
                 seen["bytes"] += len(message.get("body", b""))
             await send(message)
@@ -147,6 +157,7 @@ class AccessLogMiddleware:
         finally:
             client = scope.get("client")
             record = {
+                "request_id": rid,
                 "method": scope["method"],
                 "path": scope["path"],
                 "status": seen["status"],
@@ -154,7 +165,8 @@ class AccessLogMiddleware:
                 "ms": round((loop.time() - start) * 1000.0, 2),
                 "client": f"{client[0]}:{client[1]}" if client else None,
             }
-            access_log.info(json.dumps(record, ensure_ascii=True))
+            probe = scope["path"] in PROBE_PATHS and seen["status"] == 200
+            access_log.log(logging.DEBUG if probe else logging.INFO, json.dumps(record, ensure_ascii=True))
 
 
 def _finite(value: Any) -> Any:
@@ -204,6 +216,14 @@ async def cache_unavailable(request: Request, exc: CacheUnavailable) -> JSONResp
     return SafeJSONResponse(
         {"detail": f"{exc.strerror}; nothing was stored, retry later"}, 503, headers={"Retry-After": "30"}
     )
+
+
+async def internal_error(request: Request, exc: Exception) -> JSONResponse:
+    """500 naming the request id, with the traceback logged once under that id (the client can quote it)."""
+    rid = current_request_id() or "-"
+    log.error("unhandled %s serving %s %s", type(exc).__name__, request.method, request.url.path, exc_info=exc)
+    body = {"detail": "internal server error; the server's log has the details", "request_id": rid}
+    return SafeJSONResponse(body, 500, headers={HEADER: rid})
 
 
 async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
@@ -275,6 +295,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
     app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
     app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
     app.add_exception_handler(CacheUnavailable, cache_unavailable)
+    app.add_exception_handler(Exception, internal_error)
     # Added innermost first: the access log sees every answer, HEAD becomes GET before anything else runs.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     if settings.trusted_hosts != ["*"]:

@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import contextvars
 import errno
 import fcntl
+import functools
 import hashlib
 import json
 import logging
@@ -191,7 +193,9 @@ class ArtifactCache:
             return entry
 
         async def compute() -> Entry:
-            return await loop.run_in_executor(executor, self._build_sync, key, build, meta)
+            # in the requester's context: the build's log lines carry the id of the request that started it
+            call = functools.partial(contextvars.copy_context().run, self._build_sync, key, build, meta)
+            return await loop.run_in_executor(executor, call)
 
         return await self._flight.run(key, compute)
 
@@ -206,6 +210,7 @@ class ArtifactCache:
                 _raise_storage_error(exc)
                 raise
             started = time.perf_counter()
+            log.info("building %s (%s)", key, json.dumps(meta, ensure_ascii=True))
             try:
                 build(staging)
                 built = [p for p in sorted(staging.iterdir()) if p.is_file() and not p.name.startswith(".")]
@@ -229,9 +234,17 @@ class ArtifactCache:
                     raise CacheUnavailable(
                         exc.errno, f"the sub-network cache cannot be written: {exc.strerror}"
                     ) from exc
+                log.error("build of %s failed after %.1f s: %s", key, time.perf_counter() - started, exc)
                 raise
-            except BaseException:
+            except BaseException as exc:
                 shutil.rmtree(staging, ignore_errors=True)
+                log.error(
+                    "build of %s failed after %.1f s: %s: %s",
+                    key,
+                    time.perf_counter() - started,
+                    type(exc).__name__,
+                    exc,
+                )
                 raise
             self.builds += 1
             log.info(

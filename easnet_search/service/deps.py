@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import contextvars
+import functools
 import hmac
 from collections.abc import Callable
 from concurrent.futures import Executor
@@ -65,7 +67,9 @@ class Offload:
 
     async def cpu(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` in the pool for search, extraction and export (``EASNET_WORKER_THREADS``)."""
-        return await asyncio.get_running_loop().run_in_executor(self.executor, fn, *args)
+        # with the caller's context, so log lines of the work carry the request's id
+        call = functools.partial(contextvars.copy_context().run, fn, *args)
+        return await asyncio.get_running_loop().run_in_executor(self.executor, call)
 
     async def io(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` (quick file work) in asyncio's default thread pool."""

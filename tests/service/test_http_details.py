@@ -6,15 +6,17 @@ import asyncio
 import hashlib
 import json
 import logging
+import logging.config
 from pathlib import Path
 
 import pytest
 from conftest import TOKEN
 from fastapi.testclient import TestClient
-from service_fakes import make_app, wait_ready
+from service_fakes import FakeBuild, FakeSearch, make_app, wait_ready
 
 from easnet_search.cli.serve import log_config
 from easnet_search.service.app import BodyLimitMiddleware
+from easnet_search.service.request_id import RequestIdFilter
 
 BODY = {"device": "cpu-fake", "latency_ms": 100}
 
@@ -144,8 +146,85 @@ def test_every_request_gets_a_structured_access_line(tmp_path: Path, caplog: pyt
     assert any(r.name == "easnet_search.service.cache" and " in " in r.getMessage() for r in caplog.records)
 
 
+class _Records(logging.Handler):
+    """The records of the ``easnet_search`` loggers, through the request-id filter ``easnet serve`` installs."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.addFilter(RequestIdFilter())
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
+@pytest.fixture
+def records():
+    handler, logger = _Records(), logging.getLogger("easnet_search")
+    old = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+    try:
+        yield handler.records
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(old)
+
+
+def test_every_answer_and_log_line_of_a_request_carries_its_id(tmp_path: Path, records) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        mine = client.post("/subnet", json=BODY, headers={"X-Request-ID": "trace-42.a_b"})
+        assert mine.headers["x-request-id"] == "trace-42.a_b"
+        for hostile in ("a b", "x" * 65, "\u00e9t\u00e9"):
+            r = client.get("/healthz", headers={"X-Request-ID": hostile.encode("utf-8")})
+            assert r.headers["x-request-id"] != hostile and len(r.headers["x-request-id"]) == 16
+        other = client.get("/devices").headers["x-request-id"]
+    assert other != "trace-42.a_b"
+    # the build ran in the thread pool for this request: its lines carry the id too
+    build_lines = [r for r in records if r.name == "easnet_search.service.cache"]
+    assert {r.getMessage().split()[0] for r in build_lines} >= {"building", "built"}
+    assert all(r.request_id == "trace-42.a_b" for r in build_lines)
+    access = [json.loads(r.getMessage()) for r in records if r.name == "easnet_search.access"]
+    assert any(a["request_id"] == "trace-42.a_b" and a["path"] == "/subnet" for a in access)
+
+
+def test_probes_are_logged_at_debug_and_other_requests_at_info(tmp_path: Path, records) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        client.get("/readyz")
+        client.get("/devices")
+    levels = {json.loads(r.getMessage())["path"]: r.levelno for r in records if r.name == "easnet_search.access"}
+    assert levels["/readyz"] == logging.DEBUG and levels["/devices"] == logging.INFO
+
+
+def test_a_500_names_its_request_id_and_the_traceback_is_logged_under_it(tmp_path: Path, records) -> None:
+    class BrokenSearch(FakeSearch):
+        def __call__(self, table, budget_ms):  # type: ignore[no-untyped-def]
+            raise RuntimeError("a bug")
+
+    app, _ = make_app(tmp_path, api_token=TOKEN, search=BrokenSearch())
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        r = client.post("/subnet", json={**BODY, "latency_ms": 123.4}, headers={"X-Request-ID": "bug-1"})
+    assert r.status_code == 500 and r.json()["request_id"] == "bug-1" and "a bug" not in r.text
+    errors = [rec for rec in records if rec.levelno == logging.ERROR and rec.exc_info]
+    assert errors and errors[0].request_id == "bug-1"
+
+
+def test_a_failed_build_has_its_log_line(tmp_path: Path, records) -> None:
+    app, _ = make_app(tmp_path, api_token=TOKEN, build=FakeBuild(fail=True))
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_ready(client)
+        client.post("/subnet", json=BODY)
+    assert any(r.getMessage().startswith("build of ") and "failed after" in r.getMessage() for r in records)
+
+
 def test_serve_routes_the_service_logs_to_stderr() -> None:
     config = log_config("INFO")
+    handler = config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]
+    assert "request_id" in handler["filters"] and "%(request_id)s" in config["formatters"]["easnet"]["fmt"]
+    logging.config.dictConfig(config)  # the configuration is one logging accepts
     assert config["loggers"]["easnet_search"]["level"] == "INFO"
     assert config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]["stream"] == "ext://sys.stderr"
 
