@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 from typing import Any
 
 from easnet_search.cli.core import EXIT_OK, register
@@ -21,11 +22,16 @@ def _serve(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from easnet_search.service import Settings
+    from easnet_search.service.settings import derived_trusted_hosts
 
     if not 1 <= args.port <= 65535:
         raise ValueError(f"--port must be in 1..65535, got {args.port}")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if "EASNET_TRUSTED_HOSTS" not in os.environ:
+        # bound to loopback, answer loopback names only (a web page's DNS rebinding cannot reach it); the workers
+        # read their settings from the environment
+        os.environ["EASNET_TRUSTED_HOSTS"] = ",".join(derived_trusted_hosts(args.host))
     try:
         settings = Settings()  # fail here, with the variable named, rather than in every worker
     except ValidationError as exc:
@@ -40,6 +46,9 @@ def _serve(args: argparse.Namespace) -> int:
         log_level="debug" if args.verbose > 1 else "info",
         log_config=log_config("DEBUG" if args.verbose > 1 else "INFO"),
         access_log=False,  # the service writes its own structured access lines (easnet_search.access)
+        # forwarded headers only from the proxies named (uvicorn would believe any from 127.0.0.1)
+        proxy_headers=settings.forwarded_allow_ips is not None,
+        forwarded_allow_ips=settings.forwarded_allow_ips or "",
         # uvicorn's own limits; it has no timeout for an unfinished request head (put a proxy in front for that),
         # the service times out slow bodies itself (EASNET_BODY_TIMEOUT_S)
         timeout_keep_alive=settings.keep_alive_s,

@@ -18,6 +18,25 @@ def default_data_dir() -> Path:
     return Path(base) / "easnet"
 
 
+#: the names a server bound to a loopback address answers by default (no DNS-rebinding page can use another)
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def _without_port(host: str) -> str:
+    """``"localhost:8000"`` -> ``"localhost"``; ``"[::1]:8000"`` -> ``"::1"``; anything else unchanged."""
+    if host.startswith("["):
+        return host[1:].split("]", 1)[0]
+    name, sep, port = host.rpartition(":")
+    return name if sep and port.isdigit() and ":" not in name else host
+
+
+def derived_trusted_hosts(bind: str) -> list[str]:
+    """The default ``trusted_hosts`` of a server bound to ``bind``: loopback names for a loopback address, else any."""
+    if bind in LOOPBACK_HOSTS or bind.startswith("127."):
+        return list(dict.fromkeys([bind, *LOOPBACK_HOSTS]))
+    return ["*"]
+
+
 class Settings(BaseSettings):
     """Service settings; every field can be set as ``EASNET_<FIELD>`` (e.g. ``EASNET_API_TOKEN``).
 
@@ -79,6 +98,11 @@ class Settings(BaseSettings):
     keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
     max_connections: int = Field(256, ge=1, description="concurrent connections and tasks per process (503 above)")
     max_header_bytes: int = Field(16 * 1024, ge=1024, description="largest request line plus headers (400 above)")
+    forwarded_allow_ips: str | None = Field(
+        None,
+        description="proxies whose X-Forwarded-For/-Proto headers are believed (comma-separated IPs, uvicorn's "
+        "forwarded_allow_ips); unset: none, the headers are ignored",
+    )
     background_load: bool = Field(
         True, description="load the supernet and tables after the server starts listening (/readyz 503 meanwhile)"
     )
@@ -94,9 +118,12 @@ class Settings(BaseSettings):
     @field_validator("trusted_hosts", mode="before")
     @classmethod
     def _split_hosts(cls, value: object) -> object:
-        """Accept comma-separated text (the environment form) as well as a list."""
+        """Accept comma-separated text (the environment form) as well as a list; ``host:port`` means ``host``
+        (the Host header is matched without its port, so a value with one would refuse every request)."""
         if isinstance(value, str):
-            return [h.strip() for h in value.split(",") if h.strip()]
+            value = [h.strip() for h in value.split(",") if h.strip()]
+        if isinstance(value, list):
+            return [_without_port(h) if isinstance(h, str) else h for h in value]
         return value
 
     @property

@@ -103,6 +103,15 @@ def test_links_use_the_public_url_not_the_host_header(tmp_path: Path) -> None:
             assert out[f"{kind}_url"] == f"https://easnet.example.org/api/subnet/{out['subnet_id']}/{kind}"
 
 
+def test_without_a_public_url_links_are_relative_whatever_the_host_header(tmp_path: Path) -> None:
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY, headers={"Host": "evil.example"}).json()
+        for kind in ("weights", "onnx"):
+            assert out[f"{kind}_url"] == f"/subnet/{out['subnet_id']}/{kind}"
+            assert client.get(out[f"{kind}_url"]).status_code == 200
+
+
 def test_a_bad_public_url_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="public_url"):
         make_app(tmp_path, public_url="javascript:alert(1)")
@@ -113,6 +122,23 @@ def test_only_trusted_hosts_are_answered(tmp_path: Path) -> None:
         wait_ready(client)
         assert client.get("/healthz", headers={"Host": "evil.example"}).status_code == 400
         assert client.get("/healthz", headers={"Host": "easnet.example.org"}).status_code == 200
+
+
+@pytest.mark.parametrize("value", ["easnet.example.org:8000,testserver", "easnet.example.org , testserver:80"])
+def test_a_trusted_host_with_a_port_means_the_host(tmp_path: Path, value: str) -> None:
+    """The Host header is matched without its port: a configured port used to refuse every request."""
+    with _client(tmp_path, trusted_hosts=value) as client:
+        wait_ready(client)
+        assert client.get("/healthz", headers={"Host": "easnet.example.org:8000"}).status_code == 200
+        assert client.get("/healthz", headers={"Host": "evil.example:8000"}).status_code == 400
+
+
+def test_the_default_trusted_hosts_follow_the_bind_address() -> None:
+    from easnet_search.service.settings import derived_trusted_hosts
+
+    assert set(derived_trusted_hosts("127.0.0.1")) == {"127.0.0.1", "localhost", "::1"}
+    assert "127.0.0.2" in derived_trusted_hosts("127.0.0.2") and "*" not in derived_trusted_hosts("localhost")
+    assert derived_trusted_hosts("0.0.0.0") == ["*"] and derived_trusted_hosts("10.1.2.3") == ["*"]
 
 
 def test_a_body_that_does_not_arrive_in_time_is_408() -> None:

@@ -50,11 +50,11 @@ def _unknown_id(subnet_id: str) -> HTTPException:
 
 
 def _url(request: Request, route: str, subnet_id: str) -> str:
-    """The download link: under ``EASNET_PUBLIC_URL`` when set, else from the request (its Host header)."""
+    """The download link: under ``EASNET_PUBLIC_URL`` when set, else relative to the server (never built from
+    the request's Host header, which a client chooses: an answer must not point a cache or a victim elsewhere)."""
+    path = request.scope.get("root_path", "") + request.app.url_path_for(route, subnet_id=subnet_id)
     public = request.app.state.settings.public_url
-    if public:
-        return public.rstrip("/") + request.app.url_path_for(route, subnet_id=subnet_id)
-    return str(request.url_for(route, subnet_id=subnet_id))
+    return public.rstrip("/") + path if public else path
 
 
 def _response(request: Request, record: dict[str, Any]) -> SubnetResponse:
