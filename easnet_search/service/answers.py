@@ -1,11 +1,13 @@
 """The one operation behind ``POST /subnet``: the best sub-network for a camera on a device within a budget, as a
-stored record whose files are built once (``subnet_record``), and the request limit it checks first."""
+stored answer whose files are built once, behind it (``subnet_record``), and the request limits it checks first."""
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import logging
+import math
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -15,7 +17,9 @@ from fastapi.exceptions import RequestValidationError
 
 from easnet_search.arch import Arch
 from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.cache_entry import Entry
 from easnet_search.service.services import ARTIFACT_FORMAT, ONNX_FILE, WEIGHTS_FILE, Choice, Services
 from easnet_search.service.settings import Settings
 
@@ -106,11 +110,13 @@ async def subnet_record(
     cache: ArtifactCache,
     memo: MemoLRU[Any, Any],
     offload: Offload,
+    builds: BuildTracker,
     family: Any,
     budget_ms: float,
+    wait_s: float = 0.0,
 ) -> dict[str, Any]:
-    """The stored record of the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
-    resolutions: ``easnet_search.search.find.best_over_runs``), its files built once.
+    """The answer for the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
+    resolutions: ``easnet_search.search.find.best_over_runs``), with the state of its files (``answer``).
 
     The search is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
     """
@@ -140,11 +146,35 @@ async def subnet_record(
     if lowered:
         meta["run_resolution"] = format_resolution(run)
     build = partial(services.build, choice.arch, camera, **({"run_resolution": run} if lowered else {}))
-    try:
-        return await _build_and_store(cache, offload, key, build, meta, record)
-    except FileNotFoundError:  # evicted by a concurrent build before its record was written: build again, once
-        log.warning("cache entry %s evicted before its record was written; rebuilding", key)
-        return await _build_and_store(cache, offload, key, build, meta, record)
+    return await answer(cache, builds, offload, key, build, meta, record, wait_s)
+
+
+async def answer(
+    cache: ArtifactCache,
+    builds: BuildTracker,
+    offload: Offload,
+    key: str,
+    build: Callable[[Path], None],
+    meta: dict[str, Any],
+    record: dict[str, Any],
+    wait_s: float,
+) -> dict[str, Any]:
+    """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
+    is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
+    entry = await offload.io(cache.lookup, key)
+    if entry is not None:
+        return await _store(cache, offload, entry, record)
+    await offload.io(cache.put_pending, record["subnet_id"], record)
+    task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
+    if wait_s > 0:
+        await asyncio.wait({task}, timeout=None if math.isinf(wait_s) else wait_s)
+    if task.done():  # said from the task itself: the tracker learns of its end a moment later
+        exc = task.exception()
+        if exc is None:
+            return task.result()
+        return {**record, "sha256": None, "files": "failed", "files_error": f"{type(exc).__name__}: {exc}"}
+    state, reason = builds.state(key)
+    return {**record, "sha256": None, "files": state, "files_error": reason}
 
 
 async def _build_and_store(
@@ -156,7 +186,21 @@ async def _build_and_store(
     record: dict[str, Any],
 ) -> dict[str, Any]:
     """Build (or reuse) the cache entry ``key`` and store ``record`` with its files' sha256."""
-    built = await cache.ensure(key, build, meta, offload.executor)
-    record = {**record, "sha256": {"weights": built.sha256(WEIGHTS_FILE), "onnx": built.sha256(ONNX_FILE)}}
-    await offload.io(cache.put_record, record["subnet_id"], record)
-    return record
+    for attempt in (1, 2):
+        entry = await cache.ensure(key, build, meta, offload.builds)
+        try:
+            return await _store(cache, offload, entry, record)
+        except FileNotFoundError:  # evicted by a concurrent build before the record was written: once more
+            if attempt == 2:
+                raise
+            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+    raise AssertionError("unreachable")
+
+
+async def _store(cache: ArtifactCache, offload: Offload, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` with ``entry``'s sha256, stored with the entry (and no longer pending)."""
+    sha = {"weights": entry.sha256(WEIGHTS_FILE), "onnx": entry.sha256(ONNX_FILE)}
+    stored = {k: v for k, v in record.items() if k not in ("files", "files_error")} | {"sha256": sha}
+    await offload.io(cache.put_record, stored["subnet_id"], stored)
+    await offload.io(cache.drop_pending, stored["subnet_id"])
+    return {**stored, "files": "ready", "files_error": None}

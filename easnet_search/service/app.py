@@ -22,6 +22,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from easnet_search import __version__
 from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, CacheUnavailable, MemoLRU
 from easnet_search.service.request_id import HEADER, REQUEST_ID, current_request_id, request_id_for
 from easnet_search.service.routers import devices, health, subnet
@@ -262,6 +263,12 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         cache = ArtifactCache(settings.resolved_cache_dir, settings.cache_max_bytes)
         executor = ThreadPoolExecutor(settings.worker_threads, thread_name_prefix="easnet-service")
         app.state.executor = executor
+        # builds wait in threads of their own: a search never queues behind them
+        build_executor = ThreadPoolExecutor(
+            max(1, settings.build_processes or settings.worker_threads), thread_name_prefix="easnet-build"
+        )
+        app.state.build_executor = build_executor
+        app.state.builds = BuildTracker()
         await asyncio.get_running_loop().run_in_executor(executor, cache.prepare)
         app.state.cache = cache
         loading = asyncio.create_task(_load(app, loader, settings))
@@ -272,9 +279,11 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             yield
         finally:
             loading.cancel()
+            await app.state.builds.close()
             services = app.state.services
             if services is not None and services.close is not None:
                 services.close()
+            build_executor.shutdown(wait=True, cancel_futures=True)
             executor.shutdown(wait=True, cancel_futures=True)
 
     # Swagger UI and ReDoc from the assets fastapi-offline packages (FastAPI's defaults load them from a CDN,

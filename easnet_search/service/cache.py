@@ -38,16 +38,26 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.io import atomic_write_bytes, sha256_file
-from easnet_search.service.cache_entry import ENTRY_FILE, Entry, file_signature, parse_entry, read_record, tree_bytes
+from easnet_search.service.cache_entry import (
+    ENTRY_FILE,
+    RECORDS_DIR,
+    Entry,
+    file_signature,
+    parse_entry,
+    read_record,
+    repair_records,
+    tree_bytes,
+)
 from easnet_search.service.single_flight import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
 __all__ = ["ArtifactCache", "CacheUnavailable", "Entry", "MemoLRU", "SingleFlight"]
 
-RECORDS_DIR = "records"
 STAGING_PREFIX = ".staging-"
 TRASH_PREFIX = ".trash-"
 LOCKS_DIR = ".locks"
+#: answers whose files are not built yet (``<root>/.pending/<id>.json``), so every worker process can give them
+PENDING_DIR = ".pending"
 #: matched with ``fullmatch`` (``$`` would let a trailing newline through)
 KEY_RE = re.compile(r"[0-9a-f]{24}")
 RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
@@ -91,24 +101,10 @@ class ArtifactCache:
                         log.warning("removing incomplete or damaged cache entry %s (%s)", p, exc)
                         shutil.rmtree(p, ignore_errors=True)
                         continue
-                    self._repair_records(p)
-            for p in self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"):
+                    repair_records(p)
+            for p in [*self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"), *self.root.glob(f"{PENDING_DIR}/.*.tmp")]:
                 p.unlink(missing_ok=True)
-
-    @staticmethod
-    def _repair_records(entry_dir: Path) -> None:
-        """Make a lost ``records/`` folder again and remove records that are not JSON objects."""
-        records = entry_dir / RECORDS_DIR
-        if not records.is_dir():
-            if records.exists():
-                records.unlink()
-            log.warning("cache entry %s had no %s folder; made it again", entry_dir.name, RECORDS_DIR)
-            records.mkdir()
-            return
-        for path in records.glob("*.json"):
-            if read_record(path) is None:
-                log.warning("removing damaged record %s", path)
-                path.unlink(missing_ok=True)
+            (self.root / PENDING_DIR).mkdir(exist_ok=True)
 
     # lookups --------------------------------------------------------------------------------
     def lookup(self, key: str, touch: bool = True) -> Entry | None:
@@ -303,6 +299,33 @@ class ArtifactCache:
             with contextlib.suppress(OSError):
                 path.unlink()
         return record
+
+    # answers before their files -------------------------------------------------------------------
+    def put_pending(self, record_id: str, record: dict[str, Any]) -> None:
+        """Keep ``record`` under ``record_id`` until its entry is built (``get_pending``)."""
+        if self._record_key(record_id) is None:
+            raise ValueError(f"malformed record id {record_id!r}")
+        path = self.root / PENDING_DIR / f"{record_id}.json"
+        data = json.dumps(record, indent=2).encode()
+        if path.is_file() and path.read_bytes() == data:
+            return
+        try:
+            path.parent.mkdir(exist_ok=True)
+            atomic_write_bytes(path, data)
+        except OSError as exc:
+            _raise_storage_error(exc)
+            raise
+
+    def get_pending(self, record_id: str) -> dict[str, Any] | None:
+        """The answer kept under ``record_id`` while its files are not built, or None."""
+        if self._record_key(record_id) is None:
+            return None
+        return read_record(self.root / PENDING_DIR / f"{record_id}.json")
+
+    def drop_pending(self, record_id: str) -> None:
+        """Forget the pending answer ``record_id`` (its record is stored with its entry now)."""
+        if self._record_key(record_id) is not None:
+            (self.root / PENDING_DIR / f"{record_id}.json").unlink(missing_ok=True)
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import re
 from dataclasses import dataclass
@@ -11,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 ENTRY_FILE = "entry.json"
+RECORDS_DIR = "records"
+log = logging.getLogger("easnet_search.service.cache")
 
 
 @dataclass(frozen=True)
@@ -77,3 +80,18 @@ def read_record(path: Path) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     return record if isinstance(record, dict) else None
+
+
+def repair_records(entry_dir: Path) -> None:
+    """Make a lost ``records/`` folder again and remove records that are not JSON objects."""
+    records = entry_dir / RECORDS_DIR
+    if not records.is_dir():
+        if records.exists():
+            records.unlink()
+        log.warning("cache entry %s had no %s folder; made it again", entry_dir.name, RECORDS_DIR)
+        records.mkdir()
+        return
+    for path in records.glob("*.json"):
+        if read_record(path) is None:
+            log.warning("removing damaged record %s", path)
+            path.unlink(missing_ok=True)

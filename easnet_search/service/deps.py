@@ -14,6 +14,7 @@ from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from easnet_search.latency.catalog import TableCatalog
+from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
@@ -62,8 +63,10 @@ class Offload:
     Keeping the two apart means a pool busy extracting and exporting never delays cached answers.
     """
 
-    def __init__(self, executor: Executor) -> None:
+    def __init__(self, executor: Executor, builds: Executor | None = None) -> None:
         self.executor = executor
+        #: the threads that wait on builds: apart, so that searches never queue behind builds
+        self.builds = builds if builds is not None else executor
 
     async def cpu(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` in the pool for search, extraction and export (``EASNET_WORKER_THREADS``)."""
@@ -76,9 +79,14 @@ class Offload:
         return await asyncio.to_thread(fn, *args)
 
 
-async def get_offload(executor: Annotated[Executor, Depends(get_executor)]) -> Offload:
-    """A runner of blocking work in the app's thread pool."""
-    return Offload(executor)
+async def get_offload(request: Request, executor: Annotated[Executor, Depends(get_executor)]) -> Offload:
+    """A runner of blocking work in the app's thread pools (searches and builds apart)."""
+    return Offload(executor, getattr(request.app.state, "build_executor", None))
+
+
+async def get_builds(request: Request) -> BuildTracker:
+    """The builds running behind the answers."""
+    return request.app.state.builds
 
 
 async def get_catalog(
@@ -120,6 +128,7 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 ServicesDep = Annotated[Services, Depends(get_services)]
 CacheDep = Annotated[ArtifactCache, Depends(get_cache)]
 SearchMemoDep = Annotated[MemoLRU[Any, Any], Depends(get_search_memo)]
+BuildsDep = Annotated[BuildTracker, Depends(get_builds)]
 ExecutorDep = Annotated[Executor, Depends(get_executor)]
 OffloadDep = Annotated[Offload, Depends(get_offload)]
 CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -71,7 +71,14 @@ class SubnetRecord(BaseModel):
         None, description="resolution HxW the network runs at inside (resizing in and out); absent: the camera's"
     )
     resize_ms: float = Field(0.0, description="of predicted_latency_ms, what the in-graph resizes cost")
-    sha256: Sha256
+    sha256: Sha256 | None = Field(None, description="of the files, once they are built (files: ready)")
+    files: Literal["ready", "building", "failed", "not_built"] = Field(
+        "ready",
+        description="ready: the downloads answer 200; building: they answer 503 with Retry-After until done "
+        "(poll GET /subnet/{id}, or POST with ?wait=true); failed: files_error says why, the next POST retries; "
+        "not_built: POST again to build them",
+    )
+    files_error: str | None = Field(None, description="why the last build of the files failed (files: failed)")
 
 
 class SubnetResponse(SubnetRecord):

@@ -75,6 +75,14 @@ class Settings(BaseSettings):
         1, ge=0, le=64, description="processes that extract and export sub-networks (0: threads of the server)"
     )
     build_threads: int = Field(2, ge=1, le=256, description="torch threads of each build process")
+    answer_wait_s: float = Field(
+        0.0,
+        ge=0,
+        le=3600,
+        allow_inf_nan=False,
+        description="how long POST /subnet waits for a new sub-network's files before answering without them "
+        "(files: building; 0: answer at once); ?wait=true waits until they are built",
+    )
     recalibrate: int = Field(8, ge=0, le=1000, description="BN recalibration batches per extracted sub-network")
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
     calibrate_on_start: bool = Field(

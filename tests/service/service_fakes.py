@@ -193,7 +193,9 @@ def make_app(
     **overrides: Any,
 ) -> tuple[FastAPI, Fakes]:
     """An app with fake services, state under ``tmp_path``; ``gate`` holds loading back until set."""
-    settings = Settings(**{"data_dir": tmp_path / "data", "worker_threads": 4, "recalibrate": 0, **overrides})
+    # answers wait for their (instant, fake) builds unless a test says otherwise: most tests are about the files
+    base = {"data_dir": tmp_path / "data", "worker_threads": 4, "recalibrate": 0, "answer_wait_s": 30}
+    settings = Settings(**{**base, **overrides})
     fakes = Fakes(search or FakeSearch(), build or FakeBuild(), Counter())
     shipped_dir = tmp_path / "shipped-tables"
     shipped_dir.mkdir(parents=True, exist_ok=True)

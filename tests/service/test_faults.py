@@ -47,31 +47,42 @@ class FullDiskBuild(FakeBuild):
         super().__call__(arch, resolution, folder)
 
 
-def test_a_full_disk_during_a_build_is_503_and_nothing_is_kept(tmp_path: Path) -> None:
+def test_a_full_disk_during_a_build_fails_the_files_and_nothing_is_kept(tmp_path: Path) -> None:
     app, _ = make_app(tmp_path, build=FullDiskBuild())
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_ready(client)
         r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
-        assert r.status_code == 503 and r.headers["retry-after"] and "No space left" in r.json()["detail"]
+        # the answer stands; its files failed, saying why, and their downloads say so with Retry-After
+        assert r.status_code == 200 and r.json()["files"] == "failed" and "No space left" in r.json()["files_error"]
+        download = client.get(r.json()["weights_url"])
+        assert download.status_code == 503 and download.headers["retry-after"]
+        assert "No space left" in download.json()["detail"]
+        assert client.get(f"/subnet/{r.json()['subnet_id']}").json()["files"] == "failed"
         assert leftovers(tmp_path / "data") == [] and not [p for p in (tmp_path / "data" / "cache").glob("[0-9a-f]*")]
         again = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         assert again.status_code == 200
         _check_downloads(client, again.json())
 
 
-def test_a_full_disk_when_the_answer_is_stored_is_503(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("where", [".pending", "records"])
+def test_a_full_disk_when_the_answer_is_stored(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, where: str) -> None:
+    """The answer cannot be kept: 503 with Retry-After; its files' record cannot be: the files failed."""
     app, _ = make_app(tmp_path)
     real = cache_module.atomic_write_bytes
 
-    def full_for_records(path, data):  # type: ignore[no-untyped-def]
-        if "records" in str(path):
+    def full_there(path, data):  # type: ignore[no-untyped-def]
+        if where in str(path):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(path, data)
 
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_ready(client)
-        monkeypatch.setattr(cache_module, "atomic_write_bytes", full_for_records)
-        assert client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100}).status_code == 503
+        monkeypatch.setattr(cache_module, "atomic_write_bytes", full_there)
+        r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        if where == ".pending":
+            assert r.status_code == 503 and r.headers["retry-after"]
+        else:
+            assert r.status_code == 200 and r.json()["files"] == "failed" and "cannot be written" in r.text
         monkeypatch.setattr(cache_module, "atomic_write_bytes", real)
         out = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         assert out.status_code == 200
@@ -90,6 +101,7 @@ def env(tmp_path: Path) -> dict[str, str]:
         "EASNET_RECALIBRATE": "2",  # a build of a few seconds: long enough to be interrupted
         "EASNET_BUILD_THREADS": "1",
         "EASNET_API_TOKEN": TOKEN,
+        "EASNET_ANSWER_WAIT_S": "600",  # these tests are about the files: answers wait for them
     }
 
 

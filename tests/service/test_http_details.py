@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import importlib
 import json
 import logging
-import logging.config
 from pathlib import Path
 
 import pytest
@@ -250,7 +250,10 @@ def test_serve_routes_the_service_logs_to_stderr() -> None:
     config = log_config("INFO")
     handler = config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]
     assert "request_id" in handler["filters"] and "%(request_id)s" in config["formatters"]["easnet"]["fmt"]
-    logging.config.dictConfig(config)  # the configuration is one logging accepts
+    # the filter is importable from the dotted path logging's dictConfig resolves (not applied here: it would
+    # reconfigure logging for every later test)
+    module, _, name = config["filters"]["request_id"]["()"].rpartition(".")
+    assert issubclass(getattr(importlib.import_module(module), name), logging.Filter)
     assert config["loggers"]["easnet_search"]["level"] == "INFO"
     assert config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]["stream"] == "ext://sys.stderr"
 

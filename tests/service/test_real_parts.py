@@ -44,7 +44,9 @@ class CountingPredictor:
 
 
 def real_app(tmp_path: Path, net: EASNet | None = None, search: SearchFn | None = None) -> tuple[object, Settings]:
-    settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2)
+    settings = Settings(
+        data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2, answer_wait_s=600
+    )
     net = net if net is not None else EASNet().eval()
 
     def loader(s: Settings) -> Services:

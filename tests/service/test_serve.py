@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -74,6 +75,15 @@ def test_easnet_serve_end_to_end(server: tuple[str, Path]) -> None:
         assert r.status_code == 200, r.text
         out = r.json()
         assert out["predicted_latency_ms"] <= budget and out["resolution"] == "96x192"
+        # the documented flow: the answer at once, then GET /subnet/{id} until its files are ready
+        assert out["files"] in ("building", "ready"), out
+        deadline = time.monotonic() + 240
+        while out["files"] == "building" and time.monotonic() < deadline:
+            early = http.get(out["weights_url"])
+            assert early.status_code in (200, 503) and (early.status_code == 200 or early.headers["retry-after"])
+            time.sleep(0.2)
+            out = http.get(f"/subnet/{out['subnet_id']}").json()
+        assert out["files"] == "ready", out
         assert http.get(f"/subnet/{out['subnet_id']}").json() == out
         weights = http.get(out["weights_url"])
         onnx_file = http.get(out["onnx_url"])

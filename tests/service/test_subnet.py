@@ -29,8 +29,10 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     out = post(client, device="cpu-fake", latency_ms=100)
     assert set(out) == {
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
-        "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256",
+        "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256", "files",
+        "files_error",
     }  # fmt: skip
+    assert out["files"] == "ready" and out["files_error"] is None and set(out["sha256"]) == {"weights", "onnx"}
     assert out["predicted_epe_unit"]  # what the EPE measures, said with it
     table = FakeTable("cpu-fake")
     arch = Arch.from_json(out["arch"])
@@ -295,9 +297,11 @@ def test_a_failing_build_leaves_nothing_behind(tmp_path: Path) -> None:
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_ready(client)
         r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
-        assert r.status_code == 500  # a server fault, not bad input
+        # the answer stands; its files failed, saying why, and the next POST retries
+        assert r.status_code == 200 and r.json()["files"] == "failed" and r.json()["files_error"]
         fakes.build.fail = False
-        assert client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100}).status_code == 200
+        again = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
+        assert again.status_code == 200 and again.json()["files"] == "ready"
     cache = tmp_path / "data" / "cache"
     assert leftovers(cache) == []
     assert len([p for p in cache.iterdir() if not p.name.startswith(".")]) == 1
@@ -312,7 +316,7 @@ def test_leftovers_of_a_crash_are_cleaned_at_startup(tmp_path: Path) -> None:
     app, _ = make_app(tmp_path)
     with TestClient(app) as client:
         wait_ready(client)
-    assert sorted(p.name for p in cache.iterdir()) == [".locks"]
+    assert sorted(p.name for p in cache.iterdir()) == [".locks", ".pending"]
 
 
 class _RefinementSearch(FakeSearch):

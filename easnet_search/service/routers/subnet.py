@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator
-from typing import IO, Any
+from typing import IO, Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
 from easnet_search.service.answers import check_camera_limit, check_request_limit, subnet_record
 from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
+    BuildsDep,
     CacheDep,
     CatalogDep,
     Offload,
@@ -86,14 +88,19 @@ async def create_subnet(
     cache: CacheDep,
     memo: SearchMemoDep,
     offload: OffloadDep,
+    builds: BuildsDep,
+    wait: Annotated[
+        bool, Query(description="answer only once the files are built (files: ready or failed), however long")
+    ] = False,
 ) -> SubnetResponse:
     """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
-    (the run resolution chosen with it); build and cache its files."""
+    (the run resolution chosen with it); answer at once, its files built behind the answer (``files``)."""
     check_request_limit(body.latency_ms, settings)
     camera = _resolution(body.resolution)
     check_camera_limit(camera, settings)
     family = catalog.resolve_family(body.device, camera, allow_paths=False)
-    record = await subnet_record(services, cache, memo, offload, family, body.latency_ms)
+    wait_s = math.inf if wait else settings.answer_wait_s
+    record = await subnet_record(services, cache, memo, offload, builds, family, body.latency_ms, wait_s)
     return _response(request, record)
 
 
@@ -110,12 +117,18 @@ def _resolution(text: str | None) -> tuple[int, int] | None:
 
 
 @router.get("/{subnet_id}", response_model=SubnetResponse, responses={**NOT_FOUND})
-async def get_subnet(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> SubnetResponse:
-    """The JSON of a sub-network chosen earlier by ``POST /subnet``."""
+async def get_subnet(
+    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+) -> SubnetResponse:
+    """The JSON of a sub-network chosen earlier by ``POST /subnet``, with the state of its files."""
     record = await offload.io(cache.get_record, subnet_id)
-    if record is None:
+    if record is not None:
+        return _response(request, {**record, "files": "ready"})
+    pending = await offload.io(cache.get_pending, subnet_id)
+    if pending is None:
         raise _unknown_id(subnet_id)
-    return _response(request, record)
+    state, reason = builds.state(subnet_id.split("-")[0])
+    return _response(request, {**pending, "sha256": None, "files": state, "files_error": reason})
 
 
 def _iter_file(f: IO[bytes], start: int = 0, length: int | None = None) -> Iterator[bytes]:
@@ -170,7 +183,7 @@ async def _download(kind: str, subnet_id: str, request: Request, cache: Artifact
     record = await offload.io(cache.get_record, subnet_id)
     opened = await offload.io(cache.open_file, subnet_id.split("-")[0], name) if record is not None else None
     if opened is None:
-        raise _unknown_id(subnet_id)
+        await _not_ready_or_unknown(subnet_id, request, cache, offload)
     entry, handle = opened
     info = entry.files[name]
     size = int(info["bytes"])
@@ -207,11 +220,25 @@ async def _download(kind: str, subnet_id: str, request: Request, cache: Artifact
     return StreamingResponse(_iter_file(handle), media_type=media_type, headers=headers)
 
 
+async def _not_ready_or_unknown(subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> None:
+    """Raise 503 with Retry-After for an answer whose files are not built yet (or whose build failed), else 404."""
+    if await offload.io(cache.get_pending, subnet_id) is None:
+        raise _unknown_id(subnet_id)
+    state, reason = request.app.state.builds.state(subnet_id.split("-")[0])
+    detail = {
+        "building": "the files are being built; retry after Retry-After seconds, or poll GET /subnet/{id}",
+        "failed": f"building the files failed ({reason}); POST /subnet again to retry",
+        "not_built": "the files are not built; POST /subnet again to build them",
+    }[state]
+    raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail=detail, headers={"Retry-After": "5"})
+
+
 FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
     206: {"description": "the byte range asked for with Range (one range; If-Range honoured)"},
     304: {"description": "not modified (If-None-Match matched the ETag, weakly, or was *)"},
     416: {"description": "the Range starts past the end of the file"},
+    503: {"model": ErrorBody, "description": "the files are not built yet (Retry-After), or their build failed"},
     **NOT_FOUND,
 }
 
