@@ -12,6 +12,9 @@ from pathlib import Path
 import pytest
 from conftest import TOKEN
 from fastapi.testclient import TestClient
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
 from service_fakes import FakeBuild, FakeSearch, make_app, wait_ready
 
 from easnet_search.cli.serve import log_config
@@ -265,3 +268,24 @@ def test_non_ascii_digits_are_not_a_range(header: str) -> None:
 
     assert _byte_range(header, 100) is None
     assert _byte_range("bytes=1-2", 100) == (1, 2)
+
+
+_RANGE_TEXT = st.one_of(
+    st.text(max_size=30),
+    st.builds(
+        lambda a, b, unit: f"{unit}={a}-{b}",
+        st.one_of(st.integers(-5, 10**6).map(str), st.text(max_size=4)),
+        st.one_of(st.integers(-5, 10**6).map(str), st.text(max_size=4)),
+        st.sampled_from(["bytes", "Bytes", "items", ""]),
+    ),
+)
+
+
+@given(header=_RANGE_TEXT, size=st.integers(0, 10**6))
+@hsettings(max_examples=400, deadline=None, database=None)
+def test_any_range_header_is_a_valid_range_the_whole_file_or_416(header: str, size: int) -> None:
+    """Never an exception (a 500) for any header: a range inside the file, None (the whole file) or a 416."""
+    from easnet_search.service.routers.subnet import _byte_range
+
+    got = _byte_range(header, size)
+    assert got is None or got == "unsatisfiable" or (isinstance(got, tuple) and 0 <= got[0] <= got[1] < size)
