@@ -163,7 +163,10 @@ async def answer(
     is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
     entry = await offload.io(cache.lookup, key)
     if entry is not None:
-        return await _store(cache, offload, entry, record)
+        try:
+            return await _store(cache, offload, entry, record)
+        except FileNotFoundError:  # evicted since the lookup: build it again, as if it had never been
+            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
     await offload.io(cache.put_pending, record["subnet_id"], record)
     task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
     if wait_s > 0:
