@@ -37,6 +37,12 @@ from easnet_search.latency.keys import (
     regress_key,
 )
 from easnet_search.latency.resize import ResizeCost
+from easnet_search.latency.table_bounds import (
+    MAX_SIDE,
+    TableError,
+    check_bounds,
+    check_text,
+)
 
 SCHEMA = "easnet-latency-table"
 VERSION = 1
@@ -56,46 +62,6 @@ META_FIELDS: dict[str, type | tuple[type, ...]] = {
     "warmup": int,
     "repetitions": int,
 }
-
-#: bounds on what a table may hold (a table is data from elsewhere: an upload, a colleague's file)
-MAX_SIDE = 4096  #: largest profiled height or width (px)
-MAX_NESTING = 8  #: deepest nesting of objects and lists in meta, calibration and validation
-MAX_SECTION_BYTES = 256 * 1024  #: largest JSON size of each of meta, calibration and validation
-
-
-def _check_bounds(source: str, section: str, value: Any) -> None:
-    """``TableError`` when ``value`` nests deeper than ``MAX_NESTING`` or its JSON exceeds ``MAX_SECTION_BYTES``."""
-    stack = [(value, 0)]  # iterative: a hostile depth must not exhaust the interpreter's stack
-    while stack:
-        item, depth = stack.pop()
-        if isinstance(item, dict | list):
-            if depth >= MAX_NESTING:
-                raise TableError(f"{source}: '{section}' nests deeper than {MAX_NESTING} levels")
-            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
-    try:
-        # standard JSON only: a NaN or Infinity literal is Python's extension, which other readers refuse
-        size = len(json.dumps(value, allow_nan=False))
-    except (TypeError, ValueError) as exc:
-        raise TableError(f"{source}: '{section}' is not standard JSON ({exc})") from None
-    if size > MAX_SECTION_BYTES:
-        raise TableError(f"{source}: '{section}' holds {size} bytes of JSON; the limit is {MAX_SECTION_BYTES}")
-
-
-MAX_TEXT = 200  #: longest meta string (device names, versions, dates)
-
-
-def _check_text(source: str, where: str, value: str) -> None:
-    """``TableError`` unless ``value`` is printable text that UTF-8 can write (no lone surrogate) of sane length."""
-    try:
-        value.encode("utf-8")
-    except UnicodeEncodeError:
-        raise TableError(f"{source}: {where} is not valid Unicode text (a lone surrogate?), got {value!r}") from None
-    if not value.isprintable() or len(value) > MAX_TEXT:
-        raise TableError(f"{source}: {where} must be printable text of at most {MAX_TEXT} characters, got {value!r}")
-
-
-class TableError(ValueError):
-    """A latency table file that is not valid: the message names the file and the problem."""
 
 
 def _number(source: str, where: str, value: Any, minimum: float | None = 0.0) -> float:
@@ -267,14 +233,14 @@ class LatencyTable:
         if not isinstance(meta, dict):
             raise TableError(f"{source}: 'meta' must be an object")
         for section in ("meta", "calibration", "validation", "resize"):
-            _check_bounds(source, section, data.get(section))
+            check_bounds(source, section, data.get(section))
         for key, kind in META_FIELDS.items():
             if key not in meta:
                 raise TableError(f"{source}: meta.{key} is missing")
             if not isinstance(meta[key], kind) or isinstance(meta[key], bool):
                 raise TableError(f"{source}: meta.{key} must be {kind.__name__}, got {meta[key]!r}")
             if isinstance(meta[key], str):
-                _check_text(source, f"meta.{key}", meta[key])
+                check_text(source, f"meta.{key}", meta[key])
         res = meta["resolution"]
         if len(res) != 2 or not all(
             isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res

@@ -1,18 +1,17 @@
-"""Content-addressed, size-bounded disk cache of built sub-networks, and single-flight helpers.
+"""Content-addressed, size-bounded disk cache of built sub-networks.
 
 An entry is a folder ``<root>/<key>/`` holding the built files, ``entry.json`` (their sizes and SHA-256) and
-``records/`` (the JSON answers that point at it). It is built in a staging folder and renamed into place, so a
-crash mid-build leaves at most a ``.staging-*`` folder, removed at the next start. The mtime of ``entry.json``
-is the entry's last use; when the cache grows past its bound the least recently used entries are removed.
-Builds of one key are de-duplicated within a process (one future per key, ``single_flight.SingleFlight``) and
-across worker processes (an ``flock`` per key bucket).
+``records/`` (the JSON answers that point at it); answers whose files are not built yet wait in ``.pending/``.
+An entry is built in a staging folder and renamed into place, so a crash mid-build leaves at most a
+``.staging-*`` folder, removed at the next start. The mtime of ``entry.json`` is the entry's last use: past its
+bound the cache removes the least recently used entries. Builds of one key run once per process (single-flight)
+and across worker processes (an ``flock`` per key bucket).
 
-Nothing on disk is trusted blindly: an entry is served only while each file's size matches ``entry.json``, and its
-SHA-256 is re-checked the first time a process reads the entry, whenever a file's size, mtime, ctime or inode
-changes (ctime catches an edit whose mtime was put back, since no user call sets it) and whenever ``entry.json``
-claims another SHA-256 than the one checked. A damaged entry (unreadable ``entry.json``, a file missing,
-truncated or altered) is moved aside and built again; a damaged record is removed (the next POST writes it again)
-and a lost ``records/`` folder is made again.
+Nothing on disk is trusted blindly: a file is served only while its size matches ``entry.json``, and its SHA-256
+is re-checked the first time a process reads the entry, whenever the file's size, mtime, ctime or inode changes
+(ctime catches an edit whose mtime was put back: no user call sets it) and whenever ``entry.json`` claims another
+SHA-256 than the one checked. A damaged entry is moved aside and built again; a damaged record is removed (the
+next POST writes it again) and a lost ``records/`` folder is made again.
 """
 
 from __future__ import annotations
@@ -42,6 +41,7 @@ from easnet_search.service.cache_entry import (
     ENTRY_FILE,
     RECORDS_DIR,
     Entry,
+    current_umask,
     file_signature,
     parse_entry,
     read_record,
@@ -217,7 +217,7 @@ class ArtifactCache:
                 doc = {"key": key, "files": files, "meta": meta}
                 atomic_write_bytes(staging / ENTRY_FILE, json.dumps(doc, indent=2).encode())
                 (staging / RECORDS_DIR).mkdir()
-                os.chmod(staging, 0o777 & ~_umask())
+                os.chmod(staging, 0o777 & ~current_umask())
                 if (self.root / key).exists():  # a damaged entry lookup could not read: set it aside first
                     self._quarantine(key, "replaced by a fresh build")
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
@@ -395,9 +395,3 @@ def _raise_storage_error(exc: OSError) -> None:
     """Raise ``CacheUnavailable`` from ``exc`` when it is a full or read-only disk (else return: re-raise it)."""
     if exc.errno in STORAGE_ERRNOS and not isinstance(exc, CacheUnavailable):
         raise CacheUnavailable(exc.errno, f"the sub-network cache cannot be written: {exc.strerror or exc}") from exc
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

@@ -95,3 +95,10 @@ def repair_records(entry_dir: Path) -> None:
         if read_record(path) is None:
             log.warning("removing damaged record %s", path)
             path.unlink(missing_ok=True)
+
+
+def current_umask() -> int:
+    """The process's umask (read by setting it, then put back)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from service_fakes import real_table_json, wait_ready
 
 from easnet_search.latency import LatencyTable, TableCatalog
-from easnet_search.latency.table import MAX_NESTING, MAX_SIDE, TableError
+from easnet_search.latency.table_bounds import MAX_NESTING, MAX_SIDE, TableError
 from easnet_search.service import Settings, create_app
 from easnet_search.service.routers import devices
 from easnet_search.service.services import Services
