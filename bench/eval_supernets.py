@@ -71,6 +71,23 @@ def summarise(rows: dict[str, dict[str, dict[str, float]]], names: list[str]) ->
     return out
 
 
+def markdown(rows: dict[str, dict[str, dict[str, float]]], names: list[str]) -> str:
+    """The rows as a markdown table: per sub-network, each column's EPE (bad-3 for the real pair) per supernet."""
+    cols = sorted({k for r in rows.values() for v in r.values() for k in v if k.endswith("_epe")})
+    head = "| sub-network | " + " | ".join(f"{c.removesuffix('_epe')}: {n}" for c in cols for n in names) + " |"
+    lines = [head, "|---|" + "---|" * (len(cols) * len(names))]
+    for key, r in rows.items():
+        cells = []
+        for c in cols:
+            best = min((r[n][c] for n in names if n in r and c in r[n]), default=None)
+            for n in names:
+                v = r.get(n, {}).get(c)
+                text = "" if v is None else f"{v:.2f}"
+                cells.append(f"**{text}**" if v is not None and v == best else text)
+        lines.append(f"| {key} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("supernets", nargs="+", help="NAME=PATH, the first is the baseline")
@@ -101,6 +118,7 @@ def main() -> None:
             log.info("%s %s %s: %s", key, arch, name, {k: round(v, 3) for k, v in row[name].items()})
             report = {"args": vars(args), "rows": rows, "summary": summarise(_only_measured(rows), list(nets))}
             atomic_write_bytes(out, json.dumps(report, indent=2).encode())
+    print(markdown(_only_measured(rows), list(nets)))
     print(json.dumps(summarise(_only_measured(rows), list(nets)), indent=2))
 
 
