@@ -93,7 +93,8 @@ def test_resolve_format() -> None:
 @pytest.mark.slow
 def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """ONNX export writes a graph with inputs left/right that onnxruntime runs at the given resolution."""
-    ort = pytest.importorskip("onnxruntime")
+    import onnxruntime as ort
+
     out = tmp_path / "sub" / "s.onnx"
     assert main(["export", "--arch", "S", "--resolution", RES, "-o", str(out)]) == 0
     assert str(out) in capsys.readouterr().out
@@ -212,13 +213,16 @@ def test_bad_arch(capsys: pytest.CaptureFixture[str], arch: str, needles: list[s
         assert needle in captured.err
 
 
-@pytest.mark.parametrize("resolution", ["96", "96x", "axb", "10x10", "96x96x3"])
-def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str) -> None:
-    """A bad ``--resolution`` is exit code 2 with the accepted form on stderr."""
+@pytest.mark.parametrize(
+    ("resolution", "accepted"),
+    [("96", "HxW, e.g. 540x960"), ("96x", "HxW"), ("axb", "HxW"), ("10x10", "at least 48x48"), ("96x96x3", "HxW")],
+)
+def test_bad_resolution(capsys: pytest.CaptureFixture[str], resolution: str, accepted: str) -> None:
+    """A bad ``--resolution`` is exit code 2 with what is accepted on stderr."""
     assert main(["info", "--arch", "S", "--resolution", resolution]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and "--resolution" in captured.err and "Traceback" not in captured.err
-    assert "540x960" in captured.err or "48x48" in captured.err
+    assert accepted in captured.err
 
 
 @pytest.mark.parametrize(

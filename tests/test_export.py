@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import onnx
+import onnxruntime as ort
 import pytest
 import torch
 from net_helpers import randomise_
@@ -14,9 +16,6 @@ from easnet_search import Arch, EASNet, EASNetSubnet, normalize_image
 from easnet_search.export import export_onnx, parse_resolution
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore:Constant folding:UserWarning")
-
-ort = pytest.importorskip("onnxruntime")
-onnx = pytest.importorskip("onnx")
 
 
 def _sampled_small() -> Arch:

@@ -6,17 +6,19 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import openvino as ov
 import pytest
 import torch
 from net_helpers import randomise_
 
-from easnet_search import Arch, EASNet
+from easnet_search import (
+    Arch,
+    EASNet,
+    openvino_ir,
+)
 from easnet_search.cli import main, search_main
 from easnet_search.export import export_openvino, onnx_bytes
 from easnet_search.ops.deform_conv import ModulatedDeformConv2d
-
-ov = pytest.importorskip("openvino")
-from easnet_search import openvino_ir  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")
 RES = (96, 96)

@@ -210,7 +210,11 @@ def test_refinement_depth_answers_with_the_stage_it_stops_at(net: EASNet, r: int
     if r < 2:
         with torch.no_grad():
             assert rel_l2(got, net(left, right, arch=base)) > 1e-3  # a different answer, not the full network
-    assert count_flops(sub, (H, W)) < count_flops(net.extract(base, calibration=None), (H, W)) or r == 2
+    full_flops = count_flops(net.extract(base, calibration=None), (H, W))
+    if r < 2:  # fewer refinement stages cost less; r = 2 is the base network itself
+        assert count_flops(sub, (H, W)) < full_flops
+    else:
+        assert count_flops(sub, (H, W)) == full_flops
 
 
 def test_supernet_train_mode_runs_both_refinements_for_any_r(net: EASNet) -> None:

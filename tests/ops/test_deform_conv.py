@@ -300,8 +300,8 @@ def test_onnx_export_below_opset_19_is_refused(tmp_path) -> None:
 
 @pytest.mark.parametrize("dynamic", [False, True])
 def test_onnx_export_matches_pytorch(tmp_path, dynamic: bool) -> None:
-    ort = pytest.importorskip("onnxruntime")
-    pytest.importorskip("onnx")
+    import onnxruntime as ort
+
     layer = _randomised_module()
     x = torch.randn(2, 8, 12, 16)
     path = tmp_path / "mdcn.onnx"

@@ -116,7 +116,6 @@ def test_easnet_front_then_easnet_search_answers_by_lookup(
 
 
 def test_nsga2_builds_a_valid_front_from_the_fastest(table: LatencyTable, predictor, front: Front) -> None:  # type: ignore[no-untyped-def]
-    pytest.importorskip("pymoo")
     from easnet_search.search.front import build_front_nsga2
 
     other = build_front_nsga2(table, predictor, population=40, generations=15)

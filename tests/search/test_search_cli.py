@@ -189,8 +189,8 @@ def test_export_weights_and_plot(
 ) -> None:
     """--save-weights writes a loadable sub-network of the chosen arch, --export an ONNX model, --plot a PNG."""
     import onnx
+    import torch
 
-    torch = pytest.importorskip("torch")
     torch.manual_seed(0)
     net = EASNet().eval()
     seen: list[str | None] = []

@@ -59,15 +59,19 @@ def _entry_dir(data: Path, out: dict) -> Path:
     return data / "cache" / out["subnet_id"].split("-")[0]
 
 
-def _downloads_match_or_fail(client: TestClient, out: dict) -> None:
-    """Every download is either the advertised bytes or a 404: never other bytes under the old sha."""
+def _check_ready(client: TestClient, out: dict) -> None:
     for kind in ("weights", "onnx"):
         r = client.get(out[f"{kind}_url"])
-        assert r.status_code in (200, 404), r.text
-        if r.status_code == 200:
-            assert hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
-            assert int(r.headers["content-length"]) == len(r.content)
-            assert r.headers["etag"] == f'"{out["sha256"][kind]}"'
+        assert r.status_code == 200 and hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+        assert int(r.headers["content-length"]) == len(r.content) and r.headers["etag"] == f'"{out["sha256"][kind]}"'
+
+
+def _downloads_are_404(client: TestClient, out: dict) -> None:
+    """A damaged entry is moved aside at the first read: both files answer 404 (never other bytes under the
+    advertised sha), until the next POST builds them again."""
+    for kind in ("weights", "onnx"):
+        r = client.get(out[f"{kind}_url"])
+        assert r.status_code == 404, (r.status_code, r.text[:200])
 
 
 @pytest.mark.parametrize("damage", list(DAMAGE))
@@ -80,17 +84,17 @@ def test_a_damaged_entry_is_never_served_and_is_rebuilt(tmp_path: Path, damage: 
         out = client.post("/subnet", json=BODY).json()
         hurt(_entry_dir(tmp_path / "data", out) / name)
         if not restart:
-            _downloads_match_or_fail(client, out)
+            _downloads_are_404(client, out)
             again = client.post("/subnet", json=BODY)
             assert again.status_code == 200, again.text
-            _downloads_match_or_fail(client, again.json())
+            _check_ready(client, again.json())
             assert len(fakes.build.counter) == 2  # rebuilt once
             assert all(client.get(again.json()[f"{k}_url"]).status_code == 200 for k in ("weights", "onnx"))
     if restart:
         app, fakes = make_app(tmp_path, api_token=TOKEN)
         with TestClient(app, raise_server_exceptions=False) as client:
             wait_ready(client)
-            _downloads_match_or_fail(client, out)
+            _downloads_are_404(client, out)
             again = client.post("/subnet", json=BODY)
             assert again.status_code == 200, again.text
             assert len(fakes.build.counter) == 1

@@ -123,17 +123,17 @@ def test_bad_table_names_are_422(client: TestClient, name: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "body",
+    ("body", "status"),
     [
-        {"device": "\ud800", "latency_ms": 100},
-        {"device": "cpu-fake", "latency_ms": 100, "\ud800": 1},
-        {"device": "cpu-fake", "latency_ms": 100, "resolution": "\ud800"},
+        ({"device": "\ud800", "latency_ms": 100}, 422),  # not a valid string (pydantic refuses it)
+        ({"device": "cpu-fake", "latency_ms": 100, "\ud800": 1}, 422),  # an unknown field
+        ({"device": "cpu-fake", "latency_ms": 100, "resolution": "\ud800"}, 422),  # not HxW
     ],
 )
-def test_a_lone_surrogate_is_a_4xx_never_a_500(client: TestClient, body: dict) -> None:
+def test_a_lone_surrogate_is_a_4xx_never_a_500(client: TestClient, body: dict, status: int) -> None:
     """Error messages echo the client's text; a lone surrogate in it is escaped JSON, not a UnicodeEncodeError."""
     r = client.post("/subnet", content=json.dumps(body).encode(), headers={"content-type": "application/json"})
-    assert r.status_code in (404, 422), r.text
+    assert r.status_code == status, r.text
     assert "\\ud800" in r.text or "ud800" in r.text
 
 

@@ -154,9 +154,8 @@ def test_damaged_cache_files_on_a_real_server_are_never_served_and_are_repaired(
             folder = tmp_path / "data" / "cache" / out["subnet_id"].split("-")[0]
             weights = folder / WEIGHTS_FILE
             weights.write_bytes(weights.read_bytes()[:1000])  # truncated
-            for kind in ("weights", "onnx"):
-                r = http.get(out[f"{kind}_url"])
-                assert r.status_code == 404 or hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+            for kind in ("weights", "onnx"):  # the truncated entry is moved aside at the first read: both 404
+                assert http.get(out[f"{kind}_url"]).status_code == 404
             again = http.post("/subnet", json=body)
             assert again.status_code == 200
             _check_downloads(http, again.json())

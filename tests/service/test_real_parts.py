@@ -6,6 +6,7 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 import pytest
 import torch
 from conftest import TOKEN
@@ -17,7 +18,6 @@ from easnet_search.latency import LatencyTable, TableCatalog
 from easnet_search.service import Settings, create_app
 from easnet_search.service.services import SearchAdapter, SearchFn, Services, SubnetBuilder, state_dict_sha256
 
-ort = pytest.importorskip("onnxruntime")
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -44,9 +44,7 @@ class CountingPredictor:
 
 
 def real_app(tmp_path: Path, net: EASNet | None = None, search: SearchFn | None = None) -> tuple[object, Settings]:
-    settings = Settings(
-        data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2, answer_wait_s=600
-    )
+    settings = Settings(data_dir=tmp_path / "data", api_token=TOKEN, recalibrate=0, worker_threads=2, answer_wait_s=600)
     net = net if net is not None else EASNet().eval()
 
     def loader(s: Settings) -> Services:

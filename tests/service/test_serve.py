@@ -9,6 +9,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+import onnxruntime as ort
 import pytest
 import torch
 from serve_process import start_server
@@ -19,8 +20,6 @@ from easnet_search.latency import LatencyTable
 
 pytestmark = pytest.mark.slow  # a real server process
 
-pytest.importorskip("easnet_search.search.find", reason="the search (find_subnet) is not in this checkout yet")
-ort = pytest.importorskip("onnxruntime")
 
 TOKEN = "serve-test-token"
 TABLE = "tiny-cpu-96x192"
