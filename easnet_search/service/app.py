@@ -100,6 +100,30 @@ class BodyLimitMiddleware:
         await send({"type": "http.response.body", "body": body})
 
 
+class HeaderLimitMiddleware:
+    """431 for a request line plus headers over ``max_bytes``: uvicorn bounds only what is still incomplete, so a
+    large header block that arrives at once got through (EASNET_MAX_HEADER_BYTES is the documented limit)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Count the request line and every header as sent (name, value, separators) before anything runs."""
+        if scope["type"] == "http":
+            size = len(scope.get("raw_path") or b"") + len(scope.get("query_string") or b"") + len(scope["method"])
+            size += sum(len(k) + len(v) + 4 for k, v in scope.get("headers") or [])
+            if size > self.max_bytes:
+                await BodyLimitMiddleware._reject(
+                    send,
+                    431,
+                    f"the request line and headers are {size} bytes; the limit is {self.max_bytes} bytes "
+                    "(EASNET_MAX_HEADER_BYTES)",
+                )
+                return
+        await self.app(scope, receive, send)
+
+
 class HeadMiddleware:
     """HEAD on every GET route: run the GET and send its status and headers without the body."""
 
@@ -310,6 +334,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
     if settings.trusted_hosts != ["*"]:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=settings.trusted_hosts)
     app.add_middleware(HeadMiddleware)
+    app.add_middleware(HeaderLimitMiddleware, max_bytes=settings.max_header_bytes)
     app.add_middleware(AccessLogMiddleware)
     app.include_router(subnet.router)
     app.include_router(devices.router)

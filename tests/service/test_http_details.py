@@ -144,6 +144,16 @@ def test_the_default_trusted_hosts_follow_the_bind_address() -> None:
     assert derived_trusted_hosts("0.0.0.0") == ["*"] and derived_trusted_hosts("10.1.2.3") == ["*"]
 
 
+def test_headers_over_the_limit_are_431_naming_the_setting(tmp_path: Path) -> None:
+    with _client(tmp_path, max_header_bytes=4096) as client:
+        wait_ready(client)
+        assert client.get("/healthz", headers={"X-Pad": "x" * 3000}).status_code == 200
+        r = client.get("/healthz", headers={"X-Pad": "x" * 5000})
+        assert r.status_code == 431 and "EASNET_MAX_HEADER_BYTES" in r.json()["detail"]
+        r = client.get("/subnet/" + "a" * 5000)  # the request line counts too
+        assert r.status_code == 431
+
+
 def test_a_body_that_does_not_arrive_in_time_is_408() -> None:
     reached: list[bool] = []
 
