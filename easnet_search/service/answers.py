@@ -20,7 +20,15 @@ from easnet_search.latency.catalog import TableEntry, format_resolution
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.cache_entry import Entry
-from easnet_search.service.services import ARTIFACT_FORMAT, ONNX_FILE, WEIGHTS_FILE, Choice, Services
+from easnet_search.service.services import (
+    ARTIFACT_FORMAT,
+    IR_BIN_FILE,
+    IR_XML_FILE,
+    ONNX_FILE,
+    WEIGHTS_FILE,
+    Choice,
+    Services,
+)
 from easnet_search.service.settings import Settings
 
 if TYPE_CHECKING:
@@ -35,13 +43,23 @@ def artifact_key(
     resolution: tuple[int, int],
     recalibrate: int,
     run_resolution: tuple[int, int] | None = None,
+    openvino: bool = False,
 ) -> str:
     """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
-    recalibration, and the run resolution when it is lowered (so a network run at its camera's keeps its key)."""
+    recalibration, the run resolution when it is lowered (so a network run at its camera's keeps its key), and
+    whether the entry holds an OpenVINO IR too (only OpenVINO tables' answers pay for converting it)."""
     payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
     if run_resolution is not None and tuple(run_resolution) != tuple(resolution):
         payload += f"|run={format_resolution(run_resolution)}"
+    if openvino:
+        payload += "|openvino-ir"
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
+
+
+def wants_openvino_ir(entry: TableEntry) -> bool:
+    """Whether answers for ``entry``'s table ship its OpenVINO IR: the table was profiled with OpenVINO."""
+    meta = getattr(entry.table, "meta", None) or {}
+    return str(meta.get("backend", "")).lower() == "openvino"
 
 
 def check_request_limit(budget_ms: float, settings: Settings) -> None:
@@ -126,7 +144,8 @@ async def subnet_record(
     )
     camera, run = family.camera, entry.resolution
     lowered = run != camera
-    key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run)
+    openvino = wants_openvino_ir(entry)
+    key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run, openvino)
     record: dict[str, Any] = {
         "arch": choice.arch.to_json(),
         "predicted_epe": float(choice.predicted_epe),
@@ -142,10 +161,16 @@ async def subnet_record(
     variant_fields = {**record, **(lowered_fields if lowered else {}), "table": variant}
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
     record.update(lowered_fields)
+    if openvino:
+        record["openvino_ir"] = True  # the answer links the IR (its key already tells the entry holds one)
     meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}
     if lowered:
         meta["run_resolution"] = format_resolution(run)
-    build = partial(services.build, choice.arch, camera, **({"run_resolution": run} if lowered else {}))
+    options: dict[str, Any] = {"run_resolution": run} if lowered else {}
+    if openvino:
+        meta["openvino_ir"] = True
+        options["openvino"] = True
+    build = partial(services.build, choice.arch, camera, **options)
     return await answer(cache, builds, offload, key, build, meta, record, wait_s)
 
 
@@ -203,6 +228,8 @@ async def _build_and_store(
 async def _store(cache: ArtifactCache, offload: Offload, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
     """``record`` with ``entry``'s sha256, stored with the entry (and no longer pending)."""
     sha = {"weights": entry.sha256(WEIGHTS_FILE), "onnx": entry.sha256(ONNX_FILE)}
+    if IR_XML_FILE in entry.files and IR_BIN_FILE in entry.files:
+        sha |= {"openvino_xml": entry.sha256(IR_XML_FILE), "openvino_bin": entry.sha256(IR_BIN_FILE)}
     stored = {k: v for k, v in record.items() if k not in ("files", "files_error")} | {"sha256": sha}
     await offload.io(cache.put_record, stored["subnet_id"], stored)
     await offload.io(cache.drop_pending, stored["subnet_id"])

@@ -79,9 +79,13 @@ def _ping() -> int:
     return os.getpid()
 
 
-def _build(arch: dict, resolution: tuple[int, int], folder: str, run: tuple[int, int] | None = None) -> None:
+def _build(
+    arch: dict, resolution: tuple[int, int], folder: str, run: tuple[int, int] | None = None, openvino: bool = False
+) -> None:
     assert _builder is not None, "build worker not initialised"
-    extra = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
+    extra: dict[str, Any] = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
+    if openvino:
+        extra["openvino"] = True
     _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
 
 
@@ -125,11 +129,16 @@ class ProcessSubnetBuilder:
         raise AssertionError("unreachable")
 
     def __call__(
-        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+        self,
+        arch: Arch,
+        resolution: tuple[int, int],
+        folder: Path,
+        run_resolution: tuple[int, int] | None = None,
+        openvino: bool = False,
     ) -> None:
         """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
         run = None if run_resolution is None else tuple(run_resolution)
-        self._run(_build, arch.to_json(), tuple(resolution), str(folder), run)
+        self._run(_build, arch.to_json(), tuple(resolution), str(folder), run, openvino)
 
     def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
         """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""

@@ -51,6 +51,8 @@ class Sha256(BaseModel):
 
     weights: str
     onnx: str
+    openvino_xml: str | None = Field(None, description="of the OpenVINO IR's .xml (answers for OpenVINO tables)")
+    openvino_bin: str | None = Field(None, description="of the OpenVINO IR's .bin (answers for OpenVINO tables)")
 
 
 class SubnetRecord(BaseModel):
@@ -86,6 +88,12 @@ class SubnetResponse(SubnetRecord):
 
     weights_url: str = Field(description="safetensors file, loadable with easnet_search.load_subnet")
     onnx_url: str = Field(description="ONNX graph (inputs left, right [1, 3, H, W]; output disparity [1, H, W])")
+    openvino_xml_url: str | None = Field(
+        None,
+        description="for an OpenVINO table: the OpenVINO IR the table's latencies are of (.xml; its weights are "
+        "openvino_bin_url, to save beside it as model.bin); absent for other tables",
+    )
+    openvino_bin_url: str | None = Field(None, description="the OpenVINO IR's weights (.bin), with openvino_xml_url")
 
 
 class LatencyRange(BaseModel):

@@ -32,6 +32,9 @@ log = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "model.onnx"
+#: the OpenVINO IR of an answer for an OpenVINO table (the graph its latencies were measured with)
+IR_XML_FILE = "model.xml"
+IR_BIN_FILE = "model.bin"
 ARTIFACT_FORMAT = "easnet-service-artifact/1"
 #: matched with ``fullmatch``: ``$`` alone would accept a trailing newline (``nl%0A`` made the file ``nl\n.json``)
 TABLE_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
@@ -79,10 +82,15 @@ class SubnetBuilder:
         self._export_lock = threading.Lock()  # torch.onnx.export keeps module-level state: one export at a time
 
     def __call__(
-        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+        self,
+        arch: Arch,
+        resolution: tuple[int, int],
+        folder: Path,
+        run_resolution: tuple[int, int] | None = None,
+        openvino: bool = False,
     ) -> None:
         """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``, taking a
-        ``resolution`` pair (run at ``run_resolution`` inside when given)."""
+        ``resolution`` pair (run at ``run_resolution`` inside when given); with ``openvino``, its IR too."""
         from easnet_search.export import export_onnx
 
         sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
@@ -90,6 +98,10 @@ class SubnetBuilder:
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size
             export_onnx(sub, folder / ONNX_FILE, resolution)
+        if openvino:  # read from the very ONNX file served beside it
+            from easnet_search import openvino_ir
+
+            openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
 
 
 class InProcessCalibrator:

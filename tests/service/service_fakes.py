@@ -20,7 +20,7 @@ from easnet_search.io import atomic_write_bytes
 from easnet_search.latency.catalog import TableCatalog
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service import Settings, create_app
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE, Services
+from easnet_search.service.services import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE, Services
 
 FAKE_FORMAT = "fake-latency-table/1"
 RES = (96, 192)
@@ -145,12 +145,18 @@ class FakeBuild:
         self.gate = gate  # when given, every build waits for it (after setting ``started``)
         self.started = threading.Event()
         self.counter = Counter()
+        self.openvino = Counter()  # the archs built with an OpenVINO IR
 
     def __call__(
-        self, arch: Arch, resolution: tuple[int, int], folder: Path, run_resolution: tuple[int, int] | None = None
+        self,
+        arch: Arch,
+        resolution: tuple[int, int],
+        folder: Path,
+        run_resolution: tuple[int, int] | None = None,
+        openvino: bool = False,
     ) -> None:
         """Write ``weights.safetensors`` and ``model.onnx`` into ``folder`` (``run_resolution``: as the builder
-        takes it for a camera larger than the table)."""
+        takes it for a camera larger than the table), and with ``openvino`` the IR's two files."""
         self.counter.add(arch.id)
         self.started.set()
         if self.gate is not None and not self.gate.wait(30):
@@ -161,6 +167,10 @@ class FakeBuild:
         if self.fail:
             raise RuntimeError("build failed half-way")
         atomic_write_bytes(folder / ONNX_FILE, (b"O" + seed) * (self.size // (len(seed) + 1) + 1))
+        if openvino:
+            self.openvino.add(arch.id)
+            atomic_write_bytes(folder / IR_XML_FILE, b"<net>" + seed + b"</net>")
+            atomic_write_bytes(folder / IR_BIN_FILE, (b"B" + seed) * (self.size // (len(seed) + 1) + 1))
 
 
 @dataclass

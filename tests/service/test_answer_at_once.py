@@ -120,3 +120,24 @@ def test_another_server_process_gives_a_pending_answer_too(tmp_path: Path) -> No
             assert second.get(out["weights_url"]).status_code == 200
     finally:
         gate.set()
+
+
+def test_an_openvino_table_answers_with_its_ir_and_other_tables_do_not_pay_for_it(tmp_path: Path) -> None:
+    from service_fakes import FakeTable, default_tables
+
+    ov = FakeTable("cpu-ov-fake", meta={"device": "cpu", "backend": "openvino", "dtype": "bf16"})
+    app, fakes = make_app(tmp_path, tables=[*default_tables(), ov])
+    with TestClient(app) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json={**BODY, "device": "cpu-ov-fake"}).json()
+        assert out["files"] == "ready" and out["openvino_xml_url"].endswith("/openvino.xml")
+        for kind in ("openvino_xml", "openvino_bin", "weights", "onnx"):
+            r = client.get(out[f"{kind}_url"])
+            assert r.status_code == 200 and hashlib.sha256(r.content).hexdigest() == out["sha256"][kind]
+        assert client.get(out["openvino_xml_url"]).headers["content-type"].startswith("application/xml")
+        assert client.get(f"/subnet/{out['subnet_id']}").json() == out
+        plain = client.post("/subnet", json=BODY).json()  # the same arch on an onnxruntime table
+        assert plain["arch"] == out["arch"] and plain["openvino_xml_url"] is None
+        assert plain["sha256"]["openvino_xml"] is None and plain["sha256"]["weights"] == out["sha256"]["weights"]
+        assert client.get(f"/subnet/{plain['subnet_id']}/openvino.xml").status_code == 404
+    assert len(fakes.build.openvino) == 1 and len(fakes.build.counter) == 2  # only the OpenVINO answer had the IR

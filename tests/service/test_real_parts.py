@@ -154,3 +154,22 @@ def test_the_search_adapter_answers_from_a_built_front_without_scoring(
     searched, _ = find_subnet(table, float(hi * 0.5), predictor)
     looked = adapter(table, float(hi * 0.5))
     assert looked.predicted_epe <= searched.predicted_epe + 0.05
+
+
+@pytest.mark.slow
+def test_the_builder_writes_an_openvino_ir_that_answers_as_the_onnx_graph(tmp_path: Path) -> None:
+    from easnet_search import openvino_ir
+    from easnet_search.service.services import IR_XML_FILE, ONNX_FILE
+
+    torch.manual_seed(0)
+    SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino=True)
+    assert (tmp_path / "model.bin").stat().st_size > 0
+    g = torch.Generator().manual_seed(1)
+    left = normalize_image(torch.rand(1, 3, 96, 192, generator=g)).numpy()
+    right = normalize_image(torch.rand(1, 3, 96, 192, generator=g)).numpy()
+    session = ort.InferenceSession(str(tmp_path / ONNX_FILE), providers=["CPUExecutionProvider"])
+    (expected,) = session.run(None, {"left": left, "right": right})
+    compiled = openvino_ir.compile_model(openvino_ir.load_ir(tmp_path / IR_XML_FILE), "float32")
+    got = next(iter(compiled({"left": left, "right": right}).values()))
+    assert got.shape == expected.shape
+    assert float(np.abs(got - expected).max()) < 1e-2 * max(1.0, float(np.abs(expected).max()))

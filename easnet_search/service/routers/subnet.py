@@ -24,7 +24,7 @@ from easnet_search.service.deps import (
     SettingsDep,
 )
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.services import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.stereo import parse_resolution
 
 log = logging.getLogger(__name__)
@@ -38,6 +38,8 @@ REVALIDATE = "public, no-cache"
 DOWNLOADS: dict[str, tuple[str, str, str, str]] = {  # kind -> (cached file, media type, suffix, Cache-Control)
     "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors", IMMUTABLE),
     "onnx": (ONNX_FILE, "application/octet-stream", ".onnx", REVALIDATE),
+    "openvino_xml": (IR_XML_FILE, "application/xml", ".xml", REVALIDATE),
+    "openvino_bin": (IR_BIN_FILE, "application/octet-stream", ".bin", REVALIDATE),
 }
 NOT_FOUND = {404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}}
 UNAVAILABLE = {503: {"model": ErrorBody, "description": "the service is loading"}}
@@ -61,10 +63,17 @@ def _url(request: Request, route: str, subnet_id: str) -> str:
 
 def _response(request: Request, record: dict[str, Any]) -> SubnetResponse:
     sid = record["subnet_id"]
+    ir = {}
+    if record.get("openvino_ir"):
+        ir = {
+            "openvino_xml_url": _url(request, "get_subnet_openvino_xml", sid),
+            "openvino_bin_url": _url(request, "get_subnet_openvino_bin", sid),
+        }
     return SubnetResponse(
-        **record,
+        **{k: v for k, v in record.items() if k != "openvino_ir"},
         weights_url=_url(request, "get_subnet_weights", sid),
         onnx_url=_url(request, "get_subnet_onnx", sid),
+        **ir,
     )
 
 
@@ -253,3 +262,15 @@ async def get_subnet_weights(subnet_id: str, request: Request, cache: CacheDep, 
 async def get_subnet_onnx(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
     """The sub-network as ONNX (BN folded; inputs ``left``, ``right`` ``[1, 3, H, W]``, output ``disparity``)."""
     return await _download("onnx", subnet_id, request, cache, offload)
+
+
+@router.get("/{subnet_id}/openvino.xml", response_class=Response, responses=FILE_RESPONSES)
+async def get_subnet_openvino_xml(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+    """An OpenVINO table's answer as OpenVINO IR: the graph (``openvino.Core().read_model`` with the ``.bin``)."""
+    return await _download("openvino_xml", subnet_id, request, cache, offload)
+
+
+@router.get("/{subnet_id}/openvino.bin", response_class=Response, responses=FILE_RESPONSES)
+async def get_subnet_openvino_bin(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+    """The weights of the OpenVINO IR (save as ``model.bin`` beside the ``.xml``)."""
+    return await _download("openvino_bin", subnet_id, request, cache, offload)
