@@ -105,18 +105,18 @@ def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert disp.shape == (1, 96, 96)
 
 
-@pytest.mark.parametrize("option", ["--supernet", "--weights"])
-def test_export_safetensors_with_supernet(tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str) -> None:
-    """``--supernet`` (or its old spelling ``--weights``, with a warning) picks the supernet; the safetensors
-    export loads back with ``load_subnet`` and the same weights."""
+def test_export_safetensors_with_supernet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--supernet`` picks the supernet; the safetensors export loads back with ``load_subnet`` and the same
+    weights. ``--weights``, a spelling that meant the input here and the output in ``easnet-search``, is gone."""
     torch.manual_seed(0)
     net = EASNet().eval()
     weights = tmp_path / "supernet.safetensors"
     net.save(weights)
     out = tmp_path / "s.safetensors"
-    assert main(["export", "--arch", "S", "-o", str(out), option, str(weights)]) == 0
+    assert main(["export", "--arch", "S", "-o", str(out), "--weights", str(weights)]) == 2
+    assert "--weights" in capsys.readouterr().err and not out.exists()
+    assert main(["export", "--arch", "S", "-o", str(out), "--supernet", str(weights)]) == 0
     captured = capsys.readouterr()
-    assert ("deprecated; use --supernet" in captured.err) == (option == "--weights")
     printed = captured.out
     assert str(out) in printed and str(out.with_suffix(".json")) in printed
     sub = load_subnet(out)

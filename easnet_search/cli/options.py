@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -14,18 +13,6 @@ from easnet_search.cli.core import CommandError
 from easnet_search.export import export_onnx, export_openvino, parse_resolution
 
 FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors", ".xml": "openvino"}  # suffix -> format
-
-
-class DeprecatedAlias(argparse.Action):
-    """An old option spelling: stores into the new option's destination and says so on stderr."""
-
-    def __init__(self, option_strings: Sequence[str], dest: str, replacement: str, **kwargs: Any) -> None:
-        self.replacement = replacement
-        super().__init__(option_strings, dest, **kwargs)
-
-    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None):
-        print(f"{parser.prog}: {option} is deprecated; use {self.replacement}", file=sys.stderr)
-        setattr(namespace, self.dest, values)
 
 
 def parse_arch(text: str) -> Arch:
@@ -139,18 +126,14 @@ def add_resolution_option(parser: argparse.ArgumentParser, default: str | None =
     parser.add_argument("--resolution", default=default, help=shown)
 
 
-def add_supernet_option(parser: argparse.ArgumentParser, old_spelling: bool = True) -> None:
-    """``--supernet PATH``, the input supernet (``--weights``, its old spelling, still works with a warning)."""
+def add_supernet_option(parser: argparse.ArgumentParser) -> None:
+    """``--supernet PATH``, the input supernet."""
     parser.add_argument(
         "--supernet",
         default=None,
         metavar="PATH",
         help="supernet weights (EASNet.save safetensors file); default: the shipped supernet",
     )
-    if old_spelling:
-        parser.add_argument(
-            "--weights", dest="supernet", action=DeprecatedAlias, replacement="--supernet", help=argparse.SUPPRESS
-        )
 
 
 def add_predictor_option(parser: argparse.ArgumentParser) -> None:

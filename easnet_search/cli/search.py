@@ -11,7 +11,6 @@ from typing import Any
 from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
 from easnet_search.cli.options import (
-    DeprecatedAlias,
     add_predictor_option,
     add_recalibrate_option,
     add_supernet_option,
@@ -128,9 +127,6 @@ def build_search_parser() -> argparse.ArgumentParser:
         metavar="SUB.safetensors",
         help="write the chosen sub-network's weights (+ .json)",
     )
-    parser.add_argument(
-        "--weights", dest="save_weights", action=DeprecatedAlias, replacement="--save-weights", help=argparse.SUPPRESS
-    )
     parser.add_argument("--plot", default=None, metavar="PARETO.png", help="write the Pareto front as a PNG")
     parser.add_argument("--seed", type=int, default=0, help="search seed (default 0)")
     parser.add_argument(
@@ -157,7 +153,7 @@ def build_search_parser() -> argparse.ArgumentParser:
         "much faster or slower this machine runs them now",
     )
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
-    add_supernet_option(parser, old_spelling=False)  # here --weights was an output: see --save-weights
+    add_supernet_option(parser)
     add_predictor_option(parser)
     add_recalibrate_option(parser)
     parser.set_defaults(_run=_search)

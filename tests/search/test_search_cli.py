@@ -143,7 +143,7 @@ def test_default_device_and_resolution_choice(tables: Path, capsys: pytest.Captu
         (["--device", "fakecpu-96x192"], "--budget is required"),
         (["--budget", "5", "--device", "fakecpu-96x192", "--export", "x.pt"], ".onnx"),
         (["--budget", "5", "--device", "fakecpu-96x192", "--save-weights", "x.onnx"], ".safetensors"),
-        (["--budget", "5", "--device", "fakecpu-96x192", "--weights", "x.onnx"], "--save-weights"),
+        (["--budget", "5", "--device", "fakecpu-96x192", "--weights", "x.safetensors"], "unrecognized arguments"),
         (["--budget", "5", "--device", "fakecpu-96x192", "--plot", "x.jpg"], ".png"),
         (["--budget", "5", "--seed", "-1"], "--seed"),
     ],
