@@ -8,6 +8,7 @@ from pathlib import Path
 
 from easnet_search.cli.core import EXIT_OK, register
 from easnet_search.cli.options import parse_resolution_option
+from easnet_search.stereo import PAD_MULTIPLE
 from easnet_search.train.stages import STAGE_ORDER
 
 
@@ -132,8 +133,11 @@ def _train(args: argparse.Namespace) -> int:
     from easnet_search.train import TrainConfig, paper_stages, scaled_stages, train
 
     crop = parse_resolution_option(args.crop, "--crop")
-    if crop[0] % 48 or crop[1] % 48:
-        raise ValueError(f"--crop: {args.crop} must be a multiple of 48 in both dimensions (e.g. 144x288)")
+    if crop[0] % PAD_MULTIPLE or crop[1] % PAD_MULTIPLE:
+        raise ValueError(
+            f"--crop: {args.crop} must be a multiple of {PAD_MULTIPLE} in both dimensions (e.g. 144x288): training "
+            "runs the network unpadded"
+        )
     synthetic_size = parse_resolution_option(args.synthetic_size, "--synthetic-size") if args.synthetic_size else None
     layers = _parse_range(args.synthetic_layers, "--synthetic-layers")
     names = [s.strip() for s in args.stages.split(",") if s.strip()]

@@ -43,6 +43,7 @@ from easnet_search.latency.table_bounds import (
     check_bounds,
     check_text,
 )
+from easnet_search.stereo import MIN_SIZE
 
 SCHEMA = "easnet-latency-table"
 VERSION = 1
@@ -243,9 +244,11 @@ class LatencyTable:
                 check_text(source, f"meta.{key}", meta[key])
         res = meta["resolution"]
         if len(res) != 2 or not all(
-            isinstance(v, int) and not isinstance(v, bool) and 48 <= v <= MAX_SIDE for v in res
+            isinstance(v, int) and not isinstance(v, bool) and MIN_SIZE <= v <= MAX_SIDE for v in res
         ):
-            raise TableError(f"{source}: meta.resolution must be [H, W] with ints in 48..{MAX_SIDE}, got {res!r}")
+            raise TableError(
+                f"{source}: meta.resolution must be [H, W] with ints in {MIN_SIZE}..{MAX_SIDE}, got {res!r}"
+            )
         level = meta.get("level")
         if level is not None and not (
             isinstance(level, dict) and _number(source, "meta.level.ratio", level.get("ratio")) > 0

@@ -35,7 +35,7 @@ from easnet_search.arch import (
 )
 from easnet_search.layers.mbconv import middle_channels, se_channels
 from easnet_search.modules.features import UNIT_STRIDES, block_io
-from easnet_search.stereo import MIN_SIZE, PAD_MULTIPLE, padded_size
+from easnet_search.stereo import PAD_MULTIPLE, check_resolution, padded_size
 
 log = logging.getLogger(__name__)
 
@@ -238,14 +238,12 @@ def decode(x: np.ndarray) -> Arch:
 
 # analytic costs -----------------------------------------------------------------------------------
 def padded(resolution: tuple[int, int]) -> tuple[int, int]:
-    """``resolution`` checked and padded up to a multiple of 48, as the network pads its input."""
+    """``resolution`` checked and padded up to a multiple of ``PAD_MULTIPLE``, as the network pads its input."""
     try:
-        h, w = (int(v) for v in resolution)
+        pair = tuple(int(v) for v in resolution)  # numpy ints and lists from JSON too
     except (TypeError, ValueError) as exc:
         raise ValueError(f"resolution must be (H, W) ints, got {resolution!r}") from exc
-    if h < MIN_SIZE or w < MIN_SIZE:
-        raise ValueError(f"resolution must be at least {MIN_SIZE}x{MIN_SIZE}, got {h}x{w}")
-    return padded_size((h, w))
+    return padded_size(check_resolution(pair))
 
 
 def _unit_input_stride(unit: int, position: int) -> int:
