@@ -68,6 +68,7 @@ def test_docs_and_openapi(client: TestClient) -> None:
     schema = client.get("/openapi.json").json()
     assert set(schema["paths"]) == {
         "/subnet", "/subnet/{subnet_id}", "/subnet/{subnet_id}/weights", "/subnet/{subnet_id}/onnx",
+        "/subnet/{subnet_id}/openvino.xml", "/subnet/{subnet_id}/openvino.bin",
         "/devices", "/devices/{name}/latency-table", "/devices/{name}/calibrate", "/healthz", "/readyz",
     }  # fmt: skip
     for path in schema["paths"].values():

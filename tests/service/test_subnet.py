@@ -30,9 +30,11 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     assert set(out) == {
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
         "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256", "files",
-        "files_error",
+        "files_error", "openvino_xml_url", "openvino_bin_url",
     }  # fmt: skip
-    assert out["files"] == "ready" and out["files_error"] is None and set(out["sha256"]) == {"weights", "onnx"}
+    assert out["openvino_xml_url"] is None  # an onnxruntime table: no OpenVINO IR
+    assert out["files"] == "ready" and out["files_error"] is None
+    assert out["sha256"]["weights"] and out["sha256"]["onnx"] and out["sha256"]["openvino_xml"] is None
     assert out["predicted_epe_unit"]  # what the EPE measures, said with it
     table = FakeTable("cpu-fake")
     arch = Arch.from_json(out["arch"])
