@@ -68,7 +68,9 @@ def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, nam
 
 
 @pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
-@pytest.mark.parametrize("name", list(ARCHS))
+# two archs of the five: each runs the real pair three times and recalibrates twice (L alone was 127 s of CI on
+# the 2-core VM); S and a random one take the same code path as L and M
+@pytest.mark.parametrize("name", ["S", "random0"])
 def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EASNet, name: str, capsys):
     """On the real pair at 270x480, ``from_pretrained().extract(arch)`` scores what ``easnet eval`` (which
     recalibrates) scores; it is within BN-recalibration noise of 16 other batches (BENCHMARKS.md, "BN
