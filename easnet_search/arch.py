@@ -142,7 +142,8 @@ class Arch:
 
     @classmethod
     def parse(cls, text: str) -> Arch:
-        """A preset name (L/M/S), a JSON string, or a path to a JSON file."""
+        """A preset name (L/M/S), a JSON string, or a path to a JSON file: the arch object itself, or a record
+        holding it under ``"arch"`` (the ``.json`` beside saved weights, a search answer)."""
         if text.upper() in _PRESETS:
             return cls.preset(text)
         stripped = text.strip()
@@ -152,7 +153,14 @@ class Arch:
 
         path = Path(text)
         if path.is_file():
-            return cls.from_json(path.read_text())
+            try:
+                data = json.loads(path.read_text())
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"arch file {text!r} is not valid JSON: {exc}") from exc
+            if isinstance(data, dict) and isinstance(data.get("arch"), dict):
+                # a record that holds an arch: the .json beside saved weights, a search answer (--json)
+                data = data["arch"]
+            return cls.from_json(data)
         raise ValueError(f"arch {text!r} is neither a preset ({sorted(_PRESETS)}), a JSON object nor a JSON file")
 
     @classmethod

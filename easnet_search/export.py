@@ -72,8 +72,12 @@ def export_openvino(
     return list(written)
 
 
-def subnet_onnx(module: EASNetSubnet, resolution: tuple[int, int]) -> bytes:
-    """The deployed graph of ``module`` (BN folded) at ``resolution``: ``left``, ``right`` -> ``disparity``."""
+def subnet_onnx(module: EASNetSubnet, resolution: tuple[int, int], deform: str = "deformconv") -> bytes:
+    """The deployed graph of ``module`` (BN folded) at ``resolution``: ``left``, ``right`` -> ``disparity``;
+    ``deform`` is the deformable convolutions' form (``ops.deform_conv.EXPORT_FORMS``)."""
+    from easnet_search.ops.deform_conv import export_form
+
     h, w = _check_resolution(resolution)
     x = torch.zeros(1, 3, h, w)
-    return onnx_bytes(module.fuse(), (x, x), ["left", "right"], ["disparity"])
+    with export_form(deform):
+        return onnx_bytes(module.fuse(), (x, x), ["left", "right"], ["disparity"])

@@ -86,6 +86,20 @@ def test_parse_accepts_preset_json_string_and_file(arch: Arch, tmp_path: Path) -
     assert Arch.parse(str(path)).to_json() == arch.to_json()
 
 
+def test_parse_takes_the_arch_of_a_saved_subnetworks_record(tmp_path: Path) -> None:
+    from easnet_search import EASNet
+
+    arch = SAMPLED[0]
+    net = EASNet()
+    net.extract(arch, calibration=None).save(tmp_path / "sub.safetensors")
+    assert Arch.parse(str(tmp_path / "sub.json")) == arch  # what --save-weights writes beside its weights
+    (tmp_path / "answer.json").write_text(json.dumps({"arch": arch.to_json(), "predicted_epe": 1.0}))
+    assert Arch.parse(str(tmp_path / "answer.json")) == arch  # an easnet-search --json answer
+    (tmp_path / "bad.json").write_text(json.dumps({"arch": {"ks": [3]}}))
+    with pytest.raises(ValueError, match="missing"):
+        Arch.parse(str(tmp_path / "bad.json"))
+
+
 def test_parse_preset_names_case_insensitive() -> None:
     for name in "LMS":
         assert Arch.parse(name) == Arch.preset(name)

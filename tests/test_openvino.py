@@ -18,7 +18,7 @@ from easnet_search import (
 )
 from easnet_search.cli import main, search_main
 from easnet_search.export import export_openvino, onnx_bytes
-from easnet_search.ops.deform_conv import ModulatedDeformConv2d
+from easnet_search.ops.deform_conv import EXPORT_FORMS, ModulatedDeformConv2d, export_form
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")
 RES = (96, 96)
@@ -33,9 +33,11 @@ def _run(model, *inputs: torch.Tensor, dtype: str = "float32") -> np.ndarray:  #
     return np.asarray(compiled([x.numpy() for x in inputs])[compiled.output(0)])
 
 
+@pytest.mark.parametrize("form", EXPORT_FORMS)
 @pytest.mark.parametrize("groups,bias,size", [(2, True, (12, 16)), (1, False, (9, 21)), (4, True, (5, 7))])
-def test_deform_conv_matches_torch(groups: int, bias: bool, size: tuple[int, int]) -> None:
-    """ONNX DeformConv -> OpenVINO DeformableConvolution gives the torch layer's output, border taps included."""
+def test_deform_conv_matches_torch(groups: int, bias: bool, size: tuple[int, int], form: str) -> None:
+    """Either export form in OpenVINO (ONNX DeformConv -> DeformableConvolution, or the columns' GridSample and
+    MatMul) gives the torch layer's output, border taps included."""
     torch.manual_seed(groups)
     layer = ModulatedDeformConv2d(8, 6, kernel_size=3, dilation=2, deform_groups=groups, bias=bias).eval()
     with torch.no_grad():
@@ -45,7 +47,14 @@ def test_deform_conv_matches_torch(groups: int, bias: bool, size: tuple[int, int
     x = torch.randn(2, 8, *size)
     with torch.no_grad():
         expected = layer(x).numpy()
-    got = _run(openvino_ir.read_onnx(onnx_bytes(layer, (x,))), x)
+    with export_form(form):
+        graph = onnx_bytes(layer, (x,))
+    model = openvino_ir.read_onnx(graph)
+    types = {op.get_type_name() for op in model.get_ops()}
+    assert ("DeformableConvolution" in types) == (form == "deformconv") and ("GridSample" in types) == (
+        form == "columns"
+    )
+    got = _run(model, x)
     assert got.shape == expected.shape
     assert _rel_l2(got, expected) < 1e-5
 

@@ -125,8 +125,8 @@ def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
         "-o",
         "--output",
         default=None,
-        help="where to write the recalibrated table (default: over the table's own file, unless it is shipped "
-        "with the package: then give e.g. $EASNET_TABLES_DIR/<name>.json, which shadows the shipped one)",
+        help="where to write the recalibrated table (default: over the table's own file; for a table shipped "
+        "with the package, <first folder of EASNET_TABLES_DIR>/<name>.json, which shadows the shipped one)",
     )
     parser.add_argument("--repetitions", type=int, default=3, help="timed runs per sub-network (default: 3)")
     add_supernet_option(parser)
@@ -139,18 +139,23 @@ def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
 def _calibrate(args: argparse.Namespace) -> int:
     from easnet_search.latency import TableCatalog
     from easnet_search.latency.calibrate import calibrate_table
-    from easnet_search.latency.catalog import shipped_dir
+    from easnet_search.latency.catalog import calibrate_hint, shipped_dir, user_tables_dir
 
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     entry = TableCatalog().resolve(args.table, resolution)
     packaged = entry.path is None or entry.path.resolve().is_relative_to(shipped_dir().resolve())
-    if args.output is None and packaged:
+    if args.output is not None:
+        output = Path(args.output)
+    elif not packaged:
+        assert entry.path is not None
+        output = entry.path
+    elif (own := user_tables_dir()) is not None:  # a shipped table: its copy shadows it from the user's folder
+        output = own / f"{entry.name}.json"
+    else:
         raise ValueError(
-            f"{entry.name} is shipped with easnet; write the recalibrated copy elsewhere with -o, e.g. "
-            f"-o $EASNET_TABLES_DIR/{entry.name}.json (tables there shadow the shipped ones)"
+            f"{entry.name} is shipped with easnet and is not rewritten; give -o PATH.json, or write the copy "
+            f"where it shadows the shipped one: {calibrate_hint(entry.name)}"
         )
-    output = Path(args.output) if args.output is not None else entry.path
-    assert output is not None
     if output.suffix != ".json":
         raise ValueError(f"--output {str(output)!r} must be a .json file (the table's name is its stem)")
     report = calibrate_table(entry.table, load_supernet(args.supernet), repetitions=args.repetitions)

@@ -91,7 +91,7 @@ def _export(args: argparse.Namespace) -> int:
     sub = load_supernet(args.supernet).extract(arch, recalibrate).eval().running_at(run)
     written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
     h, w = resolution
-    detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()} at {h}x{w}"
+    detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()}, fixed input 1x3x{h}x{w} per image"
     detail += f", run at {run[0]}x{run[1]} inside" if run is not None and run != resolution else ""
     print(f"wrote {' and '.join(str(p) for p in written)} ({fmt}, {detail})")
     return EXIT_OK

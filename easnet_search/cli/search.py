@@ -265,7 +265,8 @@ def _search(args: argparse.Namespace) -> int:
                 ("params", f"{choice.params / 1e6:.3f} M"),
                 ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
                 ("searched", how),
-                *([("machine", machine.message())] if machine is not None else []),
+                # a table without a fingerprint has nothing to say about this machine: no row for it
+                *([("machine", machine.message())] if machine is not None and machine.ratio is not None else []),
             ]
         )
     if net is not None and any(path for path, _ in writes):
@@ -274,7 +275,8 @@ def _search(args: argparse.Namespace) -> int:
         for path, fmt in writes:
             if path:
                 written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
-                print(f"wrote {' and '.join(str(p) for p in written)}", file=note)
+                fixed = "" if fmt == "safetensors" else " (fixed input 1x3x{}x{} per image)".format(*choice.resolution)
+                print(f"wrote {' and '.join(str(p) for p in written)}{fixed}", file=note)
     if args.plot:
         from easnet_search.search.plot import plot_pareto
 

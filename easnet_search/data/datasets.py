@@ -47,9 +47,16 @@ def default_sample_path() -> Path:
     env = os.environ.get("EASNET_SAMPLE_DIR")
     if env:
         return Path(env)
-    rel = Path("shared") / "data" / "sceneflow-sample"
-    candidates = [Path(__file__).resolve().parents[2].parent / rel, Path.cwd().resolve().parent / rel, Path.cwd() / rel]
+    candidates = sample_candidates()
     return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+def sample_candidates() -> list[Path]:
+    """Where the sample pair is looked for without ``$EASNET_SAMPLE_DIR``: beside a checkout (from the working
+    directory, then from this file, which holds in an editable install), then under the working directory."""
+    rel = Path("shared") / "data" / "sceneflow-sample"
+    found = [Path.cwd().resolve().parent / rel, Path(__file__).resolve().parents[2].parent / rel, Path.cwd() / rel]
+    return list(dict.fromkeys(found))
 
 
 def _clean_disparity(disp: np.ndarray) -> np.ndarray:
@@ -352,15 +359,16 @@ class SceneFlowSample(StereoDataset):
     def __init__(self, path: PathLike | None = None) -> None:
         folder = Path(path).expanduser() if path is not None else default_sample_path()
         if not folder.is_dir():
-            hint = (
-                ""
-                if path is not None
-                else "; the pair is not shipped with the package: point EASNET_SAMPLE_DIR or sceneflow-sample:<folder> "
-                "at a folder holding it, or use the synthetic validation set (--data synthetic)"
-            )
-            raise FileNotFoundError(
-                f"SceneFlowSample: no folder {folder} (expected it to hold {', '.join(self.FILES)}){hint}"
-            )
+            if path is not None or os.environ.get("EASNET_SAMPLE_DIR"):
+                where, hint = f"no folder {folder}", ""
+            else:
+                where = "no folder " + " nor ".join(str(c) for c in sample_candidates())
+                hint = (
+                    "; the pair is not shipped with the package: run from the clone beside ../shared, or point "
+                    "EASNET_SAMPLE_DIR or sceneflow-sample:<folder> at a folder holding it, or use the synthetic "
+                    "validation set (--data synthetic)"
+                )
+            raise FileNotFoundError(f"SceneFlowSample: {where} (expected it to hold {', '.join(self.FILES)}){hint}")
         left, right, disp = (_require(folder / f, "SceneFlowSample", "file") for f in self.FILES)
         super().__init__([(left, right, disp)], read_disparity)
         self.root = folder

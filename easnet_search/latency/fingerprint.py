@@ -21,6 +21,8 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
+from easnet_search.latency.catalog import calibrate_hint
+
 FINGERPRINT_VERSION = 1
 #: how far off (either way) the machine may be before a warning: the tables' own validation bar is +/-10 %
 WARN_RATIO = 0.20
@@ -95,11 +97,14 @@ class MachineCheck:
     def message(self) -> str:
         """One line for a user."""
         if self.ratio is None:
-            return f"{self.table} stores no machine fingerprint; `easnet calibrate --table {self.table}` adds one"
+            return (
+                f"{self.table} stores no machine fingerprint, so this machine's speed is not checked against it; "
+                f"a calibrated copy stores one: {calibrate_hint(self.table)}"
+            )
         pct = 100 * (self.ratio - 1.0)
         line = f"this machine runs {abs(pct):.0f} % {'slower' if pct > 0 else 'faster'} than when {self.table} was measured ({self.stored_at})"
         if self.off:
-            line += f": predictions may be off by as much; `easnet calibrate --table {self.table}` refits them here"
+            line += f": predictions may be off by as much; refit them here: {calibrate_hint(self.table)}"
         return line
 
     def to_json(self) -> dict[str, Any]:
@@ -125,5 +130,7 @@ def compare(table_name: str, stored: dict[str, Any] | None, now: dict[str, Any])
 def check_machine(table: Any) -> MachineCheck:
     """Re-run the fingerprint at ``table``'s resolution and precision and compare with the one it stores."""
     stored = table.meta.get("fingerprint")
+    if not isinstance(stored, dict):  # nothing to compare with: no micro-benchmark either
+        return MachineCheck(table.name, None, {}, None)
     now = measure_fingerprint(table.resolution, str(table.meta.get("dtype", "float32")))
     return compare(table.name, stored, now)

@@ -16,10 +16,13 @@ exported form:
   taps, then the mask; its backward is the faster one on CPU. Used when a
   gradient is needed, under ``torch.jit.trace`` and on the ``meta`` device
   (FLOP counting).
-* ONNX export: the op is ONNX's own ``DeformConv`` (opset 19, the same offset
-  and mask layout), so a runtime runs its native kernel (onnxruntime does;
-  OpenVINO through ``easnet_search.openvino_ir``) instead of a ``GridSample``
-  graph; the traced values come from ``_columns_grid_sample``.
+* ONNX export, two forms (``export_form``): ``"deformconv"`` (the default), ONNX's
+  own ``DeformConv`` (opset 19, the same offset and mask layout), so a runtime runs
+  its native kernel (onnxruntime does; OpenVINO through
+  ``easnet_search.openvino_ir``); ``"columns"``, the ``_columns_grid_sample`` ops
+  themselves (one ``GridSample`` over every tap, the mask, one ``MatMul``), so the
+  arithmetic is a matrix product a runtime may run in bf16 or INT8. Which is
+  faster is a property of the backend, measured (BENCHMARKS.md).
 
 Layout and sampling semantics follow DCNv2 / mmcv, so weights trained with
 those implementations can be loaded as is:
@@ -37,13 +40,32 @@ those implementations can be loaded as is:
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
+from collections.abc import Iterator
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["ModulatedDeformConv2d", "modulated_deform_conv2d"]
+__all__ = ["EXPORT_FORMS", "ModulatedDeformConv2d", "export_form", "modulated_deform_conv2d"]
+
+#: how an ONNX export writes the op: ONNX ``DeformConv``, or its columns (GridSample + Mul + MatMul)
+EXPORT_FORMS = ("deformconv", "columns")
+_export_form: contextvars.ContextVar[str] = contextvars.ContextVar("deform_export_form", default="deformconv")
+
+
+@contextlib.contextmanager
+def export_form(form: str) -> Iterator[None]:
+    """ONNX exports inside this block write deformable convolutions in ``form`` (one of ``EXPORT_FORMS``)."""
+    if form not in EXPORT_FORMS:
+        raise ValueError(f"unknown deformable-convolution export form {form!r}; accepted: {list(EXPORT_FORMS)}")
+    token = _export_form.set(form)
+    try:
+        yield
+    finally:
+        _export_form.reset(token)
 
 
 def _normalise(coord: Tensor, size: int) -> Tensor:
@@ -121,7 +143,7 @@ def modulated_deform_conv2d(
     if not torch.jit.is_tracing():
         _check_shapes(x, offset, mask, weight, g, h_out, w_out)
 
-    if torch.onnx.is_in_onnx_export():
+    if torch.onnx.is_in_onnx_export() and _export_form.get() == "deformconv":
         # a None input does not survive the tracer inside a custom Function: a zero bias is exported instead
         bias = weight.new_zeros(weight.shape[0]) if bias is None else bias
         with torch.no_grad():  # an exported graph has no gradients; with them the untraced forward trips the tracer

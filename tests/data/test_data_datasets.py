@@ -154,6 +154,23 @@ def test_sceneflow_sample_missing(tmp_path: Path) -> None:
         SceneFlowSample(tmp_path / "partial")
 
 
+def test_sceneflow_sample_missing_names_every_place_looked(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.delenv("EASNET_SAMPLE_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)  # no ../shared beside it
+    monkeypatch.setattr("easnet_search.data.datasets.sample_candidates", lambda: [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(FileNotFoundError) as info:
+        SceneFlowSample()
+    message = str(info.value)
+    assert str(tmp_path / "a") in message and str(tmp_path / "b") in message and "EASNET_SAMPLE_DIR" in message
+
+
+def test_sample_candidates_start_beside_the_working_directory(tmp_path: Path, monkeypatch) -> None:
+    from easnet_search.data.datasets import sample_candidates
+
+    monkeypatch.chdir(tmp_path)
+    assert sample_candidates()[0] == tmp_path.resolve().parent / "shared" / "data" / "sceneflow-sample"
+
+
 def test_make_dataset(tmp_path: Path) -> None:
     assert isinstance(
         make_dataset("kitti2015:" + str(make_kitti(tmp_path / "k15", "image_2", "image_3", "disp_occ_0"))), KITTI2015

@@ -5,6 +5,8 @@ from __future__ import annotations
 import functools
 import json
 import os
+from dataclasses import replace
+from types import SimpleNamespace
 
 import pytest
 from table_fakes import write_fake_table
@@ -128,9 +130,28 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
     assert LatencyTable.load(path).calibration.slope == 1.5  # -o: the original is untouched
 
 
-def test_easnet_calibrate_will_not_overwrite_a_shipped_table(capsys) -> None:
+def test_easnet_calibrate_will_not_overwrite_a_shipped_table(monkeypatch, capsys) -> None:
     from easnet_search.latency import list_tables
 
+    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
     name = list_tables()[0].name
     assert main(["calibrate", "--table", name]) == 2
-    assert "write the recalibrated copy elsewhere with -o" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "is shipped with easnet" in err and "export EASNET_TABLES_DIR=" in err and f"--table {name}" in err
+
+
+def test_easnet_calibrate_writes_a_shipped_tables_copy_into_the_users_folder(tmp_path, monkeypatch, capsys) -> None:
+    from easnet_search.latency import TableCatalog, list_tables
+
+    shipped = list_tables()[0]
+    own = tmp_path / "tables"
+    monkeypatch.setenv("EASNET_TABLES_DIR", str(own))
+    monkeypatch.setattr("easnet_search.cli.latency.load_supernet", lambda p: None)
+    refit = shipped.with_calibration(replace(shipped.calibration, slope=shipped.calibration.slope * 1.25))
+    report = SimpleNamespace(table=refit, archs=[], figures=lambda: {"seconds": 1.0, "slope": 1.25})
+    monkeypatch.setattr("easnet_search.latency.calibrate.calibrate_table", lambda *a, **k: report)
+    assert main(["calibrate", "--table", shipped.name, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["output"] == str(own / f"{shipped.name}.json")
+    found = TableCatalog().resolve(shipped.name)  # the copy shadows the shipped table
+    assert found.path == own / f"{shipped.name}.json"
+    assert found.table.calibration.slope == pytest.approx(shipped.calibration.slope * 1.25)

@@ -39,6 +39,23 @@ def test_a_table_without_a_fingerprint_says_how_to_get_one(fingerprint: dict) ->
     assert check.ratio is None and not check.off and "stores no machine fingerprint" in check.message()
 
 
+def test_a_table_without_a_fingerprint_is_not_benchmarked(tmp_path, monkeypatch) -> None:
+    def never(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise AssertionError("nothing stored to compare with: no micro-benchmark")
+
+    monkeypatch.setattr("easnet_search.latency.fingerprint.measure_fingerprint", never)
+    check = LatencyTable.load(write_fake_table(tmp_path, "dev")).check_machine()
+    assert check.ratio is None and check.ops_ratio == {}
+
+
+def test_the_hint_names_a_command_that_works_with_and_without_a_tables_folder(monkeypatch, fingerprint) -> None:
+    monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
+    unset = compare("dev", None, fingerprint).message()
+    assert "export EASNET_TABLES_DIR=" in unset and "easnet calibrate --table dev" in unset
+    monkeypatch.setenv("EASNET_TABLES_DIR", "/somewhere")
+    assert "export" not in compare("dev", None, fingerprint).message()
+
+
 def test_a_stored_fingerprint_round_trips_and_is_checked(tmp_path, fingerprint: dict) -> None:
     path = write_fake_table(tmp_path, "dev")
     LatencyTable.load(path).with_meta(fingerprint=fingerprint).save(path)

@@ -333,6 +333,37 @@ def test_onnx_export_matches_pytorch(tmp_path, dynamic: bool) -> None:
         assert _rel_l2(torch.from_numpy(got), expected) < 1e-4
 
 
+@pytest.mark.parametrize("groups", [1, 2])
+def test_the_columns_export_form_matches_the_loop_reference(groups: int) -> None:
+    """The ``columns`` ONNX form (GridSample, mask, MatMul) in onnxruntime equals the DCNv2 loop reference."""
+    import onnx
+    import onnxruntime as ort
+
+    from easnet_search.export import onnx_bytes
+    from easnet_search.ops.deform_conv import export_form
+
+    x, offset, mask, weight, bias = _inputs(2, groups, True)
+
+    class Op(torch.nn.Module):
+        def forward(self, x: Tensor, offset: Tensor, mask: Tensor) -> Tensor:
+            return modulated_deform_conv2d(x, offset, mask, weight, bias, padding=2, dilation=2, deform_groups=groups)
+
+    with export_form("columns"):
+        graph = onnx_bytes(Op(), (x, offset, mask), ["x", "offset", "mask"])
+    assert "DeformConv" not in {n.op_type for n in onnx.load_from_string(graph).graph.node}
+    sess = ort.InferenceSession(graph, providers=["CPUExecutionProvider"])
+    (got,) = sess.run(None, {"x": x.numpy(), "offset": offset.numpy(), "mask": mask.numpy()})
+    ref = reference_mdcn(x.double(), offset.double(), mask.double(), weight.double(), bias.double(), 2, 2, groups)
+    assert float((torch.from_numpy(got).double() - ref).abs().max()) < 1e-5 * float(ref.abs().max())
+
+
+def test_an_unknown_export_form_is_refused() -> None:
+    from easnet_search.ops.deform_conv import export_form
+
+    with pytest.raises(ValueError, match="columns"), export_form("im2col"):
+        pass
+
+
 def test_autocast_bf16_close_to_fp32() -> None:
     layer = _randomised_module()
     x = torch.randn(2, 8, 12, 16, requires_grad=True)

@@ -1,0 +1,113 @@
+"""INT8 sub-networks: post-training quantization of an extracted sub-network's OpenVINO graph with NNCF.
+
+The graph is the one ``easnet export --format openvino`` writes (BN folded, fixed input size). NNCF inserts
+``FakeQuantize`` nodes before the convolutions and matrix products, with ranges measured on calibration inputs;
+OpenVINO's CPU plugin then runs those operations on 8-bit integers and the rest (deformable convolution, the
+soft-argmax regression, the warp, the resizes) in the precision it is compiled at. The calibration inputs are the
+deployment recipe's synthetic scenes (``deploy.calibration_batches``) rendered at the graph's own size, so nothing
+is read or downloaded. ``KEEP`` names what stays in floating point, chosen by measurement (BENCHMARKS.md,
+"INT8").
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from easnet_search.openvino_ir import read_onnx
+
+log = logging.getLogger(__name__)
+
+#: calibration scenes per quantization (NNCF's statistics and its bias correction both pass over them)
+CALIBRATION_SAMPLES = 16
+#: operation types kept in floating point: none by default; a ``QuantizeRecipe`` may name some (measured)
+KEEP: tuple[str, ...] = ()
+
+
+class QuantizationUnavailable(RuntimeError):
+    """The ``nncf`` package is not installed."""
+
+
+def _nncf() -> Any:
+    # NNCF's telemetry client is never started: nothing here talks to the network (NNCF reads NNCF_CI for that)
+    os.environ.setdefault("NNCF_CI", "1")
+    try:
+        import nncf
+    except ImportError as exc:  # pragma: no cover - nncf is a dependency; this names the fix if it is missing
+        raise QuantizationUnavailable("INT8 needs the nncf package: pip install nncf") from exc
+    return nncf
+
+
+@dataclass(frozen=True)
+class QuantizeRecipe:
+    """How a sub-network is quantized: calibration scenes, what stays in floating point, NNCF's preset."""
+
+    samples: int = CALIBRATION_SAMPLES
+    keep_types: tuple[str, ...] = KEEP  #: OpenVINO operation types left unquantized
+    preset: str = "performance"  #: NNCF ``QuantizationPreset``: "performance" (symmetric) or "mixed"
+    fast_bias_correction: bool = True
+    seed: int = 7  #: the calibration scenes' seed (the deployment recipe's)
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"INT8 calibration needs at least 1 scene, got {self.samples}")
+        if self.preset not in ("performance", "mixed"):
+            raise ValueError(f"unknown NNCF preset {self.preset!r}; accepted: 'performance', 'mixed'")
+
+
+@dataclass
+class QuantizeReport:
+    """A quantized ``openvino.Model`` and what making it cost."""
+
+    model: Any
+    seconds: float
+    recipe: QuantizeRecipe
+    fake_quantize_nodes: int = 0
+    kept: dict[str, int] = field(default_factory=dict)  #: kept operation type -> count in the graph
+
+
+def calibration_inputs(resolution: tuple[int, int], samples: int, seed: int = 7) -> list[list[np.ndarray]]:
+    """``samples`` normalised ``[left, right]`` pairs at ``resolution``: the deployment recipe's synthetic scenes."""
+    from easnet_search.deploy import calibration_batches
+
+    out: list[list[np.ndarray]] = []
+    for left, right in calibration_batches(samples, batch_size=1, crop=tuple(resolution), seed=seed, scene=None):
+        out.append([left.numpy().astype(np.float32), right.numpy().astype(np.float32)])
+    return out
+
+
+def quantize_model(model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: QuantizeRecipe) -> QuantizeReport:
+    """``model`` (an ``openvino.Model`` of a sub-network) quantized to INT8 on ``inputs``."""
+    nncf = _nncf()
+    t0 = time.perf_counter()
+    ignored = nncf.IgnoredScope(types=list(recipe.keep_types), validate=False) if recipe.keep_types else None
+    preset = {"performance": nncf.QuantizationPreset.PERFORMANCE, "mixed": nncf.QuantizationPreset.MIXED}
+    quantized = nncf.quantize(
+        model,
+        nncf.Dataset(list(inputs)),
+        preset=preset[recipe.preset],
+        subset_size=len(inputs),
+        fast_bias_correction=recipe.fast_bias_correction,
+        ignored_scope=ignored,
+    )
+    seconds = time.perf_counter() - t0
+    types = [op.get_type_name() for op in quantized.get_ops()]
+    kept = {t: types.count(t) for t in recipe.keep_types if t in types}
+    report = QuantizeReport(quantized, seconds, recipe, types.count("FakeQuantize"), kept)
+    log.info("quantized to INT8 in %.1f s: %d FakeQuantize nodes", seconds, report.fake_quantize_nodes)
+    return report
+
+
+def quantize_subnet(sub: Any, resolution: tuple[int, int], recipe: QuantizeRecipe | None = None) -> QuantizeReport:
+    """The INT8 OpenVINO model of ``sub`` (an extracted ``EASNetSubnet``) at ``resolution``."""
+    from easnet_search.export import subnet_onnx
+
+    recipe = recipe or QuantizeRecipe()
+    model = read_onnx(subnet_onnx(sub, resolution))
+    return quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe)
