@@ -53,12 +53,13 @@ def main() -> None:
     parser.add_argument("--keep", action="append", default=None, help="comma-separated op types kept in float")
     parser.add_argument("--deform", default="deformconv,columns", help="export forms of the deformable conv")
     parser.add_argument("--samples", type=int, default=QuantizeRecipe().samples)
-    parser.add_argument("--preset", default="performance", help="NNCF preset: performance or mixed")
+    parser.add_argument("--preset", default=QuantizeRecipe().preset, help="NNCF preset: mixed or performance")
     parser.add_argument("--runs", type=int, default=7)
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     resolution = parse_resolution(args.resolution)
+    # each --keep: comma-separated op types, or re:PATTERN items (node names), or - for nothing kept
     keeps = [tuple(t for t in k.split(",") if t and t != "-") for k in (args.keep or ["-"])]
     pair = [SceneFlowSample()[0]]
     net = EASNet.from_pretrained()
@@ -72,7 +73,9 @@ def main() -> None:
             compiled[f"{form}/f32"] = compile_model(read_onnx(subnet_onnx(sub, resolution, form)), "float32")
             for keep in keeps:
                 label = f"{form}/int8" + ("" if not keep else "-keep-" + "+".join(keep))
-                recipe = QuantizeRecipe(samples=args.samples, keep_types=keep, preset=args.preset)
+                types = tuple(t for t in keep if not t.startswith("re:"))
+                patterns = tuple(t[3:] for t in keep if t.startswith("re:"))
+                recipe = QuantizeRecipe(args.samples, types, patterns, args.preset)
                 report = quantize_model(read_onnx(subnet_onnx(sub, resolution, form)), calib, recipe)
                 compiled[label] = compile_model(report.model, "float32")
                 row["quantize_s"][label] = report.seconds

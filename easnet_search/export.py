@@ -54,10 +54,15 @@ def export_onnx(module: EASNetSubnet, path: str | os.PathLike[str], resolution: 
 
 
 def export_openvino(
-    module: EASNetSubnet, path: str | os.PathLike[str], resolution: tuple[int, int] = (540, 960)
+    module: EASNetSubnet,
+    path: str | os.PathLike[str],
+    resolution: tuple[int, int] = (540, 960),
+    precision: str = "float32",
+    deform: str = "deformconv",
 ) -> list[Path]:
     """Write ``module`` as OpenVINO IR (``path`` ``.xml`` + its ``.bin``): the ONNX graph read into OpenVINO, fp32
-    weights (bf16 or f32 is chosen when the model is compiled); the paths written."""
+    weights (bf16 or f32 is chosen when the model is compiled), quantized first when ``precision`` is int8;
+    ``deform``: the deformable convolutions' form (``ops.deform_conv.EXPORT_FORMS``). The paths written."""
     from easnet_search import openvino_ir
 
     if not isinstance(module, EASNetSubnet):
@@ -67,8 +72,8 @@ def export_openvino(
     if Path(path).suffix != ".xml":
         raise ValueError(f"an OpenVINO IR is written as NAME.xml (+ NAME.bin), got {str(path)!r}")
     h, w = _check_resolution(resolution)
-    written = openvino_ir.save_ir(openvino_ir.read_onnx(subnet_onnx(module, (h, w))), path)
-    log.info("exported %s at %dx%d to %s (OpenVINO IR)", module.arch.summary(), h, w, path)
+    written = openvino_ir.save_ir(openvino_ir.subnet_model(module, (h, w), precision, deform), path)
+    log.info("exported %s at %dx%d to %s (OpenVINO IR, %s)", module.arch.summary(), h, w, path, precision)
     return list(written)
 
 

@@ -20,8 +20,10 @@ from easnet_search.io import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
-#: our dtype names -> OpenVINO's ``INFERENCE_PRECISION_HINT``
-PRECISIONS = {"float32": "f32", "bfloat16": "bf16"}
+#: our dtype names -> OpenVINO's ``INFERENCE_PRECISION_HINT`` (for int8: what runs between the quantized operations)
+PRECISIONS = {"float32": "f32", "bfloat16": "bf16", "int8": "f32"}
+#: the precisions whose graph is quantized (``easnet_search.quantize``) before it is compiled
+QUANTIZED = frozenset({"int8"})
 
 
 class OpenVinoUnavailable(RuntimeError):
@@ -92,6 +94,8 @@ def compile_model(model: Any, dtype: str = "float32", threads: int = 0) -> Any:
     config: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": PRECISIONS[dtype]}
     if threads:
         config["INFERENCE_NUM_THREADS"] = threads
+    if dtype in QUANTIZED and not any(op.get_type_name() == "FakeQuantize" for op in model.get_ops()):
+        raise ValueError(f"a {dtype} model is quantized first (easnet_search.quantize); this one holds no FakeQuantize")
     core = ov.Core()
     if dtype == "bfloat16" and "BF16" not in core.get_property("CPU", "OPTIMIZATION_CAPABILITIES"):
         raise ValueError("this CPU has no bf16 support in OpenVINO (OPTIMIZATION_CAPABILITIES lacks BF16); use float32")
@@ -133,12 +137,11 @@ class OpenVinoSubnet:
 
     @classmethod
     def from_subnet(
-        cls, sub: Any, resolution: tuple[int, int], dtype: str = "float32", threads: int = 0
+        cls, sub: Any, resolution: tuple[int, int], dtype: str = "float32", threads: int = 0, deform: str = "deformconv"
     ) -> OpenVinoSubnet:
-        """Export ``sub`` (an ``EASNetSubnet``) at ``resolution`` and compile it."""
-        from easnet_search.export import subnet_onnx
-
-        return cls(compile_model(read_onnx(subnet_onnx(sub, resolution)), dtype, threads), sub.arch)
+        """Export ``sub`` (an ``EASNetSubnet``) at ``resolution`` (``deform``: the deformable convolutions' form),
+        quantize it when ``dtype`` is int8, and compile it."""
+        return cls(compile_model(subnet_model(sub, resolution, dtype, deform), dtype, threads), sub.arch)
 
     def eval(self) -> OpenVinoSubnet:
         """No-op (a compiled graph is always in inference mode); here so evaluation code can call it."""
@@ -150,3 +153,18 @@ class OpenVinoSubnet:
 
         out = self._request.infer([left.detach().float().numpy(), right.detach().float().numpy()])
         return torch.from_numpy(np.array(out[self.compiled.output(0)]))
+
+
+def subnet_model(sub: Any, resolution: tuple[int, int], dtype: str = "float32", deform: str = "deformconv") -> Any:
+    """The ``openvino.Model`` of ``sub`` at ``resolution``: the exported graph, quantized for an int8 ``dtype``."""
+    from easnet_search.export import subnet_onnx
+
+    if dtype not in PRECISIONS:
+        raise ValueError(f"unknown dtype {dtype!r} for OpenVINO; accepted: {sorted(PRECISIONS)}")
+    model = read_onnx(subnet_onnx(sub, resolution, deform))
+    if dtype in QUANTIZED:
+        from easnet_search.quantize import QuantizeRecipe, calibration_inputs, quantize_model
+
+        recipe = QuantizeRecipe()
+        model = quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe).model
+    return model

@@ -26,8 +26,10 @@ log = logging.getLogger(__name__)
 
 #: calibration scenes per quantization (NNCF's statistics and its bias correction both pass over them)
 CALIBRATION_SAMPLES = 16
-#: operation types kept in floating point: none by default; a ``QuantizeRecipe`` may name some (measured)
-KEEP: tuple[str, ...] = ()
+#: operation types kept in floating point: the residual and branch additions (measured on EASNet-S at 270x480 on
+#: the real pair, BENCHMARKS.md "INT8": with them quantized too EPE moved by -0.15 px instead of -0.18 px and the
+#: graph ran 5 % slower here)
+KEEP: tuple[str, ...] = ("Add",)
 
 
 class QuantizationUnavailable(RuntimeError):
@@ -41,6 +43,8 @@ def _nncf() -> Any:
         import nncf
     except ImportError as exc:  # pragma: no cover - nncf is a dependency; this names the fix if it is missing
         raise QuantizationUnavailable("INT8 needs the nncf package: pip install nncf") from exc
+    # NNCF reports every node it leaves out at INFO: a quantization is one line here (quantize_model's)
+    nncf.set_log_level(max(logging.WARNING, log.getEffectiveLevel()))
     return nncf
 
 
@@ -50,7 +54,10 @@ class QuantizeRecipe:
 
     samples: int = CALIBRATION_SAMPLES
     keep_types: tuple[str, ...] = KEEP  #: OpenVINO operation types left unquantized
-    preset: str = "performance"  #: NNCF ``QuantizationPreset``: "performance" (symmetric) or "mixed"
+    keep_patterns: tuple[str, ...] = ()  #: regular expressions of node names left unquantized (e.g. a module's)
+    #: NNCF ``QuantizationPreset``: "mixed" (asymmetric activations: the LeakyReLU outputs are one-sided; with the
+    #: symmetric "performance" EPE moved by +0.21 px on EASNet-S at 270x480) or "performance"
+    preset: str = "mixed"
     fast_bias_correction: bool = True
     seed: int = 7  #: the calibration scenes' seed (the deployment recipe's)
 
@@ -82,11 +89,28 @@ def calibration_inputs(resolution: tuple[int, int], samples: int, seed: int = 7)
     return out
 
 
+def fold_constants(model: Any) -> Any:
+    """``model`` with its constant subgraphs folded, in place: the exported graph computes shapes at run time
+    (``ShapeOf``, ``If`` on them), which a fixed-size graph does not need and NNCF would walk through."""
+    from openvino import passes
+
+    manager = passes.Manager()
+    manager.register_pass(passes.ConstantFolding())
+    manager.run_passes(model)
+    return model
+
+
 def quantize_model(model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: QuantizeRecipe) -> QuantizeReport:
     """``model`` (an ``openvino.Model`` of a sub-network) quantized to INT8 on ``inputs``."""
     nncf = _nncf()
     t0 = time.perf_counter()
-    ignored = nncf.IgnoredScope(types=list(recipe.keep_types), validate=False) if recipe.keep_types else None
+    model = fold_constants(model)
+    keep = recipe.keep_types or recipe.keep_patterns
+    ignored = (
+        nncf.IgnoredScope(types=list(recipe.keep_types), patterns=list(recipe.keep_patterns), validate=False)
+        if keep
+        else None
+    )
     preset = {"performance": nncf.QuantizationPreset.PERFORMANCE, "mixed": nncf.QuantizationPreset.MIXED}
     quantized = nncf.quantize(
         model,

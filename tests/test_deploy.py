@@ -15,13 +15,7 @@ from easnet_search.deploy import calibration_batches
 from easnet_search.evaluate import evaluate
 from easnet_search.service.services import WEIGHTS_FILE, SubnetBuilder
 
-ARCHS = {
-    "L": Arch.preset("L"),
-    "M": Arch.preset("M"),
-    "S": Arch.preset("S"),
-    "random0": Arch.sample(np.random.default_rng(0)),
-    "random1": Arch.sample(np.random.default_rng(1)),
-}
+ARCHS = {"S": Arch.preset("S"), "random0": Arch.sample(np.random.default_rng(0))}
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +47,9 @@ def test_extract_refuses_a_bad_calibration(shipped: EASNet, bad: object):
         shipped.extract(ARCHS["S"], calibration=bad)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("name", list(ARCHS))
+# a preset and a sampled arch: the code path is one for every arch (L, M and another sampled one added 125 s of CI
+# on the 2-core VM, most of it recalibrating L twice)
+@pytest.mark.parametrize("name", ["S", "random0"])
 def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, name: str, tmp_path):
     """README's ``EASNet.from_pretrained().extract(arch)``, ``easnet export`` and the service's build agree."""
     arch = ARCHS[name]
@@ -61,16 +57,15 @@ def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, nam
     out = tmp_path / "cli.safetensors"
     assert main(["export", "--arch", json.dumps(arch.to_json()), "-o", str(out)]) == 0
     _same_state(load_subnet(out), api)
-    if name in ("S", "random0"):  # the service also writes ONNX: two archs keep the test short
-        (tmp_path / "svc").mkdir()
-        SubnetBuilder(shipped, 8)(arch, (96, 192), tmp_path / "svc")
-        _same_state(load_subnet(tmp_path / "svc" / WEIGHTS_FILE), api)
+    (tmp_path / "svc").mkdir()
+    SubnetBuilder(shipped, 8)(arch, (96, 192), tmp_path / "svc")
+    _same_state(load_subnet(tmp_path / "svc" / WEIGHTS_FILE), api)
 
 
 @pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
-# two archs of the five: each runs the real pair three times and recalibrates twice (L alone was 127 s of CI on
-# the 2-core VM); S and a random one take the same code path as L and M
-@pytest.mark.parametrize("name", ["S", "random0"])
+# one arch: each runs the real pair three times and recalibrates twice (L alone was 127 s of CI on the 2-core VM,
+# a sampled one 33 s); every arch takes this code path
+@pytest.mark.parametrize("name", ["S"])
 def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EASNet, name: str, capsys):
     """On the real pair at 270x480, ``from_pretrained().extract(arch)`` scores what ``easnet eval`` (which
     recalibrates) scores; it is within BN-recalibration noise of 16 other batches (BENCHMARKS.md, "BN
@@ -87,6 +82,6 @@ def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EA
     other = shipped.extract(arch, calibration=calibration_batches(16, seed=11)).eval()
     independent = evaluate(other, pair, resolution=(270, 480)).metrics["epe"]
     assert abs(default - independent) <= 1.0, (default, independent)
-    if name != "L":  # the stored statistics are EASNet-L's own: for every other sub-network they are wrong
-        raw = evaluate(shipped.extract(arch, calibration=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
-        assert raw > max(default, independent) + 1.0, (raw, default, independent)
+    # the stored statistics are EASNet-L's own: for every other sub-network they are wrong
+    raw = evaluate(shipped.extract(arch, calibration=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
+    assert raw > max(default, independent) + 1.0, (raw, default, independent)

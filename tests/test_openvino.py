@@ -147,3 +147,56 @@ def test_cli_exports_openvino(net: EASNet, tmp_path: Path, capsys: pytest.Captur
     assert code == 0 and found.is_file() and found.with_suffix(".bin").is_file()
     assert search_main(["--budget", "600s", "--export-openvino", str(tmp_path / "x.onnx")]) == 2
     assert "--export-openvino writes a .xml file" in capsys.readouterr().err
+
+
+def test_the_int8_backend_quantizes_what_it_prepares() -> None:
+    from easnet_search.latency.backends import make_backend
+
+    backend = make_backend("openvino", "cpu", "int8")
+    layer = torch.nn.Sequential(torch.nn.Conv2d(3, 8, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(8, 4, 1)).eval()
+    x = torch.randn(1, 3, 16, 16)
+    got = np.asarray(backend.prepare(layer, (x,))()[0])
+    with torch.no_grad():
+        expected = layer(x).numpy()
+    assert got.shape == expected.shape and _rel_l2(got, expected) < 0.1  # 8 bits of the same function
+    with pytest.raises(ValueError, match="accepted"):
+        make_backend("openvino", "cpu", "int4")
+    with pytest.raises(ValueError, match="columns"):
+        make_backend("openvino", "cpu", "float32", deform="im2col")
+
+
+def test_a_table_brings_back_the_graph_options_it_was_profiled_with() -> None:
+    from easnet_search.latency.backends import table_backend
+
+    meta = {"backend": "openvino", "device": "cpu", "dtype": "int8"}
+    options = {"deform": "columns", "threads_hint": 3, "name": "openvino", "gone": 1}
+    backend = table_backend({**meta, "backend_options": options})
+    assert backend.dtype == "int8" and backend.deform == "columns" and backend.threads_hint == 0
+    assert table_backend(meta, "float32").deform == "deformconv" and table_backend(meta, "float32").dtype == "float32"
+    assert table_backend({"backend": "torch", "device": "cpu", "dtype": "float32", "backend_options": options})
+
+
+def test_compiling_an_unquantized_graph_as_int8_is_refused() -> None:
+    layer = torch.nn.Conv2d(3, 4, 3, padding=1).eval()
+    with pytest.raises(ValueError, match="quantized first"):
+        openvino_ir.compile_model(openvino_ir.read_onnx(onnx_bytes(layer, (torch.randn(1, 3, 8, 8),))), "int8")
+
+
+@pytest.mark.slow
+def test_cli_exports_an_int8_ir(net: EASNet, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``easnet export --precision int8`` writes a quantized IR that computes the f32 one's disparity to 8 bits."""
+    weights = tmp_path / "supernet.safetensors"
+    net.save(weights)
+    argv = ["export", "--arch", "S", "--resolution", "48x96", "--supernet", str(weights), "--recalibrate", "0"]
+    assert main([*argv, "-o", str(tmp_path / "s.xml"), "--precision", "int8"]) == 0
+    assert "int8" in capsys.readouterr().out
+    int8 = openvino_ir.load_ir(tmp_path / "s.xml")
+    assert any(op.get_type_name() == "FakeQuantize" for op in int8.get_ops())
+    x = torch.rand(1, 3, 48, 96)
+    with torch.no_grad():
+        expected = net.extract(Arch.preset("S"), calibration=None).eval()(x, x).numpy()
+    got = _run(int8, x, x, dtype="int8")
+    assert got.shape == expected.shape == (1, 48, 96) and np.isfinite(got).all()
+    assert np.abs(got - expected).mean() < 0.1 * np.abs(expected).mean() + 0.5
+    assert main([*argv, "-o", str(tmp_path / "s.onnx"), "--precision", "int8"]) == 2  # ONNX files are float32
+    assert "OpenVINO IR precision" in capsys.readouterr().err

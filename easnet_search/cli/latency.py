@@ -23,7 +23,18 @@ def _profile_arguments(parser: argparse.ArgumentParser) -> None:
     add_supernet_option(parser)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
     parser.add_argument("--backend", default="torch", help="torch, onnxruntime or openvino (default: torch)")
-    parser.add_argument("--dtype", default="float32", help="float32 or bfloat16 (torch and openvino; default: float32)")
+    parser.add_argument(
+        "--dtype",
+        default="float32",
+        help="float32 or bfloat16 (torch and openvino), int8 (openvino: NNCF-quantized graphs); default: float32",
+    )
+    parser.add_argument(
+        "--deform",
+        default=None,
+        choices=["deformconv", "columns"],
+        help="openvino: export the deformable convolutions as ONNX DeformConv (default) or as their columns "
+        "(GridSample + MatMul, which can run in bf16 or int8)",
+    )
     add_resolution_option(parser)
     parser.add_argument("-o", "--output", required=True, help="table file to write, e.g. latency_tables/NAME.json")
     parser.add_argument("--repetitions", type=int, default=10, help="timed runs per operation (default: 10)")
@@ -62,6 +73,7 @@ def _profile(args: argparse.Namespace) -> int:
         e2e_repetitions=args.e2e_repetitions,
         seed=args.seed,
         progress=None if args.no_progress else tqdm_phases(),
+        backend_options={"deform": args.deform} if args.deform else None,
     )
     table.save(args.output)
     line = f"wrote {args.output} ({table.meta['profile_seconds']:.0f} s)"
@@ -92,7 +104,8 @@ def _latency_arguments(parser: argparse.ArgumentParser) -> None:
 
 @register("latency", "predicted (and optionally measured) latency of a sub-network", _latency_arguments)
 def _latency(args: argparse.Namespace) -> int:
-    from easnet_search.latency import TableCatalog, make_backend, measure_arch
+    from easnet_search.latency import TableCatalog, measure_arch
+    from easnet_search.latency.backends import table_backend
 
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
@@ -105,7 +118,7 @@ def _latency(args: argparse.Namespace) -> int:
     }
     if args.measure:
         meta = table.meta
-        backend = make_backend(meta["backend"], meta["device"], meta["dtype"])
+        backend = table_backend(meta)
         timing = measure_arch(load_supernet(args.supernet), arch, backend, table.resolution, args.repetitions)
         out["measured_ms"] = timing.median_ms
         out["error_pct"] = 100 * (out["predicted_ms"] - timing.median_ms) / timing.median_ms

@@ -71,6 +71,12 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"{' or '.join(FORMATS.values())}; default: from the output suffix ({', '.join(FORMATS)})",
     )
     parser.add_argument(
+        "--precision",
+        default="float32",
+        choices=["float32", "int8"],
+        help="int8: an OpenVINO IR quantized with NNCF on the deployment recipe's synthetic scenes (default: float32)",
+    )
+    parser.add_argument(
         "--run-resolution",
         default=None,
         metavar="HxW",
@@ -88,10 +94,13 @@ def _export(args: argparse.Namespace) -> int:
     fmt = resolve_format(args.output, args.format)  # fail fast, before any weights are loaded
     recalibrate = non_negative("--recalibrate", args.recalibrate)
     run = parse_resolution_option(args.run_resolution, "--run-resolution") if args.run_resolution else None
+    if args.precision != "float32" and fmt != "openvino":  # before the supernet is loaded
+        raise ValueError(f"--precision {args.precision} is an OpenVINO IR precision; {fmt} files are float32")
     sub = load_supernet(args.supernet).extract(arch, recalibrate).eval().running_at(run)
-    written = export_subnet(sub, args.output, fmt, resolution, show_warnings=args.verbose > 0)
+    written = export_subnet(sub, args.output, fmt, resolution, args.verbose > 0, args.precision)
     h, w = resolution
     detail = arch.summary() if fmt == "safetensors" else f"{arch.summary()}, fixed input 1x3x{h}x{w} per image"
+    detail += ", int8" if args.precision == "int8" else ""
     detail += f", run at {run[0]}x{run[1]} inside" if run is not None and run != resolution else ""
     print(f"wrote {' and '.join(str(p) for p in written)} ({fmt}, {detail})")
     return EXIT_OK

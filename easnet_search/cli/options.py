@@ -80,32 +80,48 @@ def load_supernet(path: str | None) -> EASNet:
 
 
 def export_subnet(
-    sub: EASNetSubnet, output: str, fmt: str, resolution: tuple[int, int], show_warnings: bool = False
+    sub: EASNetSubnet,
+    output: str,
+    fmt: str,
+    resolution: tuple[int, int],
+    show_warnings: bool = False,
+    precision: str = "float32",
 ) -> list[Path]:
-    """Write ``sub`` as ONNX or OpenVINO IR at ``resolution``, or as safetensors (+ .json sidecar); the paths written."""
+    """Write ``sub`` as ONNX or OpenVINO IR at ``resolution``, or as safetensors (+ .json sidecar); the paths written.
+    ``precision`` int8 quantizes an OpenVINO IR (the other formats are float32)."""
     if fmt not in WRITERS:
         raise ValueError(f"unknown export format {fmt!r}; accepted formats: {sorted(WRITERS)}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r}; accepted: {list(PRECISIONS)}")
+    if precision != "float32" and fmt != "openvino":
+        raise ValueError(f"--precision {precision} is an OpenVINO IR precision; {fmt} files are float32")
     with warnings.catch_warnings():
         if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
             warnings.simplefilter("ignore")
-        return WRITERS[fmt](sub, Path(output), resolution)
+        return WRITERS[fmt](sub, Path(output), resolution, precision)
 
 
-def _write_onnx(sub: EASNetSubnet, path: Path, resolution: tuple[int, int]) -> list[Path]:
+def _write_onnx(sub: EASNetSubnet, path: Path, resolution: tuple[int, int], precision: str) -> list[Path]:
     export_onnx(sub, path, resolution)
     return [path]
 
 
-def _write_safetensors(sub: EASNetSubnet, path: Path, resolution: tuple[int, int]) -> list[Path]:
+def _write_safetensors(sub: EASNetSubnet, path: Path, resolution: tuple[int, int], precision: str) -> list[Path]:
     sub.save(path)
     return [path, path.with_suffix(".json")]
 
 
-#: export format -> writer(sub, path, resolution) -> paths written
-WRITERS: dict[str, Callable[[EASNetSubnet, Path, tuple[int, int]], list[Path]]] = {
+def _write_openvino(sub: EASNetSubnet, path: Path, resolution: tuple[int, int], precision: str) -> list[Path]:
+    return export_openvino(sub, path, resolution, precision)
+
+
+#: precisions a file can be written in (bf16 is chosen when an IR is compiled, not stored in it)
+PRECISIONS = ("float32", "int8")
+#: export format -> writer(sub, path, resolution, precision) -> paths written
+WRITERS: dict[str, Callable[[EASNetSubnet, Path, tuple[int, int], str], list[Path]]] = {
     "onnx": _write_onnx,
     "safetensors": _write_safetensors,
-    "openvino": export_openvino,
+    "openvino": _write_openvino,
 }
 
 

@@ -165,28 +165,44 @@ class OnnxRuntimeBackend:
 
 @dataclass(frozen=True)
 class OpenVinoBackend:
-    """OpenVINO on the exported ONNX graph (``easnet_search.openvino_ir``), CPU, latency hint, f32 or bf16 precision.
+    """OpenVINO on the exported ONNX graph (``easnet_search.openvino_ir``), CPU, latency hint, f32, bf16 or int8.
 
     One compiled model and infer request per prepared module, reused for every run, as a deployment keeps them.
+    ``deform`` is the form the deformable convolutions are exported in (``ops.deform_conv.EXPORT_FORMS``); int8
+    quantizes each prepared graph with NNCF on its own example inputs (an operation's INT8 time does not depend on
+    the ranges the calibration finds, only on which operations are quantized).
     """
 
     device: str = "cpu"
     dtype: str = "float32"
     threads_hint: int = 0  # 0: OpenVINO's choice for the latency hint (the physical cores)
+    deform: str = "deformconv"
     name: str = "openvino"
 
     def __post_init__(self) -> None:
+        from easnet_search import openvino_ir
+        from easnet_search.ops.deform_conv import EXPORT_FORMS
+
         if self.device != "cpu":
             raise ValueError(f"the openvino backend profiles the CPU only, got device {self.device!r}; accepted: cpu")
-        check_dtype(self.dtype)
+        if self.dtype not in openvino_ir.PRECISIONS:
+            raise ValueError(f"unknown dtype {self.dtype!r} for openvino; accepted: {sorted(openvino_ir.PRECISIONS)}")
+        if self.deform not in EXPORT_FORMS:
+            raise ValueError(f"unknown deformable-conv form {self.deform!r}; accepted: {list(EXPORT_FORMS)}")
 
     def prepare(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> RunOnce:
-        """Export ``module`` at ``inputs``' shapes, compile it, return a single synchronous inference."""
+        """Export ``module`` at ``inputs``' shapes (quantized for int8), compile it, return one synchronous inference."""
         from easnet_search import openvino_ir
+        from easnet_search.ops.deform_conv import export_form
 
-        compiled = openvino_ir.compile_model(
-            openvino_ir.read_onnx(onnx_bytes(module, inputs)), self.dtype, self.threads_hint
-        )
+        with export_form(self.deform):
+            model = openvino_ir.read_onnx(onnx_bytes(module, inputs))
+        if self.dtype in openvino_ir.QUANTIZED:
+            from easnet_search.quantize import QuantizeRecipe, quantize_model
+
+            example = [x.numpy() for x in inputs]
+            model = quantize_model(model, [example, example], QuantizeRecipe(samples=2)).model
+        compiled = openvino_ir.compile_model(model, self.dtype, self.threads_hint)
         request = compiled.create_infer_request()
         feeds = [x.numpy() for x in inputs]
 
@@ -203,8 +219,21 @@ class OpenVinoBackend:
 BACKENDS: dict[str, type] = {"torch": TorchBackend, "onnxruntime": OnnxRuntimeBackend, "openvino": OpenVinoBackend}
 
 
-def make_backend(name: str, device: str = "cpu", dtype: str = "float32") -> Backend:
-    """The backend registered as ``name``; a ``ValueError`` lists the accepted ones."""
+def make_backend(name: str, device: str = "cpu", dtype: str = "float32", **options: object) -> Backend:
+    """The backend registered as ``name`` (``options``: its other fields); a ``ValueError`` lists the accepted ones."""
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r}; accepted: {sorted(BACKENDS)}")
-    return BACKENDS[name](device=device, dtype=dtype)
+    return BACKENDS[name](device=device, dtype=dtype, **options)
+
+
+#: backend options that change the graph a table was measured on (and so must be reproduced when it is used)
+GRAPH_OPTIONS = ("deform",)
+
+
+def table_backend(meta: dict, dtype: str | None = None) -> Backend:
+    """The backend a table's ``meta`` was profiled on, with the options that define its graph (``dtype``: another)."""
+    cls = BACKENDS.get(meta.get("backend", ""))
+    stored = meta.get("backend_options") or {}
+    fields = getattr(cls, "__dataclass_fields__", {})
+    options = {k: stored[k] for k in GRAPH_OPTIONS if k in stored and k in fields}
+    return make_backend(meta["backend"], meta["device"], dtype or meta["dtype"], **options)

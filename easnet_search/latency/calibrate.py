@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
-from easnet_search.latency.backends import Backend, make_backend
+from easnet_search.latency.backends import Backend, table_backend
 from easnet_search.latency.profile import _image_pair, fit_calibration, validation_figures
 from easnet_search.latency.table import LatencyTable
 
@@ -129,7 +129,7 @@ def calibrate_table(
 
         net = EASNet.from_pretrained()
     meta = table.meta
-    backend = backend if backend is not None else make_backend(meta["backend"], meta["device"], meta["dtype"])
+    backend = backend if backend is not None else table_backend(meta)
     archs = list(archs) if archs is not None else calibration_archs(table)
     if not archs:
         raise ValueError("calibrate_table needs at least one sub-network to measure")

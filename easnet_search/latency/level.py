@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
-from easnet_search.latency.backends import Backend, make_backend
+from easnet_search.latency.backends import Backend, table_backend
 from easnet_search.latency.calibrate import time_archs
 
 if TYPE_CHECKING:
@@ -110,7 +110,7 @@ def measure_level(
 
         net = EASNet.from_pretrained()
     meta = base.meta
-    backend = backend if backend is not None else make_backend(meta["backend"], meta["device"], meta["dtype"])
+    backend = backend if backend is not None else table_backend(meta)
     archs = list(archs) if archs is not None else level_archs()
     if not archs:
         raise ValueError("measure_level needs at least one sub-network to time")

@@ -183,9 +183,11 @@ def profile_table(
     e2e_repetitions: int = 3,
     seed: int = 0,
     progress: Progress | None = None,
+    backend_options: dict[str, Any] | None = None,
 ) -> LatencyTable:
-    """Time every operation at ``resolution`` on ``backend``; fit the calibration on the presets plus random
-    sub-networks (``calibrate`` in all), and measure ``validate`` other random ones end to end.
+    """Time every operation at ``resolution`` on ``backend`` (``backend_options``: its other fields, e.g. the
+    OpenVINO backend's ``deform``); fit the calibration on the presets plus random sub-networks (``calibrate`` in
+    all), and measure ``validate`` other random ones end to end.
 
     Timing runs in ``e2e_repetitions`` rounds; each round times every operation ``repetitions / rounds`` times
     and every sub-network once. Interleaving spreads both kinds of measurement over the same stretch of time,
@@ -197,7 +199,7 @@ def profile_table(
         raise ValueError(
             f"need repetitions >= 1, warmup >= 0 and e2e_repetitions >= 1, got {repetitions}, {warmup}, {e2e_repetitions}"
         )
-    runner = make_backend(backend, device, dtype)
+    runner = make_backend(backend, device, dtype, **(backend_options or {}))
     t_start = time.perf_counter()
     net = net.eval()
 

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from easnet_search.arch import Arch
-from easnet_search.latency.backends import Backend, make_backend
+from easnet_search.latency.backends import Backend, table_backend
 from easnet_search.latency.calibrate import WARMUP_ROUNDS
 from easnet_search.latency.profile import _image_pair, device_model, time_runs, validation_figures
 from easnet_search.latency.table import LatencyTable
@@ -98,7 +98,7 @@ def profile_resize(
     CPU without bf16 can time the resizes in float32) — the table records which."""
     meta = table.meta
     dtype = dtype or meta["dtype"]
-    backend = make_backend(meta["backend"], meta["device"], dtype)
+    backend = table_backend(meta, dtype)
     source = {
         "device_model": device_model(meta["device"]),
         "backend": meta["backend"],

@@ -362,16 +362,29 @@ def _head_params(s: int, r: int) -> int:
 _CELL = (PAD_MULTIPLE, PAD_MULTIPLE)
 
 
-@functools.cache
-def _head_flops_per_cell(s: int, r: int) -> int:
-    """FLOPs outside the feature pyramid per 48x48 cell of input, for ``s`` scales and ``r`` refinements."""
+#: ``measure_head_flops_per_cell(s, r)`` for every scale count and refinement depth, stored: measuring one traces a
+#: network on the meta device, 6 s of imports and tracing in a fresh process, paid by a service's or a CLI's first
+#: search (tests/search/test_encoding.py keeps the two equal)
+HEAD_FLOPS_PER_CELL: dict[tuple[int, int], int] = {
+    (2, 0): 192811008, (2, 1): 321705984, (2, 2): 837285888,
+    (3, 0): 225026560, (3, 1): 353921536, (3, 2): 869501440,
+    (4, 0): 262704704, (4, 1): 391599680, (4, 2): 907179584,
+}  # fmt: skip
+
+
+def measure_head_flops_per_cell(s: int, r: int) -> int:
+    """FLOPs outside the feature pyramid per 48x48 cell of input, for ``s`` scales and ``r`` refinements, counted by
+    ``count_flops`` on the smallest such sub-network."""
     from easnet_search.flops import count_flops
     from easnet_search.subnet import EASNetSubnet
 
     arch = _smallest(s, r)
     total = int(count_flops(EASNetSubnet(arch), _CELL))
-    log.debug("measured the head FLOPs of S=%d R=%d with count_flops", s, r)
     return total - 2 * int(feature_flops_genes(genes(arch)[None, :], _CELL)[0])
+
+
+def _head_flops_per_cell(s: int, r: int) -> int:
+    return HEAD_FLOPS_PER_CELL[(s, r)]
 
 
 def arch_params(arch: Arch) -> int:

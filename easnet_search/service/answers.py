@@ -22,6 +22,7 @@ from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.cache_entry import Entry
 from easnet_search.service.services import (
     ARTIFACT_FORMAT,
+    DEFAULT_IR,
     IR_BIN_FILE,
     IR_XML_FILE,
     ONNX_FILE,
@@ -43,23 +44,29 @@ def artifact_key(
     resolution: tuple[int, int],
     recalibrate: int,
     run_resolution: tuple[int, int] | None = None,
-    openvino: bool = False,
+    openvino: str | None = None,
 ) -> str:
     """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
     recalibration, the run resolution when it is lowered (so a network run at its camera's keeps its key), and
-    whether the entry holds an OpenVINO IR too (only OpenVINO tables' answers pay for converting it)."""
+    the OpenVINO IR variant the entry holds too, if any (only OpenVINO tables' answers pay for converting it)."""
     payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
     if run_resolution is not None and tuple(run_resolution) != tuple(resolution):
         payload += f"|run={format_resolution(run_resolution)}"
-    if openvino:
-        payload += "|openvino-ir"
+    if openvino:  # the default variant keeps the key it had before variants existed
+        payload += "|openvino-ir" if openvino == DEFAULT_IR else f"|openvino-ir={openvino}"
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
-def wants_openvino_ir(entry: TableEntry) -> bool:
-    """Whether answers for ``entry``'s table ship its OpenVINO IR: the table was profiled with OpenVINO."""
+def wants_openvino_ir(entry: TableEntry) -> str | None:
+    """The OpenVINO IR variant (``"<precision>:<deform form>"``) answers for ``entry``'s table ship, None for none:
+    the graph the table was profiled on, for tables profiled with OpenVINO (bf16 is chosen at compile time, so a
+    bf16 table's IR is float32)."""
     meta = getattr(entry.table, "meta", None) or {}
-    return str(meta.get("backend", "")).lower() == "openvino"
+    if str(meta.get("backend", "")).lower() != "openvino":
+        return None
+    precision = "int8" if meta.get("dtype") == "int8" else "float32"
+    deform = str((meta.get("backend_options") or {}).get("deform", "deformconv"))
+    return f"{precision}:{deform}"
 
 
 def check_request_limit(budget_ms: float, settings: Settings) -> None:
@@ -162,14 +169,14 @@ async def subnet_record(
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
     record.update(lowered_fields)
     if openvino:
-        record["openvino_ir"] = True  # the answer links the IR (its key already tells the entry holds one)
+        record["openvino_ir"] = True  # the answer links the IR (its key already tells which the entry holds)
     meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}
     if lowered:
         meta["run_resolution"] = format_resolution(run)
     options: dict[str, Any] = {"run_resolution": run} if lowered else {}
     if openvino:
         meta["openvino_ir"] = True
-        options["openvino"] = True
+        options["openvino"] = openvino
     build = partial(services.build, choice.arch, camera, **options)
     return await answer(cache, builds, offload, key, build, meta, record, wait_s)
 

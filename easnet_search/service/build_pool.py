@@ -80,12 +80,16 @@ def _ping() -> int:
 
 
 def _build(
-    arch: dict, resolution: tuple[int, int], folder: str, run: tuple[int, int] | None = None, openvino: bool = False
+    arch: dict,
+    resolution: tuple[int, int],
+    folder: str,
+    run: tuple[int, int] | None = None,
+    openvino: str | None = None,
 ) -> None:
     assert _builder is not None, "build worker not initialised"
     extra: dict[str, Any] = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
     if openvino:
-        extra["openvino"] = True
+        extra["openvino"] = str(openvino)
     _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
 
 
@@ -134,7 +138,7 @@ class ProcessSubnetBuilder:
         resolution: tuple[int, int],
         folder: Path,
         run_resolution: tuple[int, int] | None = None,
-        openvino: bool = False,
+        openvino: str | None = None,
     ) -> None:
         """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
         run = None if run_resolution is None else tuple(run_resolution)

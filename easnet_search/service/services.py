@@ -34,6 +34,8 @@ WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "model.onnx"
 #: the OpenVINO IR of an answer for an OpenVINO table (the graph its latencies were measured with)
 IR_XML_FILE = "model.xml"
+#: the OpenVINO IR variant ("<precision>:<deformable-conv form>") read from the served ONNX file itself
+DEFAULT_IR = "float32:deformconv"
 IR_BIN_FILE = "model.bin"
 ARTIFACT_FORMAT = "easnet-service-artifact/1"
 #: matched with ``fullmatch``: ``$`` alone would accept a trailing newline (``nl%0A`` made the file ``nl\n.json``)
@@ -87,10 +89,11 @@ class SubnetBuilder:
         resolution: tuple[int, int],
         folder: Path,
         run_resolution: tuple[int, int] | None = None,
-        openvino: bool = False,
+        openvino: str | None = None,
     ) -> None:
         """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``, taking a
-        ``resolution`` pair (run at ``run_resolution`` inside when given); with ``openvino``, its IR too."""
+        ``resolution`` pair (run at ``run_resolution`` inside when given); with ``openvino`` (an IR variant,
+        ``"<precision>:<deform form>"``), its IR too."""
         from easnet_search.export import export_onnx
 
         sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
@@ -98,10 +101,18 @@ class SubnetBuilder:
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size
             export_onnx(sub, folder / ONNX_FILE, resolution)
-        if openvino:  # read from the very ONNX file served beside it
-            from easnet_search import openvino_ir
+        if not openvino:
+            return
+        from easnet_search import openvino_ir
 
+        if openvino == DEFAULT_IR:  # read from the very ONNX file served beside it
             openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
+            return
+        precision, _, deform = openvino.partition(":")
+        with self._export_lock, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = openvino_ir.subnet_model(sub, resolution, precision, deform)
+        openvino_ir.save_ir(model, folder / IR_XML_FILE)
 
 
 class InProcessCalibrator:

@@ -80,12 +80,17 @@ def test_the_refit_recovers_a_known_slope_and_keeps_the_old_calibration(tmp_path
 def test_history_is_newest_first_bounded_and_survives_a_round_trip(tmp_path, net) -> None:
     path = write_fake_table(tmp_path, "dev")
     table = LatencyTable.load(path)
+    # a history already full (oldest last), then two refits: the bound holds and the newest come first
+    full = tuple({"slope": 100.0 + k, "intercept": 0.0, "n": 2, "calibrated_at": None} for k in range(HISTORY_LIMIT))
+    table = table.with_calibration(replace(table.calibration, history=full))
     clock = FakeClock()
-    for k in range(HISTORY_LIMIT + 2):
+    for k in range(2):
         backend = LinearBackend(table, clock, 1.0 + k, 0.0)
         table = calibrate_table(table, net, backend, 1, archs=TWO, clock=clock, fingerprint_machine=False).table
     history = table.calibration.history
-    assert len(history) == HISTORY_LIMIT and history[0]["slope"] == pytest.approx(HISTORY_LIMIT + 1.0)
+    assert len(history) == HISTORY_LIMIT and history[0]["slope"] == pytest.approx(1.0)
+    assert history[1]["slope"] == 1.5 and history[2]["slope"] == 100.0  # the refits, then the oldest kept
+    assert history[-1]["slope"] == 100.0 + HISTORY_LIMIT - 3  # the two oldest of the full history dropped
     table.save(path)
     again = LatencyTable.load(path)
     assert again.calibration == table.calibration
@@ -115,7 +120,7 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
     clock = FakeClock()
     monkeypatch.setattr("easnet_search.cli.latency.load_supernet", lambda p: net)
     monkeypatch.setattr(
-        "easnet_search.latency.calibrate.make_backend", lambda *a: LinearBackend(table, clock, 2.0, 1.0)
+        "easnet_search.latency.calibrate.table_backend", lambda *a: LinearBackend(table, clock, 2.0, 1.0)
     )
     monkeypatch.setattr(
         "easnet_search.latency.calibrate.calibrate_table", functools.partial(calibrate_table, clock=clock)

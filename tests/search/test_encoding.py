@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from easnet_search import Arch, EASNet, EASNetSubnet
+from easnet_search.arch import REFINE_CHOICES, SCALE_CHOICES
 from easnet_search.flops import count_flops
 from easnet_search.search import encoding as enc
 
@@ -112,6 +113,12 @@ def test_flops_are_exact() -> None:
     a = Arch.sample(rng)
     arch = Arch(ks=a.ks, e=a.e, d=(4, 3, 2, 4), s=4)
     assert enc.arch_flops(arch, (100, 150)) == count_flops(EASNetSubnet(arch), (100, 150))
+
+
+@pytest.mark.parametrize("s", SCALE_CHOICES)
+@pytest.mark.parametrize("r", REFINE_CHOICES)
+def test_the_stored_head_flops_are_the_counted_ones(s: int, r: int) -> None:
+    assert enc.HEAD_FLOPS_PER_CELL[(s, r)] == enc.measure_head_flops_per_cell(s, r)
 
 
 def test_feature_flops_scale_with_blocks() -> None:

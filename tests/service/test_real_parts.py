@@ -162,7 +162,7 @@ def test_the_builder_writes_an_openvino_ir_that_answers_as_the_onnx_graph(tmp_pa
     from easnet_search.service.services import IR_XML_FILE, ONNX_FILE
 
     torch.manual_seed(0)
-    SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino=True)
+    SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino="float32:deformconv")
     assert (tmp_path / "model.bin").stat().st_size > 0
     g = torch.Generator().manual_seed(1)
     left = normalize_image(torch.rand(1, 3, 96, 192, generator=g)).numpy()
@@ -173,3 +173,26 @@ def test_the_builder_writes_an_openvino_ir_that_answers_as_the_onnx_graph(tmp_pa
     got = next(iter(compiled({"left": left, "right": right}).values()))
     assert got.shape == expected.shape
     assert float(np.abs(got - expected).max()) < 1e-2 * max(1.0, float(np.abs(expected).max()))
+
+
+def test_an_int8_or_columns_table_gets_its_own_ir_variant_and_key() -> None:
+    from types import SimpleNamespace
+
+    from easnet_search.service.answers import artifact_key, wants_openvino_ir
+
+    def entry(meta: dict) -> SimpleNamespace:
+        return SimpleNamespace(table=SimpleNamespace(meta=meta))
+
+    bf16 = {"backend": "openvino", "dtype": "bfloat16", "backend_options": {"threads_hint": 0}}
+    assert wants_openvino_ir(entry(bf16)) == "float32:deformconv"  # bf16 is chosen when the IR is compiled
+    int8 = {"backend": "openvino", "dtype": "int8", "backend_options": {"deform": "columns"}}
+    assert wants_openvino_ir(entry(int8)) == "int8:columns"
+    assert wants_openvino_ir(entry({"backend": "torch", "dtype": "float32"})) is None
+    args = (Arch.preset("S"), "sha", (96, 192), 8)
+    plain, default, quantized = (artifact_key(*args, None, v) for v in (None, "float32:deformconv", "int8:columns"))
+    assert len({plain, default, quantized}) == 3
+    # the default variant keeps the key entries had before variants existed
+    from easnet_search.service.services import ARTIFACT_FORMAT
+
+    old = f"{ARTIFACT_FORMAT}|{Arch.preset('S').id}|sha|96x192|recalibrate=8|openvino-ir"
+    assert default == hashlib.sha256(old.encode()).hexdigest()[:24]
