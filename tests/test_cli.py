@@ -96,7 +96,8 @@ def test_export_onnx(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     import onnxruntime as ort
 
     out = tmp_path / "sub" / "s.onnx"
-    assert main(["export", "--arch", "S", "--resolution", RES, "-o", str(out)]) == 0
+    # one recalibration batch: the statistics do not matter to the format (tests/test_deploy.py covers them)
+    assert main(["export", "--arch", "S", "--resolution", RES, "-o", str(out), "--recalibrate", "1"]) == 0
     assert str(out) in capsys.readouterr().out
     session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == ["left", "right"]
@@ -115,13 +116,13 @@ def test_export_safetensors_with_supernet(tmp_path: Path, capsys: pytest.Capture
     out = tmp_path / "s.safetensors"
     assert main(["export", "--arch", "S", "-o", str(out), "--weights", str(weights)]) == 2
     assert "--weights" in capsys.readouterr().err and not out.exists()
-    assert main(["export", "--arch", "S", "-o", str(out), "--supernet", str(weights)]) == 0
+    assert main(["export", "--arch", "S", "-o", str(out), "--supernet", str(weights), "--recalibrate", "1"]) == 0
     captured = capsys.readouterr()
     printed = captured.out
     assert str(out) in printed and str(out.with_suffix(".json")) in printed
     sub = load_subnet(out)
     assert sub.arch == Arch.preset("S")
-    expected = net.extract(Arch.preset("S")).state_dict()  # the default recipe: recalibrated, as everywhere
+    expected = net.extract(Arch.preset("S"), 1).state_dict()  # the recipe (on one batch), as everywhere
     got = sub.state_dict()
     assert set(got) == set(expected)
     assert all(torch.equal(got[k], expected[k]) for k in expected)

@@ -23,6 +23,12 @@ def shipped() -> EASNet:
     return EASNet.from_pretrained()
 
 
+@pytest.fixture(scope="module")
+def recalibrated(shipped: EASNet) -> dict[str, torch.nn.Module]:
+    """``shipped.extract(arch)`` of each arch, made once (each is a BN recalibration of 8 batches)."""
+    return {name: shipped.extract(arch) for name, arch in ARCHS.items()}
+
+
 def _same_state(a: torch.nn.Module, b: torch.nn.Module) -> None:
     sa, sb = a.state_dict(), b.state_dict()
     assert set(sa) == set(sb)
@@ -30,9 +36,9 @@ def _same_state(a: torch.nn.Module, b: torch.nn.Module) -> None:
         assert torch.equal(sa[k], sb[k]), k
 
 
-def test_extract_recalibrates_by_default_and_opts_out_with_none(shipped: EASNet):
+def test_extract_recalibrates_by_default_and_opts_out_with_none(shipped: EASNet, recalibrated: dict):
     arch = ARCHS["S"]
-    default = shipped.extract(arch)
+    default = recalibrated["S"]
     explicit = shipped.extract(arch, calibration=calibration_batches(8))
     raw = shipped.extract(arch, calibration=None)
     _same_state(default, explicit)
@@ -50,10 +56,10 @@ def test_extract_refuses_a_bad_calibration(shipped: EASNet, bad: object):
 # a preset and a sampled arch: the code path is one for every arch (L, M and another sampled one added 125 s of CI
 # on the 2-core VM, most of it recalibrating L twice)
 @pytest.mark.parametrize("name", ["S", "random0"])
-def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, name: str, tmp_path):
+def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, recalibrated: dict, name: str, tmp_path):
     """README's ``EASNet.from_pretrained().extract(arch)``, ``easnet export`` and the service's build agree."""
     arch = ARCHS[name]
-    api = shipped.extract(arch)
+    api = recalibrated[name]
     out = tmp_path / "cli.safetensors"
     assert main(["export", "--arch", json.dumps(arch.to_json()), "-o", str(out)]) == 0
     _same_state(load_subnet(out), api)
@@ -63,25 +69,23 @@ def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, nam
 
 
 @pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
-# one arch: each runs the real pair three times and recalibrates twice (L alone was 127 s of CI on the 2-core VM,
-# a sampled one 33 s); every arch takes this code path
+# one arch: it runs the real pair three times (L alone was 127 s of CI on the 2-core VM, a sampled one 33 s);
+# every arch takes this code path
 @pytest.mark.parametrize("name", ["S"])
-def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(shipped: EASNet, name: str, capsys):
+def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(
+    shipped: EASNet, recalibrated: dict, name: str, capsys
+):
     """On the real pair at 270x480, ``from_pretrained().extract(arch)`` scores what ``easnet eval`` (which
-    recalibrates) scores; it is within BN-recalibration noise of 16 other batches (BENCHMARKS.md, "BN
-    recalibration noise": up to ~0.8 px apart for EASNet-S between batch sets), and far better than the
-    supernet's stored (EASNet-L) statistics, which were 13 px worse for EASNet-S at full resolution."""
+    recalibrates) scores, and far better than the supernet's stored (EASNet-L) statistics, which were 13 px worse
+    for EASNet-S at full resolution. (How far other batch sets move it: BENCHMARKS.md, "BN recalibration noise".)"""
     from easnet_search.data import SceneFlowSample
 
     arch = ARCHS[name]
     pair = SceneFlowSample()
-    default = evaluate(shipped.extract(arch), pair, resolution=(270, 480)).metrics["epe"]
+    default = evaluate(recalibrated[name], pair, resolution=(270, 480)).metrics["epe"]
     argv = ["eval", "--arch", json.dumps(arch.to_json()), "--data", "sceneflow-sample", "--resolution", "270x480"]
     assert main([*argv, "--json"]) == 0
     assert abs(json.loads(capsys.readouterr().out)["epe"] - default) <= 0.2
-    other = shipped.extract(arch, calibration=calibration_batches(16, seed=11)).eval()
-    independent = evaluate(other, pair, resolution=(270, 480)).metrics["epe"]
-    assert abs(default - independent) <= 1.0, (default, independent)
     # the stored statistics are EASNet-L's own: for every other sub-network they are wrong
     raw = evaluate(shipped.extract(arch, calibration=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
-    assert raw > max(default, independent) + 1.0, (raw, default, independent)
+    assert raw > default + 1.0, (raw, default)

@@ -359,15 +359,17 @@ class SceneFlowSample(StereoDataset):
     def __init__(self, path: PathLike | None = None) -> None:
         folder = Path(path).expanduser() if path is not None else default_sample_path()
         if not folder.is_dir():
-            if path is not None or os.environ.get("EASNET_SAMPLE_DIR"):
+            hint = (
+                "; the pair is not shipped with the package: run from the clone beside ../shared, or point "
+                "EASNET_SAMPLE_DIR or sceneflow-sample:<folder> at a folder holding it, or use the synthetic "
+                "validation set (--data synthetic)"
+            )
+            if path is not None:
                 where, hint = f"no folder {folder}", ""
+            elif os.environ.get("EASNET_SAMPLE_DIR"):
+                where = f"no folder {folder} (EASNET_SAMPLE_DIR)"
             else:
                 where = "no folder " + " nor ".join(str(c) for c in sample_candidates())
-                hint = (
-                    "; the pair is not shipped with the package: run from the clone beside ../shared, or point "
-                    "EASNET_SAMPLE_DIR or sceneflow-sample:<folder> at a folder holding it, or use the synthetic "
-                    "validation set (--data synthetic)"
-                )
             raise FileNotFoundError(f"SceneFlowSample: {where} (expected it to hold {', '.join(self.FILES)}){hint}")
         left, right, disp = (_require(folder / f, "SceneFlowSample", "file") for f in self.FILES)
         super().__init__([(left, right, disp)], read_disparity)

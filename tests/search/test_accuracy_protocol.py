@@ -113,8 +113,8 @@ def test_a_tiny_dataset_is_deterministic_names_its_supernet_and_refuses_to_mix(t
     config = AccuracyConfig(
         val_pairs=4, resolution=(96, 192), recalibrate=1, real_pair=str(pair), real_resolutions=((48, 96), (96, 192))
     )
-    first = build_accuracy_dataset(tmp_path / "a.csv", 2, config=config)
-    again = build_accuracy_dataset(tmp_path / "b.csv", 2, config=config)
+    first = build_accuracy_dataset(tmp_path / "a.csv", 1, config=config)  # one row: each is a full measurement
+    again = build_accuracy_dataset(tmp_path / "b.csv", 1, config=config)
     assert [r["epe"] for r in first] == [r["epe"] for r in again]
     with (tmp_path / "a.csv").open(newline="") as f:
         assert tuple(csv.DictReader(f).fieldnames or ()) == COLUMNS

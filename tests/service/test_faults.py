@@ -179,7 +179,7 @@ def test_a_table_replaced_while_requests_run(tmp_path: Path, env: dict[str, str]
     statuses: list[int] = []
     try:
         with httpx.Client(base_url=server.base, timeout=300) as http:
-            budget = _budget(http, 1.5)
+            budget = _budget(http, 1.1)  # both versions meet it (the second is 5 % slower); a short search
             stop = threading.Event()
 
             def ask() -> None:
