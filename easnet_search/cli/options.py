@@ -132,7 +132,7 @@ def add_arch_option(parser: argparse.ArgumentParser, default: str | None = None)
         required=default is None,
         default=default,
         help='sub-network: a preset (L, M, S), a JSON object {"ks": [16], "e": [16], "d": [4], "s": int} '
-        "or the path of a JSON file holding one (as is, or under \"arch\": the .json beside --save-weights' file, "
+        'or the path of a JSON file holding one (as is, or under "arch": the .json beside --save-weights\' file, '
         "a --json answer)" + (f" (default: {default})" if default else ""),
     )
 

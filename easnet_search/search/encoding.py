@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import logging
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,8 +35,6 @@ from easnet_search.arch import (
 from easnet_search.layers.mbconv import middle_channels, se_channels
 from easnet_search.modules.features import UNIT_STRIDES, block_io
 from easnet_search.stereo import PAD_MULTIPLE, check_resolution, padded_size
-
-log = logging.getLogger(__name__)
 
 #: number of choices of each of the 38 genes: 16 kernels, 16 expand ratios, 4 depths, 1 scale count, 1 refinement
 GENE_SIZES: np.ndarray = np.array(
