@@ -161,10 +161,8 @@ def subnet_model(sub: Any, resolution: tuple[int, int], dtype: str = "float32", 
 
     if dtype not in PRECISIONS:
         raise ValueError(f"unknown dtype {dtype!r} for OpenVINO; accepted: {sorted(PRECISIONS)}")
-    model = read_onnx(subnet_onnx(sub, resolution, deform))
     if dtype in QUANTIZED:
-        from easnet_search.quantize import QuantizeRecipe, calibration_inputs, quantize_model
+        from easnet_search.quantize import quantize_subnet
 
-        recipe = QuantizeRecipe()
-        model = quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe).model
-    return model
+        return quantize_subnet(sub, resolution, deform=deform).model
+    return read_onnx(subnet_onnx(sub, resolution, deform))

@@ -128,10 +128,13 @@ def quantize_model(model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: Q
     return report
 
 
-def quantize_subnet(sub: Any, resolution: tuple[int, int], recipe: QuantizeRecipe | None = None) -> QuantizeReport:
-    """The INT8 OpenVINO model of ``sub`` (an extracted ``EASNetSubnet``) at ``resolution``."""
+def quantize_subnet(
+    sub: Any, resolution: tuple[int, int], recipe: QuantizeRecipe | None = None, deform: str = "deformconv"
+) -> QuantizeReport:
+    """The INT8 OpenVINO model of ``sub`` (an extracted ``EASNetSubnet``) at ``resolution`` (``deform``: the
+    deformable convolutions' export form)."""
     from easnet_search.export import subnet_onnx
 
     recipe = recipe or QuantizeRecipe()
-    model = read_onnx(subnet_onnx(sub, resolution))
+    model = read_onnx(subnet_onnx(sub, resolution, deform))
     return quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe)
