@@ -152,8 +152,7 @@ def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
 def _calibrate(args: argparse.Namespace) -> int:
     from easnet_search.latency import TableCatalog
     from easnet_search.latency.calibrate import calibrate_table
-    from easnet_search.latency.catalog import shipped_dir
-    from easnet_search.latency.user_tables import calibrate_hint, user_tables_dir
+    from easnet_search.latency.folders import calibrate_hint, shipped_dir, user_tables_dir
 
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     entry = TableCatalog().resolve(args.table, resolution)

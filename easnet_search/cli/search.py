@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
@@ -22,6 +22,10 @@ from easnet_search.cli.options import (
     parse_resolution_option,
     print_rows,
 )
+
+if TYPE_CHECKING:
+    from easnet_search.latency.entry import Table
+    from easnet_search.latency.fingerprint import MachineCheck
 
 SEARCH_PROG = "easnet-search"
 
@@ -160,14 +164,12 @@ def build_search_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _machine_check(table: Any) -> Any:
+def _machine_check(table: Table) -> MachineCheck | None:
     """The machine check of a CPU table profiled on this CPU model (None for other devices and machines)."""
-    from easnet_search.latency.catalog import machine_model
+    from easnet_search.latency.fingerprint import check_machine
+    from easnet_search.latency.machine import measurable_here
 
-    meta = table.meta
-    if meta.get("device") != "cpu" or meta.get("device_model") != machine_model("cpu"):
-        return None
-    return table.check_machine()
+    return check_machine(table) if measurable_here(table.meta) else None
 
 
 def _list_devices(as_json: bool) -> int:
@@ -207,6 +209,7 @@ def _list_devices(as_json: bool) -> int:
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency import TableCatalog
+    from easnet_search.latency.level import measure_level
     from easnet_search.search.find import choose_subnet
     from easnet_search.stereo import format_resolution
 
@@ -228,7 +231,7 @@ def _search(args: argparse.Namespace) -> int:
     net = load_supernet(args.supernet) if needs_net else None  # fail before searching
     level = None
     if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
-        level = family.top.table.measure_level(net)  # one backend: one level for every run resolution
+        level = measure_level(family.top.table, net)  # one backend: one level for every run resolution
         family = family.mapped(level.apply)
         # said before the search, so that a budget nothing fits is read against the adjusted predictions
         print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)

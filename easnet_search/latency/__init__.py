@@ -10,9 +10,10 @@ from easnet_search.latency.catalog import (
     resolve_table,
 )
 from easnet_search.latency.family import TableFamily
-from easnet_search.latency.profile import measure_arch, profile_table
+from easnet_search.latency.profile import profile_table
 from easnet_search.latency.resize import ResizeCost, ResizeNotMeasured
 from easnet_search.latency.table import Calibration, LatencyTable, TableError
+from easnet_search.latency.timing import measure_arch
 
 __all__ = [
     "BACKENDS",

@@ -1,5 +1,5 @@
 """Quick calibration on the machine where a table is used: re-measure a few sub-networks end to end and refit the
-table's linear calibration (``easnet calibrate``, ``LatencyTable.calibrate``).
+table's linear calibration (``easnet calibrate``, ``calibrate_table``).
 
 A table's per-operation times hold their ratios from machine to machine far better than their level: the level
 moves with the VM's state, the neighbours' load and the clock. A handful of whole-network measurements, spread
@@ -10,18 +10,18 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import gc
 import logging
-import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import Backend, table_backend
-from easnet_search.latency.profile import _image_pair, fit_calibration, validation_figures
-from easnet_search.latency.table import LatencyTable
+from easnet_search.latency.table import Calibration, LatencyTable
+from easnet_search.latency.timing import time_archs
 
 if TYPE_CHECKING:
     from easnet_search.supernet import EASNet
@@ -31,10 +31,6 @@ log = logging.getLogger(__name__)
 
 #: calibrations kept in a table's history (older ones are dropped)
 HISTORY_LIMIT = 20
-#: untimed rounds before the timed ones: an OpenVINO network runs its first three calls after compiling 25-60 %
-#: slow (torch only its first), and one warm-up round left calibrations and level checks biased slow
-#: (BENCHMARKS.md, "The level check")
-WARMUP_ROUNDS = 3
 
 
 def calibration_archs(table: LatencyTable) -> list[Arch]:
@@ -52,35 +48,38 @@ def calibration_archs(table: LatencyTable) -> list[Arch]:
     return unique
 
 
-def time_archs(
-    net: EASNet,
-    backend: Backend,
-    archs: Sequence[Arch],
-    resolution: tuple[int, int],
-    repetitions: int = 3,
-    clock: Callable[[], float] = time.perf_counter,
-    warmup: int = WARMUP_ROUNDS,
-) -> list[float]:
-    """Median end-to-end milliseconds of each of ``archs`` (extracted, fused) on ``backend``, after ``warmup``
-    interleaved untimed rounds, timed in ``repetitions`` interleaved rounds."""
-    images = _image_pair(resolution, 0)
-    runs = [backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images) for arch in archs]
-    for _ in range(max(warmup, 1)):  # a new network's first calls pay one-off setup
-        for run in runs:
-            run()
-    times: list[list[float]] = [[] for _ in archs]
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(repetitions):  # rounds: a drifting machine biases no sub-network against another
-            for i, run in enumerate(runs):
-                t0 = clock()
-                run()
-                times[i].append((clock() - t0) * 1e3)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-    return [statistics.median(t) for t in times]
+def fit_calibration(
+    raw: Sequence[float], measured: Sequence[float], samples: Sequence[dict[str, Any]] = ()
+) -> Calibration:
+    """Least-squares ``measured ~= slope * raw + intercept``; falls back to a ratio if the fit is not increasing."""
+    from sklearn.linear_model import LinearRegression
+
+    x = np.asarray(raw, dtype=float).reshape(-1, 1)
+    y = np.asarray(measured, dtype=float)
+    if len(y) == 0:
+        return Calibration()
+    if len(y) >= 2 and np.ptp(x) > 0:
+        fit = LinearRegression().fit(x, y)
+        slope, intercept = float(fit.coef_[0]), float(fit.intercept_)
+        if slope > 0:
+            return Calibration(slope, intercept, len(y), tuple(samples))
+    return Calibration(float(np.median(y / x[:, 0])), 0.0, len(y), tuple(samples))
+
+
+def validation_figures(predicted: Sequence[float], measured: Sequence[float]) -> dict[str, float]:
+    """Share within +/-10 %, mean absolute percentage error, Kendall tau and worst error of predictions."""
+    from scipy.stats import kendalltau
+
+    p, m = np.asarray(predicted, dtype=float), np.asarray(measured, dtype=float)
+    rel = np.abs(p - m) / m
+    tau = float(kendalltau(p, m).statistic) if len(p) > 1 else float("nan")
+    return {
+        "n": len(p),
+        "within_10pct": float(np.mean(rel <= 0.10)),
+        "mape": float(100 * np.mean(rel)),
+        "kendall_tau": tau if np.isfinite(tau) else 0.0,
+        "max_abs_pct": float(100 * np.max(rel)),
+    }
 
 
 @dataclass(frozen=True)

@@ -14,155 +14,37 @@ For a search, ``resolve_family(device, camera)`` gives the tables of one family 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
-import platform
 import re
 import threading
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
-from easnet_search.arch import Arch
-from easnet_search.latency.table import LatencyTable, TableError
+from easnet_search.latency import machine
+from easnet_search.latency.entry import (
+    DEFAULT_RESOLUTION,
+    ResolutionNotProfiled,
+    Table,
+    TableEntry,
+    UnknownDevice,
+    is_validated,
+    table_family,
+)
+from easnet_search.latency.family import TableFamily, pick_family, single
+from easnet_search.latency.folders import env_dirs, shipped_dir
+from easnet_search.latency.table import LatencyTable
 from easnet_search.stereo import format_resolution
 
 log = logging.getLogger(__name__)
 
-TABLES_ENV = "EASNET_TABLES_DIR"
-#: the resolution chosen when a device has tables at several and none is asked for
-DEFAULT_RESOLUTION = (540, 960)
-#: a table is "validated" when at least this share of its held-out sub-networks measured within +/-10 %
-VALIDATED_SHARE = 0.9
-_FAMILY_SUFFIX = re.compile(r"-\d+x\d+$")
 _DEVICE_KIND = re.compile(r"^(cpu|cuda)(:\d+)?$")
-
-
-class Table(Protocol):
-    """What the catalog, the search and the service need of a latency table (``LatencyTable`` has it)."""
-
-    @property
-    def name(self) -> str: ...
-    @property
-    def resolution(self) -> tuple[int, int]: ...
-    @property
-    def meta(self) -> dict[str, Any]: ...
-    @property
-    def validation(self) -> dict[str, Any] | None: ...
-    def predict(self, arch: Arch) -> float: ...
-    def fastest(self) -> tuple[Arch, float]: ...
-    def slowest(self) -> tuple[Arch, float]: ...
-    def to_json(self) -> dict[str, Any]: ...
-    def save(self, path: str | os.PathLike[str]) -> None: ...
 
 
 #: ``(JSON object, source for messages, table name) -> table``; raises ``ValueError`` for an invalid table
 ParseTable = Callable[[Any, str, str], Table]
-
-
-class UnknownDevice(TableError, LookupError):
-    """No table, family or device of that name; ``known`` lists the table names."""
-
-    def __init__(self, device: str, known: Sequence[str], families: Sequence[str], devices: Sequence[str]) -> None:
-        self.device = device
-        self.known = list(known)
-        shown = ", ".join(self.known) if self.known else "none (profile one with `easnet profile`)"
-        extra = ""
-        if families:
-            extra += f"; families: {', '.join(families)}"
-        if devices:
-            extra += f"; devices: {', '.join(devices)}"
-        super().__init__(f"unknown device {device!r}; known latency tables: {shown}{extra}")
-
-
-class ResolutionNotProfiled(TableError):
-    """The device has tables, but none at the resolution asked for, or several equally good ones."""
-
-    def __init__(self, device: str, message: str) -> None:
-        self.device = device
-        super().__init__(message)
-
-
-def table_family(name: str) -> str:
-    """A table's name without a trailing ``-HxW``."""
-    return _FAMILY_SUFFIX.sub("", name)
-
-
-def table_fingerprint(table: Table) -> str:
-    """SHA-256 of the table's canonical JSON (changes whenever its content does)."""
-    return hashlib.sha256(json.dumps(table.to_json(), sort_keys=True, default=str).encode()).hexdigest()
-
-
-def shipped_dir() -> Path:
-    """The folder of the tables shipped with the project."""
-    return Path(__file__).resolve().parents[1] / "latency_tables"
-
-
-def env_dirs() -> list[Path]:
-    """The folders named by ``EASNET_TABLES_DIR``."""
-    return [Path(p) for p in os.environ.get(TABLES_ENV, "").split(os.pathsep) if p]
-
-
-def _device_kind(device: Any) -> str:
-    return str(device).split(":")[0]
-
-
-@cache
-def machine_model(kind: str) -> str:
-    """This machine's CPU model (from /proc/cpuinfo) or CUDA device name, as tables record it in ``device_model``."""
-    if kind == "cuda":
-        try:
-            import torch
-
-            return torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA device"
-        except Exception:  # no usable CUDA: no table is "profiled here"
-            return "no CUDA device"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
-
-
-@dataclass(frozen=True)
-class TableEntry:
-    """A loaded latency table with what the catalog derives from it once."""
-
-    table: Table
-    fingerprint: str
-    #: "shipped" (the package's folder or EASNET_TABLES_DIR), "local" (upload and extra folders) or "file"
-    source: str
-    fastest_ms: float
-    slowest_ms: float
-    path: Path | None = None
-
-    @classmethod
-    def of(cls, table: Table, source: str, path: Path | None = None) -> TableEntry:
-        """The entry of ``table``, computing its fingerprint and latency range."""
-        fastest, slowest = table.fastest()[1], table.slowest()[1]
-        return cls(table, table_fingerprint(table), source, float(fastest), float(slowest), path)
-
-    @property
-    def name(self) -> str:
-        """The table's name."""
-        return self.table.name
-
-    @property
-    def family(self) -> str:
-        """The table's name without ``-HxW``."""
-        return table_family(self.table.name)
-
-    @property
-    def resolution(self) -> tuple[int, int]:
-        """``(H, W)`` the table was profiled at."""
-        h, w = self.table.resolution
-        return int(h), int(w)
 
 
 def _parse_latency_table(doc: Any, source: str, name: str) -> Table:
@@ -303,13 +185,11 @@ class TableCatalog:
 
     def resolve_family(
         self, device: str | None = None, camera: Sequence[int] | None = None, allow_paths: bool = True
-    ) -> Any:
+    ) -> TableFamily:
         """The ``TableFamily`` (``easnet_search.latency.family``) of the run resolutions ``device`` offers a
         ``camera`` pair: a table file, or a table name without a camera or with its own resolution, fixes the run
         resolution; a family, a device, or a table name with another camera (its family) offers every table at or
         below the camera (default 540x960). ``UnknownDevice`` or ``ResolutionNotProfiled``."""
-        from easnet_search.latency.family import pick_family, single
-
         dev = "cpu" if device is None else str(device)
         cam = None if camera is None else (int(camera[0]), int(camera[1]))
         exact = self.get(dev)
@@ -338,20 +218,13 @@ def _candidates(entries: Iterable[TableEntry], device: str, exact: TableEntry | 
     found = [e for e in entries if str(e.table.meta.get("device")) == device]
     if found or not _DEVICE_KIND.match(device):
         return found
-    return [e for e in entries if _device_kind(e.table.meta.get("device")) == _device_kind(device)]
+    return [e for e in entries if machine.device_kind(e.table.meta.get("device")) == machine.device_kind(device)]
 
 
 def _rank(entry: TableEntry) -> tuple[bool, ...]:
     """Smaller is better: profiled on this machine's CPU/GPU model, at the default resolution, validated."""
-    meta = entry.table.meta
-    here = machine_model(_device_kind(meta.get("device")))
-    return (meta.get("device_model") != here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
-
-
-def is_validated(table: Table) -> bool:
-    """Whether ``table``'s end-to-end validation put at least ``VALIDATED_SHARE`` of its sub-networks within 10 %."""
-    share = (table.validation or {}).get("within_10pct")
-    return isinstance(share, (int, float)) and share >= VALIDATED_SHARE
+    here = machine.profiled_here(entry.table.meta)
+    return (not here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
 
 
 def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:

@@ -18,14 +18,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from easnet_search.latency import catalog
-from easnet_search.latency.catalog import (
-    DEFAULT_RESOLUTION,
-    ResolutionNotProfiled,
-    TableEntry,
-    _device_kind,
-    is_validated,
-)
+from easnet_search.latency import machine
+from easnet_search.latency.entry import DEFAULT_RESOLUTION, ResolutionNotProfiled, Table, TableEntry, is_validated
 from easnet_search.latency.resize import ResizeNotMeasured
 from easnet_search.stereo import format_resolution, parse_resolution
 
@@ -43,7 +37,7 @@ class TableFamily:
         """The table at the largest run resolution."""
         return self.entries[-1]
 
-    def mapped(self, change: Callable[[Any], Any]) -> TableFamily:
+    def mapped(self, change: Callable[[Table], Table]) -> TableFamily:
         """This family with ``change(table)`` in place of each table (e.g. scaled to this machine's level)."""
         entries = tuple(TableEntry.of(change(e.table), e.source, e.path) for e in self.entries)
         return replace(self, entries=entries)
@@ -78,15 +72,12 @@ def fits(run: Sequence[int], camera: Sequence[int]) -> bool:
     return int(run[0]) <= int(camera[0]) and int(run[1]) <= int(camera[1])
 
 
-def run_cost(table: Any, camera: Sequence[int]) -> float:
+def run_cost(table: Table, camera: Sequence[int]) -> float:
     """What a ``camera`` pair adds to ``table``'s predictions (ms): 0 at its own resolution, else its measured
-    resize cost; ``ResizeNotMeasured`` for a table that has none (or, like a test's fake, no such figures)."""
+    resize cost; ``ResizeNotMeasured`` for a table that has none."""
     if tuple(int(v) for v in table.resolution) == (int(camera[0]), int(camera[1])):
         return 0.0
-    measured = getattr(table, "resize_ms", None)
-    if measured is None:
-        raise ResizeNotMeasured(f"{table.name} has no resize cost measured")
-    return float(measured(tuple(camera)))
+    return float(table.resize_ms((int(camera[0]), int(camera[1]))))
 
 
 def usable(entry: TableEntry, camera: tuple[int, int]) -> bool:
@@ -147,11 +138,9 @@ def _best_per_resolution(runs: list[TableEntry]) -> list[TableEntry]:
 
 def _family_rank(family: TableFamily) -> tuple:
     top = family.top
-    meta = top.table.meta
-    here = catalog.machine_model(_device_kind(meta.get("device")))
     h, w = top.resolution
     return (
-        meta.get("device_model") != here,
+        not machine.profiled_here(top.table.meta),
         -(h * w),
         not is_validated(top.table),
         round(top.fastest_ms, 3),

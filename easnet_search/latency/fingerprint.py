@@ -21,7 +21,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from easnet_search.latency.user_tables import calibrate_hint
+from easnet_search.latency.folders import calibrate_hint
 
 FINGERPRINT_VERSION = 1
 #: how far off (either way) the machine may be before a warning: the tables' own validation bar is +/-10 %

@@ -12,7 +12,6 @@ not written anywhere.
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as dt
 import math
 import time
@@ -22,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import Backend, table_backend
-from easnet_search.latency.calibrate import time_archs
+from easnet_search.latency.timing import time_archs
 
 if TYPE_CHECKING:
     from easnet_search.latency.table import LatencyTable
@@ -132,10 +131,3 @@ def measure_level(
         clock() - started,
         dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
     )
-
-
-def scaled_calibration(calibration: Any, ratio: float) -> Any:
-    """``calibration`` whose every prediction is ``ratio`` times the original (slope and intercept scaled)."""
-    if not (isinstance(ratio, int | float) and math.isfinite(ratio) and ratio > 0):
-        raise ValueError(f"a level is a finite factor > 0, got {ratio!r}")
-    return dataclasses.replace(calibration, slope=calibration.slope * ratio, intercept=calibration.intercept * ratio)

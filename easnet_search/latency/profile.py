@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import gc
 import importlib
 import logging
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,10 +17,12 @@ import numpy as np
 import torch
 
 from easnet_search.arch import Arch
-from easnet_search.latency.backends import Backend, RunOnce, make_backend
-from easnet_search.latency.catalog import machine_model
+from easnet_search.latency.backends import RunOnce, make_backend
+from easnet_search.latency.calibrate import fit_calibration, validation_figures
+from easnet_search.latency.machine import device_model
 from easnet_search.latency.pieces import iter_pieces, num_pieces
-from easnet_search.latency.table import Calibration, LatencyTable
+from easnet_search.latency.table import LatencyTable
+from easnet_search.latency.timing import image_pair, summarize, time_runs
 from easnet_search.stereo import padded_size
 from easnet_search.supernet import EASNet
 
@@ -31,120 +32,11 @@ log = logging.getLogger(__name__)
 Progress = Callable[[str, float, float], None]
 
 
-@dataclass(frozen=True)
-class Timing:
-    """Repeated wall-clock timings of one callable, in ms."""
-
-    mean_ms: float
-    std_ms: float
-    median_ms: float
-    count: int
-
-    def to_json(self) -> dict[str, float]:
-        """The table entry."""
-        return {"mean_ms": self.mean_ms, "std_ms": self.std_ms, "median_ms": self.median_ms, "count": self.count}
-
-
-def time_runs(run: RunOnce, n: int) -> list[float]:
-    """Wall times (ms) of ``n`` calls of ``run`` (which synchronises itself), with the garbage collector paused."""
-    times = []
-    gc_was_enabled = gc.isenabled()
-    gc.disable()  # a collection inside one timed run would be charged to that operation
-    try:
-        for _ in range(n):
-            t0 = time.perf_counter()
-            run()
-            times.append((time.perf_counter() - t0) * 1e3)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-    return times
-
-
-def summarize(times: Sequence[float]) -> Timing:
-    """Mean, standard deviation, median and count of ``times`` (ms)."""
-    if not times:
-        raise ValueError("no timings to summarize")
-    std = statistics.stdev(times) if len(times) > 1 else 0.0
-    return Timing(statistics.fmean(times), std, statistics.median(times), len(times))
-
-
-def time_callable(run: RunOnce, repetitions: int, warmup: int) -> Timing:
-    """Call ``run`` ``warmup`` times untimed, then ``repetitions`` times timed."""
-    if repetitions < 1 or warmup < 0:
-        raise ValueError(f"need repetitions >= 1 and warmup >= 0, got {repetitions} and {warmup}")
-    for _ in range(warmup):
-        run()
-    return summarize(time_runs(run, repetitions))
-
-
-def device_model(device: str) -> str:
-    """The CPU model string (from /proc/cpuinfo) or the CUDA device name."""
-    if device.startswith("cuda"):
-        return torch.cuda.get_device_name(torch.device(device))
-    return machine_model("cpu")
-
-
 def _version(package: str) -> str:
     try:
         return str(importlib.import_module(package).__version__)
     except ImportError:
         return "not installed"
-
-
-def measure_arch(
-    net: EASNet,
-    arch: Arch,
-    backend: Backend,
-    resolution: tuple[int, int],
-    repetitions: int = 3,
-    warmup: int = 1,
-    seed: int = 0,
-) -> Timing:
-    """End-to-end latency of ``arch`` extracted from ``net`` and run on ``backend`` at ``resolution`` (ms)."""
-    sub = net.extract(arch, calibration=None).fuse().eval()  # timing: statistics do not matter
-    return time_callable(backend.prepare(sub, _image_pair(resolution, seed)), repetitions, warmup)
-
-
-def _image_pair(resolution: tuple[int, int], seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """A random normalised-image pair ``[1, 3, H, W]`` (latency does not depend on the content)."""
-    gen = torch.Generator().manual_seed(seed)
-    h, w = resolution
-    return torch.randn(1, 3, h, w, generator=gen), torch.randn(1, 3, h, w, generator=gen)
-
-
-def fit_calibration(
-    raw: Sequence[float], measured: Sequence[float], samples: Sequence[dict[str, Any]] = ()
-) -> Calibration:
-    """Least-squares ``measured ~= slope * raw + intercept``; falls back to a ratio if the fit is not increasing."""
-    from sklearn.linear_model import LinearRegression
-
-    x = np.asarray(raw, dtype=float).reshape(-1, 1)
-    y = np.asarray(measured, dtype=float)
-    if len(y) == 0:
-        return Calibration()
-    if len(y) >= 2 and np.ptp(x) > 0:
-        fit = LinearRegression().fit(x, y)
-        slope, intercept = float(fit.coef_[0]), float(fit.intercept_)
-        if slope > 0:
-            return Calibration(slope, intercept, len(y), tuple(samples))
-    return Calibration(float(np.median(y / x[:, 0])), 0.0, len(y), tuple(samples))
-
-
-def validation_figures(predicted: Sequence[float], measured: Sequence[float]) -> dict[str, float]:
-    """Share within +/-10 %, mean absolute percentage error, Kendall tau and worst error of predictions."""
-    from scipy.stats import kendalltau
-
-    p, m = np.asarray(predicted, dtype=float), np.asarray(measured, dtype=float)
-    rel = np.abs(p - m) / m
-    tau = float(kendalltau(p, m).statistic) if len(p) > 1 else float("nan")
-    return {
-        "n": len(p),
-        "within_10pct": float(np.mean(rel <= 0.10)),
-        "mape": float(100 * np.mean(rel)),
-        "kendall_tau": tau if np.isfinite(tau) else 0.0,
-        "max_abs_pct": float(100 * np.max(rel)),
-    }
 
 
 def _distinct_archs(rng: np.random.Generator, n: int, exclude: set[str]) -> list[Arch]:
@@ -208,7 +100,7 @@ def profile_table(
     seen.update(a.id for a in presets)
     cal_archs = presets + _distinct_archs(np.random.default_rng([seed, 0]), calibrate - len(presets), seen)
     val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
-    images = _image_pair(resolution, seed)
+    images = image_pair(resolution, seed)
 
     jobs: list[_Job] = []
     total = num_pieces() + len(cal_archs) + len(val_archs)

@@ -21,9 +21,10 @@ from torch import nn
 
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import Backend, table_backend
-from easnet_search.latency.calibrate import WARMUP_ROUNDS
-from easnet_search.latency.profile import _image_pair, device_model, time_runs, validation_figures
+from easnet_search.latency.calibrate import validation_figures
+from easnet_search.latency.machine import device_model
 from easnet_search.latency.table import LatencyTable
+from easnet_search.latency.timing import WARMUP_ROUNDS, image_pair, time_runs
 from easnet_search.ops.disparity import resize, upsample_disparity
 from easnet_search.stereo import format_resolution
 
@@ -67,8 +68,8 @@ def measure_resize(
     backend: Backend, run: tuple[int, int], camera: tuple[int, int], repetitions: int = 60
 ) -> dict[str, float]:
     """Milliseconds the resizes add for a ``camera`` pair run at ``run`` on ``backend`` (and the two timings)."""
-    with_resize = backend.prepare(_Resized(run), _image_pair(camera, 0))
-    without = backend.prepare(_Resized(None), _image_pair(run, 0))
+    with_resize = backend.prepare(_Resized(run), image_pair(camera, 0))
+    without = backend.prepare(_Resized(None), image_pair(run, 0))
     camera_ms, run_ms = _alternate([with_resize, without], repetitions)
     return {"ms": max(camera_ms - run_ms, 0.0), "camera_graph_ms": camera_ms, "run_graph_ms": run_ms}
 
@@ -133,8 +134,8 @@ def validate_camera_graphs(
     samples = []
     for arch in validation_archs(table, n):
         sub = net.extract(arch, calibration=None).fuse().eval()
-        at_camera = backend.prepare(sub.running_at(run), _image_pair(camera, 0))
-        at_run = backend.prepare(sub, _image_pair(run, 0))
+        at_camera = backend.prepare(sub.running_at(run), image_pair(camera, 0))
+        at_run = backend.prepare(sub, image_pair(run, 0))
         camera_ms, run_ms = _alternate([at_camera, at_run], repetitions)
         samples.append(
             {

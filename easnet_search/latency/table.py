@@ -90,6 +90,12 @@ class Calibration:
         """The calibrated prediction for a raw sum."""
         return self.slope * raw_ms + self.intercept
 
+    def scaled(self, ratio: float) -> Calibration:
+        """This calibration with every prediction ``ratio`` times the original (slope and intercept scaled)."""
+        if not (isinstance(ratio, int | float) and math.isfinite(ratio) and ratio > 0):
+            raise ValueError(f"a level is a finite factor > 0, got {ratio!r}")
+        return replace(self, slope=self.slope * ratio, intercept=self.intercept * ratio)
+
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return {
@@ -307,53 +313,21 @@ class LatencyTable:
         """A copy with ``resize`` costs."""
         return replace(self, resize=resize)
 
-    def calibrate(self, net: Any = None, backend: Any = None, repetitions: int = 3) -> LatencyTable:
-        """This table with its calibration refitted on end-to-end measurements made here now (about a minute;
-        see ``easnet_search.latency.calibrate.calibrate_table``, which also reports the measurements)."""
-        from easnet_search.latency.calibrate import calibrate_table
-
-        return calibrate_table(self, net, backend, repetitions).table
-
-    def check_machine(self) -> Any:
-        """How this machine compares now with the moment the table was measured (``MachineCheck``; under a
-        second: a micro-benchmark at the table's resolution, see ``easnet_search.latency.fingerprint``)."""
-        from easnet_search.latency.fingerprint import check_machine
-
-        return check_machine(self)
-
-    def measure_level(self, net: Any = None, backend: Any = None, repetitions: int = 5) -> Any:
-        """How fast this machine runs this table's sub-networks now, against its predictions (``LevelCheck``; EASNet-M
-        and -S timed end to end, 4-40 s: see ``easnet_search.latency.level``)."""
-        from easnet_search.latency.level import measure_level
-
-        return measure_level(self, net, backend, repetitions=repetitions)
-
-    def adjust_to_machine(self, net: Any = None, backend: Any = None, repetitions: int = 5) -> LatencyTable:
-        """This table with its predictions scaled by the level this machine measures now (``measure_level``)."""
-        return self.measure_level(net, backend, repetitions).apply(self)
-
     def scaled(self, ratio: float, level: dict[str, Any] | None = None) -> LatencyTable:
         """A copy whose every prediction is ``ratio`` times this table's base (unscaled) prediction; ``meta["level"]``
         holds the factor and what the ``level`` argument says measured it. The entries are untouched, so a stored
         Pareto front still answers it."""
-        from easnet_search.latency.level import scaled_calibration
-
         base = self.unscaled()
         record = {**(level or {}), "ratio": float(ratio)}
-        return replace(
-            base, meta={**base.meta, "level": record}, calibration=scaled_calibration(base.calibration, ratio)
-        )
+        return replace(base, meta={**base.meta, "level": record}, calibration=base.calibration.scaled(ratio))
 
     def unscaled(self) -> LatencyTable:
         """This table without a level it was scaled by (itself when it has none)."""
         level = self.meta.get("level")
         if not isinstance(level, dict):
             return self
-        from easnet_search.latency.level import scaled_calibration
-
         meta = {k: v for k, v in self.meta.items() if k != "level"}
-        calibration = scaled_calibration(self.calibration, 1.0 / float(level["ratio"]))
-        return replace(self, meta=meta, calibration=calibration)
+        return replace(self, meta=meta, calibration=self.calibration.scaled(1.0 / float(level["ratio"])))
 
     def with_meta(self, **changes: Any) -> LatencyTable:
         """A copy whose meta has ``changes`` applied."""

@@ -14,13 +14,14 @@ from easnet_search.latency import (
     list_tables,
     resolve_table,
 )
-from easnet_search.latency.catalog import TABLES_ENV, shipped_dir, table_family
+from easnet_search.latency.entry import table_family
+from easnet_search.latency.folders import TABLES_ENV, shipped_dir
 
 
 @pytest.fixture
 def here(monkeypatch):
     """This machine's CPU model is "Test CPU" (the fake tables' default)."""
-    monkeypatch.setattr("easnet_search.latency.catalog.machine_model", lambda kind: "Test CPU")
+    monkeypatch.setattr("easnet_search.latency.machine.machine_model", lambda kind: "Test CPU")
 
 
 def catalog_of(*folders, **kwargs):

@@ -21,7 +21,7 @@ SMALL, LARGE = (96, 192), (192, 384)
 
 @pytest.fixture
 def here(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("easnet_search.latency.catalog.machine_model", lambda kind: "Test CPU")
+    monkeypatch.setattr("easnet_search.latency.machine.machine_model", lambda kind: "Test CPU")
 
 
 def write(folder: Path, name: str, resolution: tuple[int, int], speed: float, resize: dict | None = None) -> None:

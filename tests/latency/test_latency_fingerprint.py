@@ -6,7 +6,7 @@ import pytest
 from table_fakes import write_fake_table
 
 from easnet_search.latency import LatencyTable
-from easnet_search.latency.fingerprint import WARN_RATIO, MachineCheck, compare, measure_fingerprint
+from easnet_search.latency.fingerprint import WARN_RATIO, MachineCheck, check_machine, compare, measure_fingerprint
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_a_table_without_a_fingerprint_is_not_benchmarked(tmp_path, monkeypatch)
         raise AssertionError("nothing stored to compare with: no micro-benchmark")
 
     monkeypatch.setattr("easnet_search.latency.fingerprint.measure_fingerprint", never)
-    check = LatencyTable.load(write_fake_table(tmp_path, "dev")).check_machine()
+    check = check_machine(LatencyTable.load(write_fake_table(tmp_path, "dev")))
     assert check.ratio is None and check.ops_ratio == {}
 
 
@@ -61,21 +61,22 @@ def test_a_stored_fingerprint_round_trips_and_is_checked(tmp_path, fingerprint: 
     LatencyTable.load(path).with_meta(fingerprint=fingerprint).save(path)
     table = LatencyTable.load(path)
     assert table.meta["fingerprint"] == fingerprint
-    check = table.check_machine()
+    check = check_machine(table)
     assert isinstance(check, MachineCheck) and check.ratio is not None and check.ratio > 0
     assert set(check.ops_ratio) == set(fingerprint["ops_ms"])
 
 
 def test_easnet_search_warns_when_the_machine_is_off(tmp_path, monkeypatch, capsys) -> None:
-    import easnet_search.latency.catalog as catalog
+    import easnet_search.latency.fingerprint as fingerprint
+    import easnet_search.latency.machine as machine
     from easnet_search.cli import search_main
     from easnet_search.latency import list_tables
 
     table = list_tables()[0]
     # the check runs for tables profiled on this machine's CPU model: make this one so, whatever CPU runs the test
-    monkeypatch.setattr(catalog, "machine_model", lambda kind: table.meta["device_model"])
+    monkeypatch.setattr(machine, "machine_model", lambda kind: table.meta["device_model"])
     slow = MachineCheck(table.name, 1.0 + 2 * WARN_RATIO, {}, "2026-12-16T09:00:00+00:00")
-    monkeypatch.setattr(LatencyTable, "check_machine", lambda self: slow)
+    monkeypatch.setattr(fingerprint, "check_machine", lambda table: slow)
     budget = table.slowest()[1]
     assert search_main(["--budget", f"{budget}ms", "--device", table.name]) == 0
     captured = capsys.readouterr()

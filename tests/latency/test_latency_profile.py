@@ -7,9 +7,10 @@ import torch
 from easnet_search import Arch, EASNet
 from easnet_search.latency import LatencyTable, OnnxRuntimeBackend, TorchBackend, make_backend, profile_table
 from easnet_search.latency.backends import check_device
+from easnet_search.latency.calibrate import fit_calibration, validation_figures
 from easnet_search.latency.keys import all_keys
 from easnet_search.latency.pieces import iter_pieces, num_pieces
-from easnet_search.latency.profile import fit_calibration, time_callable, validation_figures
+from easnet_search.latency.timing import time_callable
 from easnet_search.stereo import padded_size
 
 TINY = (48, 96)

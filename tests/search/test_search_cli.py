@@ -39,9 +39,10 @@ def tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     write_table(folder, "fakecpu-144x288", (144, 288))
     write_table(folder, "fakegpu-96x192", (96, 192), device="cuda:0", model="Fake GPU")
     import easnet_search.latency.catalog as catalog
+    from easnet_search.latency.folders import TABLES_ENV
 
     monkeypatch.setattr(catalog, "shipped_dir", lambda: tmp_path / "no-shipped-tables")
-    monkeypatch.setenv(catalog.TABLES_ENV, str(folder))
+    monkeypatch.setenv(TABLES_ENV, str(folder))
     pred = tmp_path / "predictor.json"
     linear_predictor().save(pred)
     monkeypatch.setattr(P, "DEFAULT_PATH", pred)

@@ -1,10 +1,22 @@
-"""Where a user's own tables live: the first folder of ``EASNET_TABLES_DIR``, searched before the shipped ones."""
+"""Where latency tables live: the shipped folder, the folders of ``EASNET_TABLES_DIR`` (the first of them is the
+user's own, searched before the shipped one), and the command that puts a calibrated copy there."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-from easnet_search.latency.catalog import TABLES_ENV, env_dirs
+TABLES_ENV = "EASNET_TABLES_DIR"
+
+
+def shipped_dir() -> Path:
+    """The folder of the tables shipped with the project."""
+    return Path(__file__).resolve().parents[1] / "latency_tables"
+
+
+def env_dirs() -> list[Path]:
+    """The folders named by ``EASNET_TABLES_DIR`` (``os.pathsep``-separated)."""
+    return [Path(p) for p in os.environ.get(TABLES_ENV, "").split(os.pathsep) if p]
 
 
 def user_tables_dir() -> Path | None:
