@@ -13,7 +13,7 @@ from easnet_search.cli import main
 from easnet_search.data.datasets import default_sample_path
 from easnet_search.deploy import calibration_batches
 from easnet_search.evaluate import evaluate
-from easnet_search.service.services import WEIGHTS_FILE, SubnetBuilder
+from easnet_search.service.builder import WEIGHTS_FILE, SubnetBuilder
 
 ARCHS = {"S": Arch.preset("S"), "random0": Arch.sample(np.random.default_rng(0))}
 

@@ -250,23 +250,28 @@ def choose_subnet(
     min_refinement: int = 0,
     refine: bool = False,
     fronts: Any = None,
+    search: Callable[[Table, float], SubnetChoice] | None = None,
 ) -> tuple[SubnetChoice, SearchResult | None]:
     """The product's answer for ``family``'s camera within ``budget_ms`` (CLI, service and Python): the run
     resolution and the architecture chosen together (``best_over_runs`` of ``best_subnet``), as the camera sees it
-    (``SubnetChoice.resolution`` the camera's, ``run_resolution`` the chosen one, the resizes in the latency)."""
-    if predictor is None:
+    (``SubnetChoice.resolution`` the camera's, ``run_resolution`` the chosen one, the resizes in the latency).
+
+    ``search(table, budget)``, when given, answers for one table in place of ``best_subnet`` (the service's
+    configured search, or a test's fake); the other options are then its business and no ``SearchResult`` comes
+    back."""
+    results: dict[str, SearchResult | None] = {}
+    if search is None and predictor is None:
         from easnet_search.search.predictor import AccuracyPredictor
 
         predictor = AccuracyPredictor.default()
-    results: dict[str, SearchResult | None] = {}
 
-    def search(table: Table, budget: float) -> SubnetChoice:
+    def best(table: Table, budget: float) -> SubnetChoice:
         choice, results[table.name] = best_subnet(
             table, budget, predictor, seed=seed, min_refinement=min_refinement, refine=refine, fronts=fronts
         )
         return choice
 
-    choice, entry, resize_ms = best_over_runs(family, budget_ms, search)
+    choice, entry, resize_ms = best_over_runs(family, budget_ms, search if search is not None else best)
     log.info("%s: run at %s for a %s camera", choice.arch.summary(), format_resolution(choice.run),
              format_resolution(family.camera))  # fmt: skip
-    return choice.at_camera(family.camera, resize_ms), results[entry.name]
+    return choice.at_camera(family.camera, resize_ms), results.get(entry.name)

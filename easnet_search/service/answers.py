@@ -1,5 +1,5 @@
 """The one operation behind ``POST /subnet``: the best sub-network for a camera on a device within a budget, as a
-stored answer whose files are built once, behind it (``subnet_record``), and the request limits it checks first."""
+stored answer whose files are built once, behind it (``subnet_record``)."""
 
 from __future__ import annotations
 
@@ -13,27 +13,19 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fastapi.exceptions import RequestValidationError
-
 from easnet_search.arch import Arch
-from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.latency.catalog import TableEntry
+from easnet_search.service.builder import ARTIFACT_FORMAT, DEFAULT_IR, IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.cache_entry import Entry
-from easnet_search.service.services import (
-    ARTIFACT_FORMAT,
-    DEFAULT_IR,
-    IR_BIN_FILE,
-    IR_XML_FILE,
-    ONNX_FILE,
-    WEIGHTS_FILE,
-    Choice,
-    Services,
-)
-from easnet_search.service.settings import Settings
+from easnet_search.service.services import Services
+from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
-    from easnet_search.service.deps import Offload
+    from easnet_search.latency.family import TableFamily
+    from easnet_search.search.find import SubnetChoice
+    from easnet_search.service.offload import Offload
 
 log = logging.getLogger(__name__)
 
@@ -69,50 +61,6 @@ def wants_openvino_ir(entry: TableEntry) -> str | None:
     return f"{precision}:{deform}"
 
 
-def check_request_limit(budget_ms: float, settings: Settings) -> None:
-    """422 (as a validation error of ``latency_ms``) for a budget over the server's ``EASNET_MAX_LATENCY_MS``."""
-    if budget_ms > settings.max_latency_ms:
-        raise RequestValidationError(
-            [
-                {
-                    "type": "less_than_equal",
-                    "loc": ("body", "latency_ms"),
-                    "msg": f"Input should be less than or equal to {settings.max_latency_ms:g} "
-                    "(the server's EASNET_MAX_LATENCY_MS)",
-                    "input": budget_ms,
-                    "ctx": {"le": settings.max_latency_ms},
-                }
-            ]
-        )
-
-
-def pixel_limit_problem(resolution: tuple[int, int], settings: Settings, what: str) -> str | None:
-    """Why ``resolution`` is over the server's ``EASNET_MAX_PIXELS`` (None when it is within)."""
-    h, w = resolution
-    if h * w <= settings.max_pixels:
-        return None
-    return (
-        f"{what} {h}x{w} has {h * w} pixels, over this server's limit of {settings.max_pixels} "
-        "(EASNET_MAX_PIXELS; 1080x1920 by default)"
-    )
-
-
-def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -> None:
-    """422 (as a validation error of ``resolution``) for a camera over the server's ``EASNET_MAX_PIXELS``."""
-    problem = None if resolution is None else pixel_limit_problem(resolution, settings, "the resolution")
-    if problem is not None:
-        raise RequestValidationError(
-            [
-                {
-                    "type": "value_error",
-                    "loc": ("body", "resolution"),
-                    "msg": problem,
-                    "input": format_resolution(resolution),
-                }
-            ]
-        )
-
-
 def _table_variant(entry: TableEntry, lowered: bool) -> str:
     """What of ``entry``'s table an answer depends on: all of it, less the resize costs for an answer run at the
     camera's resolution (so adding resize figures to a table keeps those answers' ids)."""
@@ -123,11 +71,18 @@ def _table_variant(entry: TableEntry, lowered: bool) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _search_family(services: Services, family: Any, budget_ms: float) -> tuple[Choice, TableEntry, float, str]:
-    from easnet_search.search.find import best_over_runs
+def _search_family(services: Services, family: TableFamily, budget_ms: float) -> tuple[SubnetChoice, TableEntry, str]:
+    """``choose_subnet`` for ``family``'s camera with the service's per-table search: the choice (as the camera sees
+    it), the entry of the table it runs on, and what of that table the answer depends on."""
+    from easnet_search.search.find import choose_subnet
 
-    choice, entry, resize_ms = best_over_runs(family, budget_ms, services.search)
-    return choice, entry, resize_ms, _table_variant(entry, entry.resolution != family.camera)
+    choice, _ = choose_subnet(family, budget_ms, search=services.search)
+    entry = next(e for e in family.entries if e.name == choice.table_name)
+    return choice, entry, _table_variant(entry, entry.resolution != family.camera)
+
+
+#: the fields of ``SubnetChoice.to_json`` an answer run at its camera's resolution leaves out of its id
+LOWERED_FIELDS = ("run_resolution", "resize_ms")
 
 
 async def subnet_record(
@@ -136,38 +91,28 @@ async def subnet_record(
     memo: MemoLRU[Any, Any],
     offload: Offload,
     builds: BuildTracker,
-    family: Any,
+    family: TableFamily,
     budget_ms: float,
     wait_s: float = 0.0,
 ) -> dict[str, Any]:
     """The answer for the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
-    resolutions: ``easnet_search.search.find.best_over_runs``), with the state of its files (``answer``).
+    resolutions: ``easnet_search.search.find.choose_subnet``, the CLI's rule), with the state of its files
+    (``answer``): the choice's ``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) with its id.
 
     The search is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
     """
     tables = tuple((e.name, e.fingerprint) for e in family.entries)
-    choice, entry, resize_ms, variant = await memo.get(
+    choice, entry, variant = await memo.get(
         (tables, family.camera, budget_ms), partial(offload.cpu, _search_family, services, family, budget_ms)
     )
     camera, run = family.camera, entry.resolution
     lowered = run != camera
     openvino = wants_openvino_ir(entry)
     key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run, openvino)
-    record: dict[str, Any] = {
-        "arch": choice.arch.to_json(),
-        "predicted_epe": float(choice.predicted_epe),
-        "predicted_epe_unit": str(getattr(choice, "epe_unit", "px")),
-        "predicted_latency_ms": float(choice.predicted_latency_ms) + resize_ms,
-        "params": int(choice.params),
-        "flops": int(choice.flops),
-        "device": entry.name,
-        "resolution": format_resolution(camera),
-    }
-    lowered_fields = {"run_resolution": format_resolution(run), "resize_ms": float(resize_ms)}
+    record: dict[str, Any] = choice.to_json()
     # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
-    variant_fields = {**record, **(lowered_fields if lowered else {}), "table": variant}
+    variant_fields = {k: v for k, v in record.items() if lowered or k not in LOWERED_FIELDS} | {"table": variant}
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
-    record.update(lowered_fields)
     if openvino:
         record["openvino_ir"] = True  # the answer links the IR (its key already tells which the entry holds)
     meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}

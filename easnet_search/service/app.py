@@ -1,33 +1,30 @@
-"""The FastAPI app: ``create_app(settings)``; heavy objects load in the lifespan into ``app.state``."""
+"""The FastAPI app: ``create_app(settings)``; its ``AppState`` is made in the lifespan, where the heavy services
+load in the background; the middlewares bound and log every request."""
 
 from __future__ import annotations
 
 import asyncio
 import json
 import logging
-import math
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
-from typing import Any
 
-from fastapi import FastAPI, Request
-from fastapi.encoders import jsonable_encoder
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from easnet_search import __version__
-from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
-from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import ArtifactCache, CacheUnavailable, MemoLRU
-from easnet_search.service.request_id import HEADER, REQUEST_ID, current_request_id, request_id_for
+from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.deps import STATE_KEY
+from easnet_search.service.handlers import SafeJSONResponse, install_handlers
+from easnet_search.service.request_id import HEADER, REQUEST_ID, request_id_for
 from easnet_search.service.routers import devices, health, subnet
-from easnet_search.service.services import MachineChecks, ServicesLoader, load_services
+from easnet_search.service.services import ServicesLoader, load_services
 from easnet_search.service.settings import Settings
+from easnet_search.service.state import AppState
 
 log = logging.getLogger(__name__)
 access_log = logging.getLogger("easnet_search.access")
@@ -194,79 +191,21 @@ class AccessLogMiddleware:
             access_log.log(logging.DEBUG if probe else logging.INFO, json.dumps(record, ensure_ascii=True))
 
 
-def _finite(value: Any) -> Any:
-    """``value`` with non-finite floats (NaN, infinities: not JSON) replaced by their names."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
-class SafeJSONResponse(JSONResponse):
-    """JSON with non-ASCII escaped: a lone surrogate from a client (``"\\ud800"``) echoed in an error message is
-    valid escaped JSON, where Starlette's UTF-8 encoding raised and turned the 4xx into a 500."""
-
-    def render(self, content: Any) -> bytes:
-        """``content`` as compact ASCII JSON (NaN refused, as Starlette does)."""
-        return json.dumps(content, ensure_ascii=True, allow_nan=False, separators=(",", ":")).encode("ascii")
-
-
-async def validation_error(request: Request, exc: Exception) -> JSONResponse:
-    """422 with FastAPI's error list, made JSON-safe (a NaN input must not turn the 422 into a 500)."""
-    errors = exc.errors() if isinstance(exc, RequestValidationError) else [{"msg": str(exc)}]
-    return SafeJSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
-
-
-async def unknown_device(request: Request, exc: UnknownDevice) -> JSONResponse:
-    """404 naming the device and listing the known tables."""
-    return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
-
-
-async def resolution_not_profiled(request: Request, exc: ResolutionNotProfiled) -> JSONResponse:
-    """422: the device has tables, but none fits the resolution asked for."""
-    return SafeJSONResponse({"detail": str(exc), "device": exc.device}, 422)
-
-
-async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONResponse:
-    """422 with the fastest achievable latency of the table."""
-    fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
-    return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
-
-
-async def cache_unavailable(request: Request, exc: CacheUnavailable) -> JSONResponse:
-    """503 with Retry-After: the disk is full or read-only; the same request succeeds once there is room."""
-    return SafeJSONResponse(
-        {"detail": f"{exc.strerror}; nothing was stored, retry later"}, 503, headers={"Retry-After": "30"}
-    )
-
-
-async def internal_error(request: Request, exc: Exception) -> JSONResponse:
-    """500 naming the request id, with the traceback logged once under that id (the client can quote it)."""
-    rid = current_request_id() or "-"
-    log.error("unhandled %s serving %s %s", type(exc).__name__, request.method, request.url.path, exc_info=exc)
-    body = {"detail": "internal server error; the server's log has the details", "request_id": rid}
-    return SafeJSONResponse(body, 500, headers={HEADER: rid})
-
-
-async def _load(app: FastAPI, loader: ServicesLoader, settings: Settings) -> None:
-    """Build the services in the thread pool and publish them on ``app.state`` (or the error)."""
+async def _load(state: AppState, loader: ServicesLoader) -> None:
+    """Build the services in the thread pool and publish them on ``state`` (or the error)."""
+    loop = asyncio.get_running_loop()
     try:
-        services = await asyncio.get_running_loop().run_in_executor(app.state.executor, loader, settings)
+        services = await loop.run_in_executor(state.executor, loader, state.settings)
     except Exception as exc:
         log.exception("loading the service failed")
-        app.state.load_error = f"{type(exc).__name__}: {exc}"
+        state.load_error = f"{type(exc).__name__}: {exc}"
         return
-    app.state.services = services
+    state.services = services
     log.info("service ready")
-    if settings.calibrate_on_start and services.calibrate is not None:
-        from easnet_search.service.services import calibrate_on_start
+    if state.settings.calibrate_on_start and services.calibrate is not None:
+        from easnet_search.service.device_tables import calibrate_on_start
 
-        app.state.calibrating = asyncio.get_running_loop().run_in_executor(
-            app.state.executor, calibrate_on_start, services, services.catalog
-        )
+        state.calibrating = loop.run_in_executor(state.executor, calibrate_on_start, services, services.catalog)
 
 
 def create_app(settings: Settings | None = None, loader: ServicesLoader | None = None) -> FastAPI:
@@ -276,35 +215,33 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        """Start the thread pool and the cache, load the services in the background, clean up at shutdown."""
-        app.state.settings = settings
-        app.state.services = None
-        app.state.load_error = None
-        app.state.upload_lock = asyncio.Lock()
-        app.state.calibrate_lock = asyncio.Lock()
-        app.state.machine_checks = MachineChecks()
-        app.state.search_memo = MemoLRU(settings.search_cache_size)
+        """Start the thread pools and the cache, load the services in the background, clean up at shutdown."""
         cache = ArtifactCache(settings.resolved_cache_dir, settings.cache_max_bytes)
         executor = ThreadPoolExecutor(settings.worker_threads, thread_name_prefix="easnet-service")
-        app.state.executor = executor
         # builds wait in threads of their own: a search never queues behind them
         build_executor = ThreadPoolExecutor(
             max(1, settings.build_processes or settings.worker_threads), thread_name_prefix="easnet-build"
         )
-        app.state.build_executor = build_executor
-        app.state.builds = BuildTracker()
+        state = AppState(
+            settings=settings,
+            cache=cache,
+            search_memo=MemoLRU(settings.search_cache_size),
+            executor=executor,
+            build_executor=build_executor,
+            builds=BuildTracker(),
+        )
         await asyncio.get_running_loop().run_in_executor(executor, cache.prepare)
-        app.state.cache = cache
-        loading = asyncio.create_task(_load(app, loader, settings))
-        app.state.loading = loading
+        setattr(app.state, STATE_KEY, state)
+        loading = asyncio.create_task(_load(state, loader))
+        state.loading = loading
         if not settings.background_load:
             await loading
         try:
             yield
         finally:
             loading.cancel()
-            await app.state.builds.close()
-            services = app.state.services
+            await state.builds.close()
+            services = state.services
             if services is not None and services.close is not None:
                 services.close()
             build_executor.shutdown(wait=True, cancel_futures=True)
@@ -322,13 +259,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         redoc_url="/redoc",
         default_response_class=SafeJSONResponse,
     )
-    app.state.settings = settings
-    app.add_exception_handler(RequestValidationError, validation_error)
-    app.add_exception_handler(UnknownDevice, unknown_device)
-    app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
-    app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
-    app.add_exception_handler(CacheUnavailable, cache_unavailable)
-    app.add_exception_handler(Exception, internal_error)
+    install_handlers(app)
     # Added innermost first: the access log sees every answer, HEAD becomes GET before anything else runs.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     if settings.trusted_hosts != ["*"]:

@@ -50,7 +50,7 @@ def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int,
         start_orphan_watch(parent)
     import torch
 
-    from easnet_search.service.services import SubnetBuilder
+    from easnet_search.service.builder import SubnetBuilder
     from easnet_search.supernet import EASNet
 
     if nice:

@@ -1,14 +1,11 @@
-"""FastAPI dependencies: everything a route needs comes from ``app.state`` through these (tests override them)."""
+"""FastAPI dependencies: everything a route needs comes from the app's ``AppState`` through these (tests override
+them); no route reads ``app.state`` itself."""
 
 from __future__ import annotations
 
-import asyncio
-import contextvars
-import functools
 import hmac
-from collections.abc import Callable
 from concurrent.futures import Executor
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -16,10 +13,14 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from easnet_search.latency.catalog import TableCatalog
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.machine_checks import MachineChecks
+from easnet_search.service.offload import Offload
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
+from easnet_search.service.state import AppState
 
-T = TypeVar("T")
+#: the attribute of ``app.state`` holding the ``AppState`` (set in the lifespan)
+STATE_KEY = "easnet"
 
 bearer_scheme = HTTPBearer(auto_error=False, description="the EASNET_API_TOKEN setting")
 
@@ -27,66 +28,56 @@ bearer_scheme = HTTPBearer(auto_error=False, description="the EASNET_API_TOKEN s
 # thread, and those hops were a tenth of a cached POST /subnet's time on the event loop (py-spy, session 7).
 
 
-async def get_settings(request: Request) -> Settings:
+async def get_state(request: Request) -> AppState:
+    """The app's state (made in the lifespan)."""
+    return getattr(request.app.state, STATE_KEY)
+
+
+StateDep = Annotated[AppState, Depends(get_state)]
+
+
+async def get_settings(state: StateDep) -> Settings:
     """The app's settings."""
-    return request.app.state.settings
+    return state.settings
 
 
-async def get_services(request: Request) -> Services:
+async def get_services(state: StateDep) -> Services:
     """The loaded services; 503 while they load or if loading failed."""
-    services = request.app.state.services
-    if services is None:
-        error = request.app.state.load_error
+    if state.services is None:
+        error = state.load_error
         detail = f"the service failed to load: {error}" if error else "the service is still loading; retry shortly"
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail=detail, headers={"Retry-After": "5"})
-    return services
+    return state.services
 
 
-async def get_cache(request: Request) -> ArtifactCache:
+async def get_cache(state: StateDep) -> ArtifactCache:
     """The sub-network cache."""
-    return request.app.state.cache
+    return state.cache
 
 
-async def get_search_memo(request: Request) -> MemoLRU[Any, Any]:
+async def get_search_memo(state: StateDep) -> MemoLRU[Any, Any]:
     """The in-memory memo of search results."""
-    return request.app.state.search_memo
+    return state.search_memo
 
 
-async def get_executor(request: Request) -> Executor:
+async def get_executor(state: StateDep) -> Executor:
     """The thread pool for CPU-heavy work."""
-    return request.app.state.executor
+    return state.executor
 
 
-class Offload:
-    """Runs blocking work off the event loop: CPU-heavy work in the app's bounded pool, small file I/O apart.
-
-    Keeping the two apart means a pool busy extracting and exporting never delays cached answers.
-    """
-
-    def __init__(self, executor: Executor, builds: Executor | None = None) -> None:
-        self.executor = executor
-        #: the threads that wait on builds: apart, so that searches never queue behind builds
-        self.builds = builds if builds is not None else executor
-
-    async def cpu(self, fn: Callable[..., T], *args: Any) -> T:
-        """``fn(*args)`` in the pool for search, extraction and export (``EASNET_WORKER_THREADS``)."""
-        # with the caller's context, so log lines of the work carry the request's id
-        call = functools.partial(contextvars.copy_context().run, fn, *args)
-        return await asyncio.get_running_loop().run_in_executor(self.executor, call)
-
-    async def io(self, fn: Callable[..., T], *args: Any) -> T:
-        """``fn(*args)`` (quick file work) in asyncio's default thread pool."""
-        return await asyncio.to_thread(fn, *args)
-
-
-async def get_offload(request: Request, executor: Annotated[Executor, Depends(get_executor)]) -> Offload:
+async def get_offload(state: StateDep) -> Offload:
     """A runner of blocking work in the app's thread pools (searches and builds apart)."""
-    return Offload(executor, getattr(request.app.state, "build_executor", None))
+    return Offload(state.executor, state.build_executor)
 
 
-async def get_builds(request: Request) -> BuildTracker:
+async def get_builds(state: StateDep) -> BuildTracker:
     """The builds running behind the answers."""
-    return request.app.state.builds
+    return state.builds
+
+
+async def get_machine_checks(state: StateDep) -> MachineChecks:
+    """This machine's fingerprint checks of its tables."""
+    return state.machine_checks
 
 
 async def get_catalog(
@@ -132,3 +123,4 @@ BuildsDep = Annotated[BuildTracker, Depends(get_builds)]
 ExecutorDep = Annotated[Executor, Depends(get_executor)]
 OffloadDep = Annotated[Offload, Depends(get_offload)]
 CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]
+MachineChecksDep = Annotated[MachineChecks, Depends(get_machine_checks)]

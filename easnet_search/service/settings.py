@@ -147,3 +147,14 @@ class Settings(BaseSettings):
     def token(self) -> str | None:
         """The upload token as plain text (None or empty: uploads disabled)."""
         return self.api_token.get_secret_value() if self.api_token is not None else None
+
+
+def pixel_limit_problem(resolution: tuple[int, int], settings: Settings, what: str) -> str | None:
+    """Why ``resolution`` is over the server's ``EASNET_MAX_PIXELS`` (None when it is within)."""
+    h, w = resolution
+    if h * w <= settings.max_pixels:
+        return None
+    return (
+        f"{what} {h}x{w} has {h * w} pixels, over this server's limit of {settings.max_pixels} "
+        "(EASNET_MAX_PIXELS; 1080x1920 by default)"
+    )

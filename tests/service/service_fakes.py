@@ -18,9 +18,12 @@ from fastapi.testclient import TestClient
 from easnet_search.arch import DEPTH_CHOICES, EXPAND_CHOICES, KERNEL_CHOICES, SCALE_CHOICES, Arch
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency.catalog import TableCatalog
+from easnet_search.latency.resize import ResizeNotMeasured
 from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.search.find import SubnetChoice
 from easnet_search.service import Settings, create_app
-from easnet_search.service.services import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE, Services
+from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.services import Services
 
 FAKE_FORMAT = "fake-latency-table/1"
 RES = (96, 192)
@@ -43,6 +46,10 @@ class FakeTable:
         """Latency in ms: 10 + sum over active blocks of k * e / 4 + 5 per scale, times ``scale``."""
         cost = 10.0 + sum(arch.ks[i] * arch.e[i] / 4 for i in arch.active_blocks()) + 5.0 * arch.s
         return cost * self.scale
+
+    def resize_ms(self, camera: tuple[int, int]) -> float:
+        """A fake measures no resizes: it serves its own resolution only."""
+        raise ResizeNotMeasured(f"{self.name} has no resize cost measured")
 
     def fastest(self) -> tuple[Arch, float]:
         """The fastest uniform arch."""
@@ -85,17 +92,9 @@ def parse_fake_table(doc: dict[str, Any], source: str, name: str) -> FakeTable:
     return FakeTable(name, (res[0], res[1]), float(scale), meta, doc.get("validation"))
 
 
-@dataclass(frozen=True)
-class FakeChoice:
-    """A search result."""
-
-    arch: Arch
-    predicted_epe: float
-    predicted_latency_ms: float
-    params: int
-    flops: int
-    device: str
-    resolution: tuple[int, int]
+def fake_choice(table: Any, arch: Arch, epe: float, ms: float, params: int, flops: int) -> SubnetChoice:
+    """A search result of ``table`` (what the real search returns, with invented figures)."""
+    return SubnetChoice(arch, epe, ms, params, flops, table.name, tuple(table.resolution))
 
 
 class Counter:
@@ -121,7 +120,7 @@ class FakeSearch:
         self.delay = delay
         self.counter = Counter()
 
-    def __call__(self, table: FakeTable, budget_ms: float) -> FakeChoice:
+    def __call__(self, table: FakeTable, budget_ms: float) -> SubnetChoice:
         """Search; ``NoFeasibleArch`` when nothing fits."""
         self.counter.add((table.name, budget_ms))
         time.sleep(self.delay)
@@ -130,7 +129,7 @@ class FakeSearch:
             raise NoFeasibleArch(budget_ms, table.fastest()[1], table.name)
         arch = max(feasible, key=lambda a: (table.predict(a), a.id))
         ms = table.predict(arch)
-        return FakeChoice(arch, 100.0 / ms, ms, 1000 + int(ms), 10_000 + int(ms), table.name, table.resolution)
+        return fake_choice(table, arch, 100.0 / ms, ms, 1000 + int(ms), 10_000 + int(ms))
 
 
 class FakeBuild:

@@ -11,7 +11,7 @@ import torch
 
 from easnet_search import Arch, EASNet, load_subnet
 from easnet_search.service.build_pool import ProcessSubnetBuilder, _ping
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")]
 

@@ -14,7 +14,7 @@ from conftest import TOKEN
 from fastapi.testclient import TestClient
 from service_fakes import leftovers, make_app, wait_ready
 
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 
 BODY = {"device": "cpu-fake", "latency_ms": 100}
 

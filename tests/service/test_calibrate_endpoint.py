@@ -11,7 +11,7 @@ from conftest import TOKEN
 from fastapi.testclient import TestClient
 from service_fakes import FakeTable, default_tables, make_app, wait_ready
 
-from easnet_search.latency.catalog import machine_model
+from easnet_search.latency.machine import machine_model
 
 OPS = ("gemm", "conv3x3", "grid_sample", "memcopy")
 

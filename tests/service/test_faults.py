@@ -18,7 +18,7 @@ from service_fakes import FakeBuild, leftovers, make_app, real_table_json, wait_
 
 from easnet_search.latency import LatencyTable
 from easnet_search.service import cache as cache_module
-from easnet_search.service.services import ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 
 TABLE = "tiny-cpu-96x192"
 

@@ -11,12 +11,15 @@ import pytest
 import torch
 from conftest import TOKEN
 from fastapi.testclient import TestClient
-from service_fakes import FakeChoice, leftovers, real_table_json, wait_ready
+from service_fakes import fake_choice, leftovers, real_table_json, wait_ready
 
 from easnet_search import Arch, EASNet, load_subnet, normalize_image
 from easnet_search.latency import LatencyTable, TableCatalog
+from easnet_search.search.find import SubnetChoice
 from easnet_search.service import Settings, create_app
-from easnet_search.service.services import SearchAdapter, SearchFn, Services, SubnetBuilder, state_dict_sha256
+from easnet_search.service.builder import ARTIFACT_FORMAT, IR_XML_FILE, ONNX_FILE, SubnetBuilder, state_dict_sha256
+from easnet_search.service.search import SearchAdapter, SearchFn
+from easnet_search.service.services import Services
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -25,9 +28,9 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 class SmallestSearch:
     """Always the smallest arch (preset S) with the table's predicted latency: keeps the one real export quick."""
 
-    def __call__(self, table: LatencyTable, budget_ms: float) -> FakeChoice:
+    def __call__(self, table: LatencyTable, budget_ms: float) -> SubnetChoice:
         arch = Arch.preset("S")
-        return FakeChoice(arch, 2.0, table.predict(arch), 1, 1, table.name, table.resolution)
+        return fake_choice(table, arch, 2.0, table.predict(arch), 1, 1)
 
 
 class CountingPredictor:
@@ -159,7 +162,6 @@ def test_the_search_adapter_answers_from_a_built_front_without_scoring(
 @pytest.mark.slow
 def test_the_builder_writes_an_openvino_ir_that_answers_as_the_onnx_graph(tmp_path: Path) -> None:
     from easnet_search import openvino_ir
-    from easnet_search.service.services import IR_XML_FILE, ONNX_FILE
 
     torch.manual_seed(0)
     SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino="float32:deformconv")
@@ -192,7 +194,5 @@ def test_an_int8_or_columns_table_gets_its_own_ir_variant_and_key() -> None:
     plain, default, quantized = (artifact_key(*args, None, v) for v in (None, "float32:deformconv", "int8:columns"))
     assert len({plain, default, quantized}) == 3
     # the default variant keeps the key entries had before variants existed
-    from easnet_search.service.services import ARTIFACT_FORMAT
-
     old = f"{ARTIFACT_FORMAT}|{Arch.preset('S').id}|sha|96x192|recalibrate=8|openvino-ir"
     assert default == hashlib.sha256(old.encode()).hexdigest()[:24]

@@ -2,32 +2,32 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import logging
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
-from fastapi.responses import JSONResponse
 
-from easnet_search.latency.catalog import TableEntry, format_resolution
+from easnet_search.latency.catalog import TableEntry
 from easnet_search.latency.family import camera_offers
-from easnet_search.service.answers import pixel_limit_problem
-from easnet_search.service.deps import CatalogDep, OffloadDep, ServicesDep, SettingsDep, require_upload_token
-from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
-from easnet_search.service.services import (
-    TABLE_NAME_RE,
-    TABLE_NAME_RULE,
-    MachineChecks,
-    calibratable,
-    calibrate_and_store,
+from easnet_search.service import device_tables
+from easnet_search.service.deps import (
+    CatalogDep,
+    ExecutorDep,
+    MachineChecksDep,
+    OffloadDep,
+    ServicesDep,
+    SettingsDep,
+    StateDep,
+    require_upload_token,
 )
+from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
+from easnet_search.stereo import format_resolution
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/devices", tags=["devices"])
 
-UNPROCESSABLE = 422
 UPLOAD_BODY = {
     "required": True,
     "content": {
@@ -62,16 +62,14 @@ def device_info(entry: TableEntry, machine: dict[str, Any] | None = None) -> Dev
 
 
 @router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
-async def list_devices(request: Request, catalog: CatalogDep) -> DeviceList:
+async def list_devices(
+    catalog: CatalogDep, services: ServicesDep, checks: MachineChecksDep, executor: ExecutorDep
+) -> DeviceList:
     """Every latency table: device, backend, resolution, latency range and validation figures, and for tables of
     this server's CPU how far the machine is now from when they were measured (checked in the background)."""
-    checks: MachineChecks = request.app.state.machine_checks
     entries = catalog.entries()
-    tables = [e.table for e in entries]
-    if checks.stale(tables):
-        services = request.app.state.services
-        measure = services.fingerprint if services is not None else None  # in the build worker when there is one
-        request.app.state.executor.submit(checks.refresh, tables, measure)
+    # measured in the build worker when there is one (its torch work would hold the cores answers run on)
+    checks.refresh_in_background([e.table for e in entries], executor, services.fingerprint)
     devices = []
     for entry in entries:
         try:
@@ -84,10 +82,6 @@ async def list_devices(request: Request, catalog: CatalogDep) -> DeviceList:
     listed = {d.name for d in devices}
     families = camera_offers([e for e in entries if e.name in listed])
     return DeviceList(devices=devices, families=families)
-
-
-def _error(code: int, detail: str) -> JSONResponse:
-    return JSONResponse({"detail": detail}, code)
 
 
 @router.post(
@@ -113,58 +107,15 @@ async def upload_table(
     catalog: CatalogDep,
     offload: OffloadDep,
     settings: SettingsDep,
+    state: StateDep,
     replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
-) -> TableUploaded | JSONResponse:
+) -> TableUploaded:
     """Add a latency table profiled elsewhere with ``easnet profile`` (needs the bearer token)."""
-    if not TABLE_NAME_RE.fullmatch(name):
-        return _error(UNPROCESSABLE, f"table name {name!r} is not accepted: use {TABLE_NAME_RULE}")
     raw = await request.body()
-    try:
-        doc: Any = json.loads(raw)
-    except (UnicodeDecodeError, ValueError) as exc:
-        return _error(UNPROCESSABLE, f"the body is not JSON ({exc}); send the table file written by easnet profile")
-    except RecursionError:
-        return _error(
-            UNPROCESSABLE, "the body nests too deeply to be a latency table; send the file easnet profile wrote"
-        )
-    if not isinstance(doc, dict):
-        return _error(UNPROCESSABLE, f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
-    try:
-        table = await offload.io(catalog.parse, doc, f"upload {name!r}", name)
-    except ValueError as exc:
-        return _error(UNPROCESSABLE, f"not a valid latency table: {exc}")
-    except (TypeError, KeyError, IndexError, AttributeError) as exc:  # the parser should have said TableError
-        log.warning("LatencyTable.from_json raised %s instead of TableError", type(exc).__name__, exc_info=True)
-        return _error(UNPROCESSABLE, f"not a valid latency table: {type(exc).__name__}: {exc}")
-    too_large = pixel_limit_problem(table.resolution, settings, "the table's resolution")
-    if too_large is not None:  # every build for it would run at that size
-        return _error(UNPROCESSABLE, too_large)
-
-    if catalog.upload_dir is None:
-        return _error(status.HTTP_403_FORBIDDEN, "this server has no upload folder for latency tables")
-    lock: asyncio.Lock = request.app.state.upload_lock
-    async with lock:
-        await offload.io(catalog.refresh)
-        path = catalog.upload_dir / f"{name}.json"
-        current = catalog.get(name)
-        exists = current is not None or path.exists()
-        if exists and not replace:
-            kind = current.source if current is not None else "local"
-            return _error(
-                status.HTTP_409_CONFLICT,
-                f"a {kind} latency table {name!r} exists; pass ?replace=true to replace it "
-                "(an uploaded table shadows a shipped one of the same name)",
-            )
-        await offload.io(path.parent.mkdir, 0o777, True, True)
-        await offload.io(table.save, path)
-        await offload.io(catalog.load)
-    log.info("%s latency table %s (%s)", "replaced" if exists else "added", name, path)
-    entry = catalog.get(name)
-    if entry is None:  # the folder scan did not pick it up under this name: describe the upload itself
-        entry = TableEntry.of(table, "local", path)
-    if exists:
+    uploaded = await device_tables.upload_table(catalog, offload, settings, state.upload_lock, name, raw, replace)
+    if uploaded.replaced:
         response.status_code = status.HTTP_200_OK
-    return TableUploaded(name=name, replaced=exists, device=device_info(entry))
+    return TableUploaded(name=name, replaced=uploaded.replaced, device=device_info(uploaded.entry))
 
 
 @router.post(
@@ -181,24 +132,12 @@ async def upload_table(
 )
 async def calibrate_table_here(
     name: str,
-    request: Request,
     catalog: CatalogDep,
     services: ServicesDep,
+    offload: OffloadDep,
+    state: StateDep,
     repetitions: Annotated[int, Query(ge=1, le=20, description="timed runs per sub-network")] = 3,
-) -> dict[str, Any] | JSONResponse:
+) -> dict[str, Any]:
     """Refit table ``name``'s calibration on this server, now (``easnet calibrate``; about a minute, one at a
     time). The refitted table is written to the upload folder, where it shadows a shipped one of the same name."""
-    entry = catalog.get(name)
-    if entry is None:
-        return _error(status.HTTP_404_NOT_FOUND, f"no latency table {name!r}; GET /devices lists them")
-    why = calibratable(entry.table)
-    if why is not None:
-        return _error(UNPROCESSABLE, why)
-    if services.calibrate is None or catalog.upload_dir is None:
-        return _error(status.HTTP_503_SERVICE_UNAVAILABLE, "this server cannot calibrate tables")
-    lock: asyncio.Lock = request.app.state.calibrate_lock
-    async with lock:
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(
-            request.app.state.executor, calibrate_and_store, services, catalog, entry.table, repetitions
-        )
+    return await device_tables.calibrate_here(catalog, services, offload, state.calibrate_lock, name, repetitions)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, status
+from fastapi import APIRouter, status
 from fastapi.responses import JSONResponse
 
+from easnet_search.service.deps import StateDep
 from easnet_search.service.schemas import Health, Readiness
 
 router = APIRouter(tags=["health"])
@@ -21,9 +22,8 @@ async def healthz() -> Health:
     response_model=Readiness,
     responses={503: {"model": Readiness, "description": "loading, failed to load, or no latency tables"}},
 )
-async def readyz(request: Request) -> Readiness | JSONResponse:
+async def readyz(state: StateDep) -> Readiness | JSONResponse:
     """Readiness: the supernet, the predictor and at least one latency table are loaded."""
-    state = request.app.state
     services = state.services
     if services is None:
         if state.load_error:

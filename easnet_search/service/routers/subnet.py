@@ -11,21 +11,23 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
-from easnet_search.service.answers import check_camera_limit, check_request_limit, subnet_record
+from easnet_search.service.answers import subnet_record
+from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
     BuildsDep,
     CacheDep,
     CatalogDep,
-    Offload,
     OffloadDep,
     SearchMemoDep,
     ServicesDep,
     SettingsDep,
 )
+from easnet_search.service.offload import Offload
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
-from easnet_search.service.services import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
-from easnet_search.stereo import parse_resolution
+from easnet_search.service.settings import Settings, pixel_limit_problem
+from easnet_search.stereo import format_resolution, parse_resolution
 
 log = logging.getLogger(__name__)
 
@@ -53,28 +55,61 @@ def _unknown_id(subnet_id: str) -> HTTPException:
     )
 
 
-def _url(request: Request, route: str, subnet_id: str) -> str:
+def _url(request: Request, settings: Settings, route: str, subnet_id: str) -> str:
     """The download link: under ``EASNET_PUBLIC_URL`` when set, else relative to the server (never built from
     the request's Host header, which a client chooses: an answer must not point a cache or a victim elsewhere)."""
     path = request.scope.get("root_path", "") + request.app.url_path_for(route, subnet_id=subnet_id)
-    public = request.app.state.settings.public_url
+    public = settings.public_url
     return public.rstrip("/") + path if public else path
 
 
-def _response(request: Request, record: dict[str, Any]) -> SubnetResponse:
+def _response(request: Request, settings: Settings, record: dict[str, Any]) -> SubnetResponse:
     sid = record["subnet_id"]
     ir = {}
     if record.get("openvino_ir"):
         ir = {
-            "openvino_xml_url": _url(request, "get_subnet_openvino_xml", sid),
-            "openvino_bin_url": _url(request, "get_subnet_openvino_bin", sid),
+            "openvino_xml_url": _url(request, settings, "get_subnet_openvino_xml", sid),
+            "openvino_bin_url": _url(request, settings, "get_subnet_openvino_bin", sid),
         }
     return SubnetResponse(
         **{k: v for k, v in record.items() if k != "openvino_ir"},
-        weights_url=_url(request, "get_subnet_weights", sid),
-        onnx_url=_url(request, "get_subnet_onnx", sid),
+        weights_url=_url(request, settings, "get_subnet_weights", sid),
+        onnx_url=_url(request, settings, "get_subnet_onnx", sid),
         **ir,
     )
+
+
+def check_request_limit(budget_ms: float, settings: Settings) -> None:
+    """422 (as a validation error of ``latency_ms``) for a budget over the server's ``EASNET_MAX_LATENCY_MS``."""
+    if budget_ms > settings.max_latency_ms:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "less_than_equal",
+                    "loc": ("body", "latency_ms"),
+                    "msg": f"Input should be less than or equal to {settings.max_latency_ms:g} "
+                    "(the server's EASNET_MAX_LATENCY_MS)",
+                    "input": budget_ms,
+                    "ctx": {"le": settings.max_latency_ms},
+                }
+            ]
+        )
+
+
+def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -> None:
+    """422 (as a validation error of ``resolution``) for a camera over the server's ``EASNET_MAX_PIXELS``."""
+    problem = None if resolution is None else pixel_limit_problem(resolution, settings, "the resolution")
+    if problem is not None:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "value_error",
+                    "loc": ("body", "resolution"),
+                    "msg": problem,
+                    "input": format_resolution(resolution),
+                }
+            ]
+        )
 
 
 @router.post(
@@ -110,7 +145,7 @@ async def create_subnet(
     family = catalog.resolve_family(body.device, camera, allow_paths=False)
     wait_s = math.inf if wait else settings.answer_wait_s
     record = await subnet_record(services, cache, memo, offload, builds, family, body.latency_ms, wait_s)
-    return _response(request, record)
+    return _response(request, settings, record)
 
 
 def _resolution(text: str | None) -> tuple[int, int] | None:
@@ -127,17 +162,17 @@ def _resolution(text: str | None) -> tuple[int, int] | None:
 
 @router.get("/{subnet_id}", response_model=SubnetResponse, responses={**NOT_FOUND})
 async def get_subnet(
-    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+    subnet_id: str, request: Request, settings: SettingsDep, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
 ) -> SubnetResponse:
     """The JSON of a sub-network chosen earlier by ``POST /subnet``, with the state of its files."""
     record = await offload.io(cache.get_record, subnet_id)
     if record is not None:
-        return _response(request, {**record, "files": "ready"})
+        return _response(request, settings, {**record, "files": "ready"})
     pending = await offload.io(cache.get_pending, subnet_id)
     if pending is None:
         raise _unknown_id(subnet_id)
     state, reason = builds.state(subnet_id.split("-")[0])
-    return _response(request, {**pending, "sha256": None, "files": state, "files_error": reason})
+    return _response(request, settings, {**pending, "sha256": None, "files": state, "files_error": reason})
 
 
 def _iter_file(f: IO[bytes], start: int = 0, length: int | None = None) -> Iterator[bytes]:
@@ -187,12 +222,14 @@ def _byte_range(header: str | None, size: int) -> tuple[int, int] | None | str:
     return start, end
 
 
-async def _download(kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> Response:
+async def _download(
+    kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload, builds: BuildTracker
+) -> Response:
     name, media_type, suffix, cache_control = DOWNLOADS[kind]
     record = await offload.io(cache.get_record, subnet_id)
     opened = await offload.io(cache.open_file, subnet_id.split("-")[0], name) if record is not None else None
     if opened is None:
-        await _not_ready_or_unknown(subnet_id, request, cache, offload)
+        await _not_ready_or_unknown(subnet_id, cache, offload, builds)
     entry, handle = opened
     info = entry.files[name]
     size = int(info["bytes"])
@@ -229,11 +266,11 @@ async def _download(kind: str, subnet_id: str, request: Request, cache: Artifact
     return StreamingResponse(_iter_file(handle), media_type=media_type, headers=headers)
 
 
-async def _not_ready_or_unknown(subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload) -> None:
+async def _not_ready_or_unknown(subnet_id: str, cache: ArtifactCache, offload: Offload, builds: BuildTracker) -> None:
     """Raise 503 with Retry-After for an answer whose files are not built yet (or whose build failed), else 404."""
     if await offload.io(cache.get_pending, subnet_id) is None:
         raise _unknown_id(subnet_id)
-    state, reason = request.app.state.builds.state(subnet_id.split("-")[0])
+    state, reason = builds.state(subnet_id.split("-")[0])
     detail = {
         "building": "the files are being built; retry after Retry-After seconds, or poll GET /subnet/{id}",
         "failed": f"building the files failed ({reason}); POST /subnet again to retry",
@@ -253,24 +290,32 @@ FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 
 @router.get("/{subnet_id}/weights", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_weights(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+async def get_subnet_weights(
+    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+) -> Response:
     """The sub-network's weights: a safetensors file loadable with ``easnet_search.load_subnet``."""
-    return await _download("weights", subnet_id, request, cache, offload)
+    return await _download("weights", subnet_id, request, cache, offload, builds)
 
 
 @router.get("/{subnet_id}/onnx", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_onnx(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+async def get_subnet_onnx(
+    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+) -> Response:
     """The sub-network as ONNX (BN folded; inputs ``left``, ``right`` ``[1, 3, H, W]``, output ``disparity``)."""
-    return await _download("onnx", subnet_id, request, cache, offload)
+    return await _download("onnx", subnet_id, request, cache, offload, builds)
 
 
 @router.get("/{subnet_id}/openvino.xml", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_openvino_xml(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+async def get_subnet_openvino_xml(
+    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+) -> Response:
     """An OpenVINO table's answer as OpenVINO IR: the graph (``openvino.Core().read_model`` with the ``.bin``)."""
-    return await _download("openvino_xml", subnet_id, request, cache, offload)
+    return await _download("openvino_xml", subnet_id, request, cache, offload, builds)
 
 
 @router.get("/{subnet_id}/openvino.bin", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_openvino_bin(subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep) -> Response:
+async def get_subnet_openvino_bin(
+    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
+) -> Response:
     """The weights of the OpenVINO IR (save as ``model.bin`` beside the ``.xml``)."""
-    return await _download("openvino_bin", subnet_id, request, cache, offload)
+    return await _download("openvino_bin", subnet_id, request, cache, offload, builds)

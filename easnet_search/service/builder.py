@@ -1,0 +1,95 @@
+"""The service's builder: extract a sub-network, write its safetensors, its ONNX export and (for OpenVINO tables)
+its OpenVINO IR into a cache folder, in this process (``SubnetBuilder``); and the in-process calibrator beside it.
+
+``build_pool.ProcessSubnetBuilder`` runs the same builder in worker processes (the default).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from easnet_search.arch import Arch
+
+if TYPE_CHECKING:
+    from torch import nn
+
+    from easnet_search.supernet import EASNet
+
+WEIGHTS_FILE = "weights.safetensors"
+ONNX_FILE = "model.onnx"
+#: the OpenVINO IR of an answer for an OpenVINO table (the graph its latencies were measured with)
+IR_XML_FILE = "model.xml"
+#: the OpenVINO IR variant ("<precision>:<deformable-conv form>") read from the served ONNX file itself
+DEFAULT_IR = "float32:deformconv"
+IR_BIN_FILE = "model.bin"
+ARTIFACT_FORMAT = "easnet-service-artifact/1"
+
+
+def state_dict_sha256(net: nn.Module) -> str:
+    """SHA-256 over a module's state dict (names, dtypes, shapes and bytes, in name order)."""
+    import torch
+
+    h = hashlib.sha256()
+    for name, tensor in sorted(net.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(dtype=torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+class SubnetBuilder:
+    """Extract a sub-network (BN-recalibrated), write its safetensors and its ONNX export into a folder."""
+
+    def __init__(self, net: EASNet, recalibrate: int) -> None:
+        self.net = net
+        self.recalibrate = recalibrate
+        self._export_lock = threading.Lock()  # torch.onnx.export keeps module-level state: one export at a time
+
+    def __call__(
+        self,
+        arch: Arch,
+        resolution: tuple[int, int],
+        folder: Path,
+        run_resolution: tuple[int, int] | None = None,
+        openvino: str | None = None,
+    ) -> None:
+        """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``, taking a
+        ``resolution`` pair (run at ``run_resolution`` inside when given); with ``openvino`` (an IR variant,
+        ``"<precision>:<deform form>"``), its IR too."""
+        from easnet_search.export import export_onnx
+
+        sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
+        sub.save(folder / WEIGHTS_FILE)
+        with self._export_lock, warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size
+            export_onnx(sub, folder / ONNX_FILE, resolution)
+        if not openvino:
+            return
+        from easnet_search import openvino_ir
+
+        if openvino == DEFAULT_IR:  # read from the very ONNX file served beside it
+            openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
+            return
+        precision, _, deform = openvino.partition(":")
+        with self._export_lock, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = openvino_ir.subnet_model(sub, resolution, precision, deform)
+        openvino_ir.save_ir(model, folder / IR_XML_FILE)
+
+
+class InProcessCalibrator:
+    """``easnet calibrate`` for the service when builds run in its own threads (``EASNET_BUILD_PROCESSES=0``)."""
+
+    def __init__(self, net: EASNet) -> None:
+        self.net = net
+
+    def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
+        """``table`` recalibrated here, and the report's figures."""
+        from easnet_search.latency.calibrate import calibrate_table
+
+        report = calibrate_table(table, self.net, repetitions=repetitions)
+        return report.table, report.figures()

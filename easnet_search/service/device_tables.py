@@ -1,0 +1,163 @@
+"""The latency tables of the service: uploads of tables profiled elsewhere (name and content checks, the
+conflict rule, the atomic write, under one lock) and recalibration of this machine's tables."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from easnet_search.latency.catalog import TableCatalog, TableEntry
+from easnet_search.service.errors import (
+    CalibrationUnavailable,
+    NotCalibratable,
+    TableExists,
+    TableNotFound,
+    TableRejected,
+    UploadsUnavailable,
+)
+from easnet_search.service.machine_checks import calibratable
+from easnet_search.service.settings import Settings, pixel_limit_problem
+
+if TYPE_CHECKING:
+    from easnet_search.service.offload import Offload
+    from easnet_search.service.services import Services
+
+log = logging.getLogger(__name__)
+
+#: matched with ``fullmatch``: ``$`` alone would accept a trailing newline (``nl%0A`` made the file ``nl\n.json``)
+TABLE_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
+TABLE_NAME_RULE = "1-128 characters from A-Z a-z 0-9 . _ -, starting with a letter or digit"
+
+
+@dataclass(frozen=True)
+class Uploaded:
+    """A stored upload: the catalog's entry for it, whether it replaced a table, and where it was written."""
+
+    entry: TableEntry
+    replaced: bool
+    path: Path
+
+
+def parse_upload_body(name: str, raw: bytes) -> dict[str, Any]:
+    """The JSON object of an upload of table ``name``; ``TableRejected`` for a bad name or a body that is not one."""
+    if not TABLE_NAME_RE.fullmatch(name):
+        raise TableRejected(f"table name {name!r} is not accepted: use {TABLE_NAME_RULE}")
+    try:
+        doc: Any = json.loads(raw)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise TableRejected(f"the body is not JSON ({exc}); send the table file written by easnet profile") from exc
+    except RecursionError as exc:
+        raise TableRejected(
+            "the body nests too deeply to be a latency table; send the file easnet profile wrote"
+        ) from exc
+    if not isinstance(doc, dict):
+        raise TableRejected(f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
+    return doc
+
+
+async def upload_table(
+    catalog: TableCatalog,
+    offload: Offload,
+    settings: Settings,
+    lock: asyncio.Lock,
+    name: str,
+    raw: bytes,
+    replace: bool = False,
+) -> Uploaded:
+    """Check the body ``raw`` as latency table ``name`` and write it into the upload folder (shadowing a shipped
+    table of that name); an existing table is replaced only with ``replace``.
+
+    Raises ``TableRejected`` (name, JSON, table or resolution not accepted), ``UploadsUnavailable`` (no upload
+    folder) or ``TableExists`` (the name is taken and ``replace`` is false)."""
+    doc = parse_upload_body(name, raw)
+    try:
+        table = await offload.io(catalog.parse, doc, f"upload {name!r}", name)
+    except ValueError as exc:
+        raise TableRejected(f"not a valid latency table: {exc}") from exc
+    except (TypeError, KeyError, IndexError, AttributeError) as exc:  # the parser should have said TableError
+        log.warning("LatencyTable.from_json raised %s instead of TableError", type(exc).__name__, exc_info=True)
+        raise TableRejected(f"not a valid latency table: {type(exc).__name__}: {exc}") from exc
+    too_large = pixel_limit_problem(table.resolution, settings, "the table's resolution")
+    if too_large is not None:  # every build for it would run at that size
+        raise TableRejected(too_large)
+    if catalog.upload_dir is None:
+        raise UploadsUnavailable("this server has no upload folder for latency tables")
+    async with lock:  # the check and the write as one step: two uploads of a name cannot both "add" it
+        await offload.io(catalog.refresh)
+        path = catalog.upload_dir / f"{name}.json"
+        current = catalog.get(name)
+        exists = current is not None or path.exists()
+        if exists and not replace:
+            kind = current.source if current is not None else "local"
+            raise TableExists(
+                f"a {kind} latency table {name!r} exists; pass ?replace=true to replace it "
+                "(an uploaded table shadows a shipped one of the same name)"
+            )
+        await offload.io(path.parent.mkdir, 0o777, True, True)
+        await offload.io(table.save, path)
+        await offload.io(catalog.load)
+    log.info("%s latency table %s (%s)", "replaced" if exists else "added", name, path)
+    entry = catalog.get(name)
+    if entry is None:  # the folder scan did not pick it up under this name: describe the upload itself
+        entry = TableEntry.of(table, "local", path)
+    return Uploaded(entry, exists, path)
+
+
+async def calibrate_here(
+    catalog: TableCatalog,
+    services: Services,
+    offload: Offload,
+    lock: asyncio.Lock,
+    name: str,
+    repetitions: int = 3,
+) -> dict[str, Any]:
+    """Refit table ``name`` on this machine now, one calibration at a time (``calibrate_and_store``'s figures).
+
+    Raises ``TableNotFound``, ``NotCalibratable`` (profiled on another machine) or ``CalibrationUnavailable``."""
+    entry = catalog.get(name)
+    if entry is None:
+        raise TableNotFound(f"no latency table {name!r}; GET /devices lists them")
+    why = calibratable(entry.table)
+    if why is not None:
+        raise NotCalibratable(why)
+    if services.calibrate is None or catalog.upload_dir is None:
+        raise CalibrationUnavailable("this server cannot calibrate tables")
+    async with lock:
+        return await offload.cpu(calibrate_and_store, services, catalog, entry.table, repetitions)
+
+
+def calibrate_and_store(services: Services, catalog: TableCatalog, table: Any, repetitions: int = 3) -> dict[str, Any]:
+    """Recalibrate ``table`` on this machine, write it into the upload folder (where it shadows a shipped table of
+    the same name, atomically) and reload the catalog; the figures of the refit."""
+    if services.calibrate is None or catalog.upload_dir is None:
+        raise CalibrationUnavailable("this server cannot calibrate tables")
+    new, figures = services.calibrate(table, repetitions)
+    catalog.upload_dir.mkdir(parents=True, exist_ok=True)
+    path = catalog.upload_dir / f"{table.name}.json"
+    new.save(path)
+    catalog.load()
+    log.info(
+        "calibrated %s in %.1f s: within +/-10 %% %.0f %% -> %.0f %% (slope %.4f)",
+        table.name,
+        figures["seconds"],
+        100 * figures["before"]["within_10pct"],
+        100 * figures["after"]["within_10pct"],
+        figures["slope"],
+    )
+    return {"name": table.name, "path": str(path), **figures}
+
+
+def calibrate_on_start(services: Services, catalog: TableCatalog) -> None:
+    """``EASNET_CALIBRATE_ON_START``: refit every table of this machine, one after the other, in the background;
+    requests are answered with the old calibration meanwhile."""
+    for table in catalog.tables():
+        if calibratable(table) is None:
+            try:
+                calibrate_and_store(services, catalog, table)
+            except Exception:  # noqa: BLE001 - a failed calibration keeps the old one; never kill the service
+                log.exception("calibrating %s at start failed; it keeps its calibration", table.name)

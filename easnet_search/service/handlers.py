@@ -1,0 +1,114 @@
+"""The one map from typed exceptions to HTTP answers (``install_handlers``), and the app's JSON response class."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
+from easnet_search.search.budget import NoFeasibleArch
+from easnet_search.service.cache import CacheUnavailable
+from easnet_search.service.errors import (
+    CalibrationUnavailable,
+    NotCalibratable,
+    ServiceError,
+    TableExists,
+    TableNotFound,
+    TableRejected,
+    UploadsUnavailable,
+)
+from easnet_search.service.request_id import HEADER, current_request_id
+
+log = logging.getLogger(__name__)
+
+#: the status of each of the service layer's errors (the most specific class of an error wins)
+SERVICE_ERROR_STATUS: dict[type[ServiceError], int] = {
+    TableRejected: 422,
+    UploadsUnavailable: 403,
+    TableExists: 409,
+    TableNotFound: 404,
+    NotCalibratable: 422,
+    CalibrationUnavailable: 503,
+}
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with non-finite floats (NaN, infinities: not JSON) replaced by their names."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+class SafeJSONResponse(JSONResponse):
+    """JSON with non-ASCII escaped: a lone surrogate from a client (``"\\ud800"``) echoed in an error message is
+    valid escaped JSON, where Starlette's UTF-8 encoding raised and turned the 4xx into a 500."""
+
+    def render(self, content: Any) -> bytes:
+        """``content`` as compact ASCII JSON (NaN refused, as Starlette does)."""
+        return json.dumps(content, ensure_ascii=True, allow_nan=False, separators=(",", ":")).encode("ascii")
+
+
+async def validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """422 with FastAPI's error list, made JSON-safe (a NaN input must not turn the 422 into a 500)."""
+    errors = exc.errors() if isinstance(exc, RequestValidationError) else [{"msg": str(exc)}]
+    return SafeJSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
+
+
+async def unknown_device(request: Request, exc: UnknownDevice) -> JSONResponse:
+    """404 naming the device and listing the known tables."""
+    return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
+
+
+async def resolution_not_profiled(request: Request, exc: ResolutionNotProfiled) -> JSONResponse:
+    """422: the device has tables, but none fits the resolution asked for."""
+    return SafeJSONResponse({"detail": str(exc), "device": exc.device}, 422)
+
+
+async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONResponse:
+    """422 with the fastest achievable latency of the table."""
+    fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
+    return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
+
+
+async def cache_unavailable(request: Request, exc: CacheUnavailable) -> JSONResponse:
+    """503 with Retry-After: the disk is full or read-only; the same request succeeds once there is room."""
+    return SafeJSONResponse(
+        {"detail": f"{exc.strerror}; nothing was stored, retry later"}, 503, headers={"Retry-After": "30"}
+    )
+
+
+async def internal_error(request: Request, exc: Exception) -> JSONResponse:
+    """500 naming the request id, with the traceback logged once under that id (the client can quote it)."""
+    rid = current_request_id() or "-"
+    log.error("unhandled %s serving %s %s", type(exc).__name__, request.method, request.url.path, exc_info=exc)
+    body = {"detail": "internal server error; the server's log has the details", "request_id": rid}
+    return SafeJSONResponse(body, 500, headers={HEADER: rid})
+
+
+async def service_error(request: Request, exc: Exception) -> JSONResponse:
+    """The status of the service layer's error (``SERVICE_ERROR_STATUS``), with its message as the detail."""
+    code = next((c for cls, c in SERVICE_ERROR_STATUS.items() if isinstance(exc, cls)), 500)
+    return SafeJSONResponse({"detail": str(exc)}, code)
+
+
+def install_handlers(app: FastAPI) -> None:
+    """Answer each typed error of the search, the catalog, the cache and the service layer with its status."""
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(UnknownDevice, unknown_device)
+    app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
+    app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
+    app.add_exception_handler(CacheUnavailable, cache_unavailable)
+    for cls in SERVICE_ERROR_STATUS:
+        app.add_exception_handler(cls, service_error)
+    app.add_exception_handler(Exception, internal_error)

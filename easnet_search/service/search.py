@@ -1,0 +1,74 @@
+"""The service's per-table search (``SearchAdapter``: ``best_subnet`` with the service's predictor, seed and fronts;
+``answers`` walks a camera's run resolutions with it through ``choose_subnet``, as the CLI does), and the building
+of missing Pareto fronts in the background."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from easnet_search.latency.catalog import Table, TableCatalog
+    from easnet_search.search.find import SubnetChoice
+
+log = logging.getLogger(__name__)
+
+#: the answer for one table within a budget (``SearchAdapter``, or a test's fake); raises ``NoFeasibleArch``
+SearchFn = Callable[["Table", float], "SubnetChoice"]
+
+
+class SearchAdapter:
+    """The service's search: a lookup on the table's stored Pareto front when there is one, else ``find_subnet``
+    with the service's predictor and seed (both raise ``NoFeasibleArch`` for infeasible budgets)."""
+
+    def __init__(self, predictor: Any, seed: int, fronts_dir: Path | None = None) -> None:
+        from easnet_search.search.front import FrontIndex, shipped_fronts_dir, user_fronts_dir
+
+        self.predictor = predictor
+        self.seed = seed
+        self.fronts_dir = fronts_dir
+        dirs = [shipped_fronts_dir(), *([fronts_dir] if fronts_dir is not None else []), user_fronts_dir()]
+        self.fronts = FrontIndex(predictor, dirs)
+        self._building = threading.Lock()
+
+    def __call__(self, table: Table, budget_ms: float) -> SubnetChoice:
+        """The best sub-network of ``table`` within ``budget_ms`` (``easnet_search.search.find.best_subnet``)."""
+        from easnet_search.search.find import best_subnet
+
+        return best_subnet(table, budget_ms, self.predictor, seed=self.seed, fronts=self.fronts)[0]
+
+    def build_missing_fronts(self, tables: list[Table]) -> int:
+        """Build and store the front of every table that has none (one at a time); how many were built."""
+        from easnet_search.search.front import build_front, save_front
+
+        built = 0
+        with self._building:
+            for table in tables:
+                if self.fronts.get(table) is not None:
+                    continue
+                front = build_front(table, self.predictor)
+                save_front(front, self.fronts_dir)
+                self.fronts.add(front)
+                built += 1
+                log.info(
+                    "built the Pareto front of %s: %d points in %.1f s", table.name, len(front.points), front.seconds
+                )
+        return built
+
+
+def start_front_builds(search: SearchAdapter, catalog: TableCatalog) -> threading.Thread:
+    """Build the missing fronts of ``catalog``'s tables in a daemon thread (budgets are answered by the per-budget
+    search until a table's front is ready, then by lookup)."""
+    thread = threading.Thread(target=_build_fronts, args=(search, catalog), name="easnet-fronts", daemon=True)
+    thread.start()
+    return thread
+
+
+def _build_fronts(search: SearchAdapter, catalog: TableCatalog) -> None:
+    try:
+        search.build_missing_fronts(catalog.tables())
+    except Exception:  # noqa: BLE001 - a failed front only means per-budget searches; never kill the service
+        log.exception("building the Pareto fronts failed; budgets are answered by per-budget search")
