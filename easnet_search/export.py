@@ -5,16 +5,14 @@ from __future__ import annotations
 import io
 import logging
 import os
-from pathlib import Path
 
 import torch
 
 from easnet_search.io import atomic_write_bytes
 from easnet_search.stereo import check_resolution as _check_resolution
-from easnet_search.stereo import parse_resolution
 from easnet_search.subnet import EASNetSubnet
 
-__all__ = ["export_onnx", "export_openvino", "onnx_bytes", "parse_resolution", "subnet_onnx"]
+__all__ = ["export_onnx", "onnx_bytes", "subnet_onnx"]
 
 log = logging.getLogger(__name__)
 OPSET = 19  # DeformConv needs opset 19 (GridSample, the warp, 16)
@@ -51,30 +49,6 @@ def export_onnx(module: EASNetSubnet, path: str | os.PathLike[str], resolution: 
     h, w = _check_resolution(resolution)
     atomic_write_bytes(path, subnet_onnx(module, (h, w)))
     log.info("exported %s at %dx%d to %s", module.arch.summary(), h, w, path)
-
-
-def export_openvino(
-    module: EASNetSubnet,
-    path: str | os.PathLike[str],
-    resolution: tuple[int, int] = (540, 960),
-    precision: str = "float32",
-    deform: str = "deformconv",
-) -> list[Path]:
-    """Write ``module`` as OpenVINO IR (``path`` ``.xml`` + its ``.bin``): the ONNX graph read into OpenVINO, fp32
-    weights (bf16 or f32 is chosen when the model is compiled), quantized first when ``precision`` is int8;
-    ``deform``: the deformable convolutions' form (``ops.deform_conv.EXPORT_FORMS``). The paths written."""
-    from easnet_search import openvino_ir
-
-    if not isinstance(module, EASNetSubnet):
-        raise ValueError(
-            f"export_openvino takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}"
-        )
-    if Path(path).suffix != ".xml":
-        raise ValueError(f"an OpenVINO IR is written as NAME.xml (+ NAME.bin), got {str(path)!r}")
-    h, w = _check_resolution(resolution)
-    written = openvino_ir.save_ir(openvino_ir.subnet_model(module, (h, w), precision, deform), path)
-    log.info("exported %s at %dx%d to %s (OpenVINO IR, %s)", module.arch.summary(), h, w, path, precision)
-    return list(written)
 
 
 def subnet_onnx(module: EASNetSubnet, resolution: tuple[int, int], deform: str = "deformconv") -> bytes:

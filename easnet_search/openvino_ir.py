@@ -16,7 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from easnet_search.export import subnet_onnx
 from easnet_search.io import atomic_write_bytes
+from easnet_search.quantize import QuantizeRecipe, QuantizeReport, calibration_inputs, quantize_model
+from easnet_search.stereo import check_resolution
+from easnet_search.subnet import EASNetSubnet
 
 log = logging.getLogger(__name__)
 
@@ -157,12 +161,40 @@ class OpenVinoSubnet:
 
 def subnet_model(sub: Any, resolution: tuple[int, int], dtype: str = "float32", deform: str = "deformconv") -> Any:
     """The ``openvino.Model`` of ``sub`` at ``resolution``: the exported graph, quantized for an int8 ``dtype``."""
-    from easnet_search.export import subnet_onnx
-
     if dtype not in PRECISIONS:
         raise ValueError(f"unknown dtype {dtype!r} for OpenVINO; accepted: {sorted(PRECISIONS)}")
     if dtype in QUANTIZED:
-        from easnet_search.quantize import quantize_subnet
-
         return quantize_subnet(sub, resolution, deform=deform).model
     return read_onnx(subnet_onnx(sub, resolution, deform))
+
+
+def quantize_subnet(
+    sub: Any, resolution: tuple[int, int], recipe: QuantizeRecipe | None = None, deform: str = "deformconv"
+) -> QuantizeReport:
+    """The INT8 OpenVINO model of ``sub`` (an extracted ``EASNetSubnet``) at ``resolution`` (``deform``: the
+    deformable convolutions' export form)."""
+    recipe = recipe or QuantizeRecipe()
+    model = read_onnx(subnet_onnx(sub, resolution, deform))
+    return quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe)
+
+
+def export_openvino(
+    module: EASNetSubnet,
+    path: str | os.PathLike[str],
+    resolution: tuple[int, int] = (540, 960),
+    precision: str = "float32",
+    deform: str = "deformconv",
+) -> list[Path]:
+    """Write ``module`` as OpenVINO IR (``path`` ``.xml`` + its ``.bin``): the ONNX graph read into OpenVINO, fp32
+    weights (bf16 or f32 is chosen when the model is compiled), quantized first when ``precision`` is int8;
+    ``deform``: the deformable convolutions' form (``ops.deform_conv.EXPORT_FORMS``). The paths written."""
+    if not isinstance(module, EASNetSubnet):
+        raise ValueError(
+            f"export_openvino takes an extracted sub-network (EASNet.extract(arch)), got {type(module).__name__}"
+        )
+    if Path(path).suffix != ".xml":
+        raise ValueError(f"an OpenVINO IR is written as NAME.xml (+ NAME.bin), got {str(path)!r}")
+    h, w = check_resolution(resolution)
+    written = save_ir(subnet_model(module, (h, w), precision, deform), path)
+    log.info("exported %s at %dx%d to %s (OpenVINO IR, %s)", module.arch.summary(), h, w, path, precision)
+    return list(written)

@@ -20,8 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from easnet_search.openvino_ir import read_onnx
-
 log = logging.getLogger(__name__)
 
 #: calibration scenes per quantization (NNCF's statistics and its bias correction both pass over them)
@@ -126,15 +124,3 @@ def quantize_model(model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: Q
     report = QuantizeReport(quantized, seconds, recipe, types.count("FakeQuantize"), kept)
     log.info("quantized to INT8 in %.1f s: %d FakeQuantize nodes", seconds, report.fake_quantize_nodes)
     return report
-
-
-def quantize_subnet(
-    sub: Any, resolution: tuple[int, int], recipe: QuantizeRecipe | None = None, deform: str = "deformconv"
-) -> QuantizeReport:
-    """The INT8 OpenVINO model of ``sub`` (an extracted ``EASNetSubnet``) at ``resolution`` (``deform``: the
-    deformable convolutions' export form)."""
-    from easnet_search.export import subnet_onnx
-
-    recipe = recipe or QuantizeRecipe()
-    model = read_onnx(subnet_onnx(sub, resolution, deform))
-    return quantize_model(model, calibration_inputs(resolution, recipe.samples, recipe.seed), recipe)

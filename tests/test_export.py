@@ -13,7 +13,8 @@ from net_helpers import randomise_
 from torch import nn
 
 from easnet_search import Arch, EASNet, EASNetSubnet, normalize_image
-from easnet_search.export import export_onnx, parse_resolution
+from easnet_search.export import export_onnx
+from easnet_search.stereo import parse_resolution
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore:Constant folding:UserWarning")
 

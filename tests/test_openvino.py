@@ -17,7 +17,8 @@ from easnet_search import (
     openvino_ir,
 )
 from easnet_search.cli import main, search_main
-from easnet_search.export import export_openvino, onnx_bytes
+from easnet_search.export import onnx_bytes
+from easnet_search.openvino_ir import export_openvino
 from easnet_search.ops.deform_conv import EXPORT_FORMS, ModulatedDeformConv2d, export_form
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning", "ignore::DeprecationWarning")

@@ -78,8 +78,8 @@ def test_the_safetensors_carry_the_run_resolution_and_none_keeps_the_bytes(
 def test_onnx_and_openvino_graphs_take_the_camera_pair(sub: EASNetSubnet, pair: tuple, tmp_path: Path) -> None:
     import onnxruntime as ort
 
-    from easnet_search.export import export_openvino, subnet_onnx
-    from easnet_search.openvino_ir import OpenVinoSubnet, compile_model, load_ir
+    from easnet_search.export import subnet_onnx
+    from easnet_search.openvino_ir import OpenVinoSubnet, compile_model, export_openvino, load_ir
 
     with torch.no_grad():
         reference = predict_disparity(sub.fuse(), *pair, RUN).numpy()

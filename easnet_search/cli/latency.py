@@ -106,6 +106,7 @@ def _latency_arguments(parser: argparse.ArgumentParser) -> None:
 def _latency(args: argparse.Namespace) -> int:
     from easnet_search.latency import TableCatalog, measure_arch
     from easnet_search.latency.backends import table_backend
+    from easnet_search.stereo import format_resolution
 
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
@@ -113,7 +114,7 @@ def _latency(args: argparse.Namespace) -> int:
     out: dict[str, Any] = {
         "arch": arch.to_json(),
         "table": table.name,
-        "resolution": "x".join(map(str, table.resolution)),
+        "resolution": format_resolution(table.resolution),
         "predicted_ms": table.predict(arch),
     }
     if args.measure:

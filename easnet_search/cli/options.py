@@ -10,7 +10,9 @@ from typing import Any
 
 from easnet_search import Arch, EASNet, EASNetSubnet
 from easnet_search.cli.core import CommandError
-from easnet_search.export import export_onnx, export_openvino, parse_resolution
+from easnet_search.export import export_onnx
+from easnet_search.openvino_ir import export_openvino
+from easnet_search.stereo import parse_resolution
 
 FORMATS: dict[str, str] = {".onnx": "onnx", ".safetensors": "safetensors", ".xml": "openvino"}  # suffix -> format
 

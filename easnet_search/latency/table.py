@@ -43,7 +43,7 @@ from easnet_search.latency.table_bounds import (
     check_bounds,
     check_text,
 )
-from easnet_search.stereo import MIN_SIZE
+from easnet_search.stereo import MIN_SIZE, format_resolution
 
 SCHEMA = "easnet-latency-table"
 VERSION = 1
@@ -346,7 +346,7 @@ class LatencyTable:
             "device_model": self.meta["device_model"],
             "backend": self.meta["backend"],
             "dtype": self.meta["dtype"],
-            "resolution": "x".join(str(v) for v in self.resolution),
+            "resolution": format_resolution(self.resolution),
             "threads": self.meta["threads"],
             "date": self.meta["date"],
             "latency_range_ms": [fastest, slowest],
