@@ -4,7 +4,7 @@
 # shipped recipe's world (scripts/train_shipped.sh, runs 7-10): the full-space stage with the full sandwich rule
 # (EASNet-L, EASNet-S and sampled sub-networks every step), one arm plain, the other with `easnet train --distill`
 # (every sub-network but L also learns L's detached outputs of the same step). Resumable: run it again after an
-# interruption. Then bench/eval_supernets.py compares them with the shipped supernet (BENCHMARKS.md,
+# interruption. Then bench/evaluate.py (--supernet NAME=PATH each) compares them with the shipped supernet (BENCHMARKS.md,
 # "In-place distillation").
 # Usage: scripts/train_experiment_distill.sh [OUT_DIR]
 #   env: STEPS, LR, SUBNETS, WEIGHT, PRECISION (--fp32, the faster here, or ""), ARMS ("plain distill", or one)

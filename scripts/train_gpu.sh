@@ -11,8 +11,9 @@
 #                numpy, safetensors and tqdm are in the machine's image; the package runs from the checkout)
 # Tested on the CPU at a tiny size (tests/train/test_train_gpu_script.py): DEVICE=cpu LARGE_STEPS=1 SHRINK_STEPS=1
 #                CROP=48x96 SCENE=96x192 DISP=24 BATCH=1 WORKERS=0 OUT=/tmp/gpu bash scripts/train_gpu.sh
-# Back here:     python bench/eval_population.py $files_at/supernet_fp16.safetensors --thin 0.3 --plain 0.1, and
-#                bench/eval_candidate.py the same way, against the shipped supernet.
+# Back here:     python bench/evaluate.py --supernet shipped=easnet_search/assets/supernet.safetensors \
+#                  --supernet gpu=$files_at/supernet_fp16.safetensors --thin 0.3 --plain 0.1 --sampled 16
+#                  --resolutions 270x480,360x640,540x960 (the presets and 16 sampled sub-networks, both supernets).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1

@@ -122,7 +122,7 @@ register_target(
     )
 )
 # the stricter check's target: the scene's left half only, so that a predictor fitted on it can be judged on the
-# right half, content the rows never saw (bench/study_accuracy_protocol.py)
+# right half, content the rows never saw (bench/protocol.py study)
 register_target(
     Target(
         "real-pair-left",

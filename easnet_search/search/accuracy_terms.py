@@ -10,7 +10,7 @@ set of named *terms*, each an EPE in px:
   checkerboard of 60x60-pixel tiles (each half of the pixels, spread over the whole scene), ``left`` and
   ``right`` the image's two halves. Part ``a`` may train the predictor; ``b`` never does, so that agreement with
   real data is always judged on pixels the rows did not see; ``left``/``right`` are kept for the stricter check
-  of a predictor fitted on one half of the scene and judged on the other (``bench/study_accuracy_protocol.py``).
+  of a predictor fitted on one half of the scene and judged on the other (``bench/protocol.py study``).
 
 The row's target, the predictor's unit, is computed from these terms by a ``Target``
 (``easnet_search.search.accuracy_target``); the terms are kept in the CSV so that a target can be changed and

@@ -1,15 +1,15 @@
 """CPU inference benchmark of our extracted EASNet-S/L side by side with the authors' OFAAANet (HKBU-HPML/EASNet).
 
-    python bench/bench_authors.py --extract-to /tmp/easnet-authors --resolution 270x480 --runs 7 --warmup 2 \\
-        --json bench/results/authors.json
+    python bench/authors.py --extract-to /tmp/easnet-authors --mirror MIRROR --resolution 270x480 --rounds 7 \\
+        --warmup 2 --json bench/results/authors/presets_270x480.json
 
 ``--extract-to DIR`` writes the authors' network code (``ofa/``, their benchmark script, LICENSE, README) from the
-bare git mirror (``--mirror``, default the HKBU-HPML/EASNet mirror of this workplace) into ``DIR`` and benchmarks it;
+bare git mirror of HKBU-HPML/EASNet (``--mirror DIR``, default ``$EASNET_AUTHORS_MIRROR``) into ``DIR`` and benchmarks it;
 the same by hand (the mirror lacks one data-list blob, so archive only these paths, not the whole tree)::
 
-    mkdir -p /tmp/easnet-authors && git --git-dir=/work/.mirror/HKBU-HPML+EASNet/repo archive HEAD \\
+    mkdir -p /tmp/easnet-authors && git --git-dir=MIRROR archive HEAD \\
         ofa benchmark_ofa_stereo.py LICENSE README.md | tar -x -C /tmp/easnet-authors
-    python bench/bench_authors.py --authors-repo /tmp/easnet-authors
+    python bench/authors.py --authors-repo /tmp/easnet-authors
 
 None of their code is copied into this repository: ``--authors-repo`` goes on ``sys.path`` at run time.
 
@@ -38,7 +38,7 @@ the same plain conv as theirs (apples to apples), and OpenVINO bf16 of the expor
 Both sides get the same input size: ``--resolution`` padded up to a multiple of 48, as their benchmark does
 (540x960 -> 576x960; 270x480 -> 288x480). Torch modes run channels_last, bf16 ones under
 ``torch.autocast("cpu", dtype=torch.bfloat16)``, all under ``torch.no_grad()``. Everything is prepared first; each mode
-is warmed up ``--warmup`` times; then ``--runs`` rounds each run every mode once in turn, so a drifting machine biases
+is warmed up ``--warmup`` times; then ``--rounds`` rounds each run every mode once in turn (``harness.alternate``), so a drifting machine biases
 none of them; figures are medians (``time.perf_counter``). Before timing, ``--check`` (default on, with the reference
 weights) runs our plain-conv sub-network built from the same reference weights and compares its disparity with theirs.
 """
@@ -46,37 +46,33 @@ weights) runs our plain-conv sub-network built from the same reference weights a
 from __future__ import annotations
 
 import argparse
-import copy
-import datetime as dt
-import io
-import json
 import math
-import shlex
 import statistics
-import subprocess
-import sys
-import tarfile
-import time
-import types
 import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import harness
 import torch
+from authors_code import (
+    authors_subnet,
+    authors_unused_params,
+    build_authors_supernet,
+    default_mirror,
+    extract_authors,
+    import_authors,
+    mirror_head,
+    num_params,
+    ours_plain,
+    plain_like_theirs,
+    swap_modules,
+)
 from torch import nn
 
 from easnet_search import Arch, EASNet
-from easnet_search.export import parse_resolution
-from easnet_search.latency.profile import device_model
-from easnet_search.ops.deform_conv import ModulatedDeformConv2d
 
-DEFAULT_MIRROR = Path("/work/.mirror/HKBU-HPML+EASNet/repo")
-REFERENCE_WEIGHTS = (
-    Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "reference-random-weights.safetensors"
-)
-#: what ``--extract-to`` takes from their repository (the network code and what documents it)
-AUTHORS_PATHS = ("ofa", "benchmark_ofa_stereo.py", "LICENSE", "README.md")
+REFERENCE_WEIGHTS = harness.REPO.parent / "shared" / "reference" / "reference-random-weights.safetensors"
 PAD_MULTIPLE = 48
 
 MODES = (
@@ -98,164 +94,9 @@ RATIOS = (
 )
 
 
-# --- the authors' code ---------------------------------------------------------------------------------------------
-
-
-def extract_authors(mirror: Path, dest: Path) -> None:
-    """Write the authors' network code from the bare git ``mirror`` into ``dest`` (``git archive HEAD``)."""
-    result = subprocess.run(
-        ["git", f"--git-dir={mirror}", "archive", "--format=tar", "HEAD", *AUTHORS_PATHS],
-        check=True,
-        capture_output=True,
-    )
-    dest.mkdir(parents=True, exist_ok=True)
-    with tarfile.open(fileobj=io.BytesIO(result.stdout)) as tar:
-        tar.extractall(dest, filter="data")
-
-
-def mirror_head(mirror: Path) -> str | None:
-    """The commit the mirror's HEAD names, or None when there is no mirror."""
-    if not mirror.is_dir():
-        return None
-    result = subprocess.run(["git", f"--git-dir={mirror}", "rev-parse", "HEAD"], capture_output=True, text=True)
-    return result.stdout.strip() or None
-
-
-class StandInDeformConv(nn.Conv2d):
-    """CPU stand-in for their CUDA ``(Modulated)DeformConv``: the same weight (and bias), offsets and mask ignored."""
-
-    def __init__(
-        self,
-        in_channels: int,
-        out_channels: int,
-        kernel_size: int,
-        stride: int = 1,
-        padding: int = 0,
-        dilation: int = 1,
-        groups: int = 1,
-        deformable_groups: int = 1,
-        bias: bool = False,
-    ) -> None:
-        super().__init__(in_channels, out_channels, kernel_size, stride, padding, dilation, groups, bias)
-        self.deformable_groups = deformable_groups
-
-    def forward(self, x: torch.Tensor, offset: torch.Tensor | None = None, mask: torch.Tensor | None = None) -> Any:
-        """A plain convolution of ``x``."""
-        return super().forward(x)
-
-
-def _unavailable(*_args: object, **_kwargs: object) -> None:
-    raise NotImplementedError("the authors' deformable-conv CUDA op is not available on CPU (stand-in only)")
-
-
-def _stub_module(name: str, **attrs: object) -> None:
-    module = types.ModuleType(name, f"stand-in installed by {Path(__file__).name}")
-    module.__dict__.update(attrs)
-    module.__all__ = list(attrs)  # type: ignore[attr-defined]
-    sys.modules[name] = module
-
-
-def import_authors(repo: Path) -> tuple[type, type]:
-    """Their ``OFAAANet`` and ``DeformConv2d`` classes, imported from ``repo`` with the CPU stand-ins in place."""
-    if not (repo / "ofa" / "stereo_matching" / "elastic_nn" / "networks" / "ofa_aanet.py").is_file():
-        raise SystemExit(f"{repo} does not hold the authors' code (ofa/...); extract it with --extract-to {repo}")
-    sys.path.insert(0, str(repo.resolve()))
-    _stub_module(
-        "ofa.stereo_matching.networks.deform_conv",
-        DeformConv=StandInDeformConv,
-        ModulatedDeformConv=StandInDeformConv,
-        DeformConvPack=StandInDeformConv,
-        ModulatedDeformConvPack=StandInDeformConv,
-        deform_conv=_unavailable,
-        modulated_deform_conv=_unavailable,
-    )
-    _stub_module("ofa.utils.my_dataloader")  # their data loaders: torch._six and torchvision, not needed here
-    import ofa
-    from ofa.stereo_matching.elastic_nn.networks.ofa_aanet import OFAAANet
-    from ofa.stereo_matching.networks.deform import DeformConv2d
-
-    found = Path(ofa.__file__).resolve()
-    if repo.resolve() not in found.parents:
-        raise SystemExit(f"imported 'ofa' from {found}, not from {repo}: another package named ofa is installed")
-    return OFAAANet, DeformConv2d
-
-
-def build_authors_supernet(ofa_cls: type, weights: Path | None) -> nn.Module:
-    """Their supernet as their benchmark builds it, with ``weights`` (their key naming) loaded when given."""
-    net = ofa_cls(ks_list=[3, 5, 7], expand_ratio_list=[2, 4, 6, 8], depth_list=[2, 3, 4], scale_list=[2, 3, 4])
-    if weights is not None:
-        from easnet_search.reference import read_state_file
-
-        net.load_state_dict(read_state_file(weights))  # their load_state_dict: their spellings, fp16 -> fp32
-    return net
-
-
-def authors_subnet(supernet: nn.Module, arch: Arch) -> nn.Module:
-    """Their static sub-network for ``arch`` (the once-for-all ``ks, e, d, s`` encoding is the same as ours)."""
-    supernet.set_active_subnet(ks=list(arch.ks), e=list(arch.e), d=list(arch.d), s=arch.s)
-    return supernet.get_active_subnet(preserve_weight=True).eval()
-
-
-def authors_unused_params(sub: nn.Module, scales: int) -> int:
-    """Parameters their sub-network keeps but never runs: ``aggregation.final_conv`` of the skipped scales."""
-    return sum(p.numel() for conv in list(sub.aggregation.final_conv)[scales:] for p in conv.parameters())
-
-
-# --- plain-conv swaps ----------------------------------------------------------------------------------------------
-
-
-def swap_modules(net: nn.Module, kind: type, make: Callable[[Any], nn.Module]) -> int:
-    """Replace, in place, every submodule of type ``kind`` by ``make(module)``; returns how many were replaced."""
-    targets = [(name, m) for name, m in net.named_modules() if name and isinstance(m, kind)]
-    for name, module in targets:
-        parent_name, _, attr = name.rpartition(".")
-        parent = net.get_submodule(parent_name) if parent_name else net
-        setattr(parent, attr, make(module))
-    return len(targets)
-
-
-def _plain_conv(
-    weight: torch.Tensor, bias: torch.Tensor | None, stride: Any, padding: Any, dilation: Any, groups: int
-) -> nn.Conv2d:
-    out_ch, in_per_group, kh, kw = weight.shape
-    conv = nn.Conv2d(
-        in_per_group * groups, out_ch, (kh, kw), stride, padding, dilation, groups, bias=bias is not None
-    ).to(weight.dtype)
-    with torch.no_grad():
-        conv.weight.copy_(weight)
-        if bias is not None:
-            conv.bias.copy_(bias)
-    return conv.eval()
-
-
-def plain_like_ours(m: ModulatedDeformConv2d) -> nn.Conv2d:
-    """The plain conv of our DCN layer: its weight, padding and dilation, no offset branch, no sampling."""
-    return _plain_conv(m.weight, m.bias, 1, m.padding, m.dilation, 1)
-
-
-def plain_like_theirs(m: nn.Module) -> nn.Conv2d:
-    """The plain conv of their ``DeformConv2d`` layer: its deformable conv's weight and geometry, no offset branch."""
-    dc = m.deform_conv
-    return _plain_conv(dc.weight, dc.bias, dc.stride, dc.padding, dc.dilation, dc.groups)
-
-
-def ours_plain(sub: nn.Module) -> tuple[nn.Module, int]:
-    """A copy of our sub-network with every ``ModulatedDeformConv2d`` swapped for its plain conv."""
-    plain = copy.deepcopy(sub)
-    return plain.eval(), swap_modules(plain, ModulatedDeformConv2d, plain_like_ours)
-
-
-# --- benchmark -----------------------------------------------------------------------------------------------------
-
-
 def padded(resolution: tuple[int, int]) -> tuple[int, int]:
     """``resolution`` rounded up to a multiple of 48 in both dimensions, as the authors' benchmark pads inputs."""
     return tuple(math.ceil(v / PAD_MULTIPLE) * PAD_MULTIPLE for v in resolution)  # type: ignore[return-value]
-
-
-def num_params(net: nn.Module) -> int:
-    """Parameter count of ``net``."""
-    return sum(p.numel() for p in net.parameters())
 
 
 def torch_mode(model: nn.Module, left: torch.Tensor, right: torch.Tensor, bf16: bool) -> Callable[[], object]:
@@ -345,27 +186,13 @@ def prepare_preset(
     return modes, info
 
 
-def run_rounds(modes: dict[str, Callable[[], object]], runs: int, warmup: int) -> dict[str, list[float]]:
-    """Warm every mode up, then ``runs`` rounds that each run every mode once in turn; seconds per call."""
-    for fn in modes.values():
-        for _ in range(warmup):
-            fn()
-    times: dict[str, list[float]] = {key: [] for key in modes}
-    for _ in range(runs):
-        for key, fn in modes.items():
-            t0 = time.perf_counter()
-            fn()
-            times[key].append(time.perf_counter() - t0)
-    return times
-
-
 def print_tables(report: dict[str, Any]) -> None:
     """The latency and ratio tables (markdown)."""
-    m = report["machine"]
+    m = report["setup"]
     print(
         f"\n{m['cpu']}, {m['threads']} torch threads, torch {m['torch']}, openvino {m['openvino']}; "
         f"input {m['resolution'][0]}x{m['resolution'][1]} (requested {m['requested_resolution'][0]}x"
-        f"{m['requested_resolution'][1]}, padded to a multiple of 48); median of {m['runs']} alternating rounds "
+        f"{m['requested_resolution'][1]}, padded to a multiple of 48); median of {m['rounds']} alternating rounds "
         f"after {m['warmup']} warm-up(s). theirs_*: the authors' network with every DCN layer as a plain conv "
         "(their CUDA op does not run on CPU); ours_plain_*: ours with the same replacement."
     )
@@ -398,14 +225,19 @@ def print_tables(report: dict[str, Any]) -> None:
 
 
 def main() -> None:
+    """Prepare both sides, time every mode in alternating rounds, print and optionally write the report."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--authors-repo", type=Path, default=None, help="directory with the authors' extracted files")
     parser.add_argument("--extract-to", type=Path, default=None, help="extract the authors' code here and use it")
-    parser.add_argument("--mirror", type=Path, default=DEFAULT_MIRROR, help="bare git mirror of HKBU-HPML/EASNet")
-    parser.add_argument("--resolution", default="270x480", help="HxW; padded up to a multiple of 48")
-    parser.add_argument("--presets", default="S,L")
-    parser.add_argument("--runs", type=int, default=7)
-    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument(
+        "--mirror",
+        type=Path,
+        default=default_mirror(),
+        help="bare git mirror of HKBU-HPML/EASNet (default: $EASNET_AUTHORS_MIRROR)",
+    )
+    harness.add_resolutions(parser, "270x480", "--resolution")
+    harness.add_presets(parser, "S,L")
+    harness.add_rounds(parser, 7, 2)
     parser.add_argument("--threads", type=int, default=0, help="torch and OpenVINO threads (0: their defaults)")
     parser.add_argument(
         "--authors-weights",
@@ -418,7 +250,7 @@ def main() -> None:
         default=True,
         help="compare plain-conv disparities of both sides on the same reference weights before timing",
     )
-    parser.add_argument("--json", default=None, help="also write the report here")
+    harness.add_json(parser)
     args = parser.parse_args()
 
     if args.extract_to is not None:
@@ -428,13 +260,11 @@ def main() -> None:
         args.authors_repo = args.extract_to
     if args.authors_repo is None:
         parser.error("give --authors-repo DIR (the authors' extracted files) or --extract-to DIR")
-    if args.runs < 1 or args.warmup < 0:
-        parser.error("--runs must be >= 1 and --warmup >= 0")
-    requested = parse_resolution(args.resolution)
+    if args.rounds < 1 or args.warmup < 0:
+        parser.error("--rounds must be >= 1 and --warmup >= 0")
+    requested = args.resolution[0]
     size = padded(requested)
-    names = [n.strip().upper() for n in args.presets.split(",") if n.strip()]
-    for n in names:
-        Arch.preset(n)  # fail early on an unknown name
+    names = args.presets
     weights = Path(args.authors_weights) if args.authors_weights else None
     if weights is not None and not weights.is_file():
         print(f"note: {weights} not found; their network keeps its random initialisation")
@@ -464,25 +294,23 @@ def main() -> None:
         modes.update({f"{name}/{k}": fn for k, fn in preset_modes.items()})
     del supernet
 
-    print(f"timing {len(modes)} modes: {args.warmup} warm-up(s), {args.runs} alternating round(s) ...")
-    times = run_rounds(modes, args.runs, args.warmup)
+    print(f"timing {len(modes)} modes: {args.warmup} warm-up(s), {args.rounds} alternating round(s) ...")
+    times = harness.alternate(modes, args.rounds, args.warmup)
     for name, r in presets.items():
         r["times_s"] = {k: times[f"{name}/{k}"] for k in MODES}
         r["median_s"] = {k: statistics.median(t) for k, t in r["times_s"].items()}
         r["ratios"] = {label: r["median_s"][a] / r["median_s"][b] for label, a, b in RATIOS}
 
     report = {
-        "machine": {
-            "command": shlex.join(["python", "bench/bench_authors.py", *sys.argv[1:]]),
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-            "cpu": device_model("cpu"),
+        "setup": {
+            "cpu": harness.cpu_model(),
             "torch": torch.__version__,
             "openvino": ov.__version__,
             "threads": torch.get_num_threads(),
             "openvino_threads": args.threads or "default",
             "requested_resolution": list(requested),
             "resolution": list(size),
-            "runs": args.runs,
+            "rounds": args.rounds,
             "warmup": args.warmup,
             "authors_repo": str(args.authors_repo),
             "authors_mirror_head": mirror_head(args.mirror),
@@ -501,8 +329,7 @@ def main() -> None:
     }
     print_tables(report)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2))
+        harness.write_report(args.json, report)
         print(f"\nwrote {args.json}")
 
 

@@ -1,6 +1,6 @@
 """Load benchmark of the HTTP service (not a test): POST /subnet against a real ``easnet serve`` on loopback.
 
-    python bench/bench_service.py --requests 500 --concurrency 20 --json bench/results/service.json
+    python bench/service_load.py --requests 500 --concurrency 20 --json bench/results/service/mixed.json
 
 Starts ``easnet serve`` with its state in a temporary folder (or uses ``--url``), warms the cache with a few
 budgets per table, then sends ``--requests`` POST /subnet at ``--concurrency`` in flight, shuffled: a
@@ -17,11 +17,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import datetime as dt
-import json
 import logging
 import os
-import platform
 import random
 import signal
 import socket
@@ -34,13 +31,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import harness
 import httpx
 
-from easnet_search.io import atomic_write_bytes
-from easnet_search.latency.profile import device_model
-
-log = logging.getLogger("bench_service")
-RESULTS = Path(__file__).resolve().parent / "results" / "service.json"
+log = logging.getLogger("service_load")
+RESULTS = harness.RESULTS / "service" / "mixed.json"
 
 
 @dataclass
@@ -283,8 +278,6 @@ def main() -> int:
                 except subprocess.TimeoutExpired:
                     proc.kill()
     report = {
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": {"cpu": device_model("cpu"), "cores": os.cpu_count(), "python": platform.python_version()},
         "config": {
             k: getattr(args, k)
             for k in ("requests", "concurrency", "new_fraction", "warm", "workers", "threads", "recalibrate", "seed")
@@ -293,8 +286,7 @@ def main() -> int:
         "startup_to_ready_s": startup if proc is not None else None,
         **results,
     }
-    text = json.dumps(report, indent=2)
-    atomic_write_bytes(args.json, (text + "\n").encode())
+    harness.write_report(args.json, report)
     o, c, n = report["overall"], report["cached"], report["new"]
     log.info(
         "%d requests in %.1f s: %.2f req/s, p50 %.0f ms, p99 %.0f ms, %d errors; cached p50 %.1f ms, new p50 %.0f ms; "
