@@ -21,11 +21,11 @@ One JSON file per (device, backend, dtype, resolution), written by `easnet profi
 deviation and count of every operation the search space can produce, a linear calibration fitted on whole
 sub-networks (the presets and random ones), and validation figures on held-out random sub-networks measured end to
 end: the share predicted within +/-10 %, the mean absolute percentage error (MAPE) and Kendall's tau between
-predicted and measured latency. Use one with `easnet latency --table NAME`, `easnet-search --device NAME`, or the
+predicted and measured latency. Use one with `easnet latency --device NAME`, `easnet-search --device NAME`, or the
 service's `device` field; add your own with `easnet profile --device cpu|cuda --backend torch|onnxruntime|openvino
 --resolution HxW --validate 20 -o latency_tables/NAME.json`.
 
-`easnet calibrate --table NAME -o $EASNET_TABLES_DIR/NAME.json` refits a table's calibration on your machine in
+`easnet calibrate --device NAME -o $EASNET_TABLES_DIR/NAME.json` refits a table's calibration on your machine in
 about a minute (the figures below were measured on this project's VM, whose speed drifts). `fronts/` holds the
 Pareto front of each shipped table for the shipped accuracy predictor (`easnet front`), named by the SHA-256 of
 the table's entries and of the predictor: `easnet-search` and the service answer budgets by lookup on it, and a
@@ -33,7 +33,7 @@ changed table or predictor simply finds no front (then the per-budget search run
 
 A table may also carry `resize`: what running below a camera's resolution adds (the pair resized down to the
 table's resolution and the disparity back up, inside the deployed graph), per camera resolution, measured by
-`easnet profile-resize --table NAME` with its end-to-end validation and where it was measured (`resize.source`).
+`easnet profile-resize --device NAME` with its end-to-end validation and where it was measured (`resize.source`).
 The search adds it to a table's predictions when a camera is larger than the table; a table without it serves only
 cameras of its own resolution.
 

@@ -10,6 +10,7 @@ from typing import Any
 from easnet_search.cli.core import EXIT_OK, register
 from easnet_search.cli.options import (
     add_arch_option,
+    add_device_option,
     add_resolution_option,
     add_supernet_option,
     load_supernet,
@@ -89,13 +90,8 @@ def _profile(args: argparse.Namespace) -> int:
 
 def _latency_arguments(parser: argparse.ArgumentParser) -> None:
     add_arch_option(parser)
-    parser.add_argument(
-        "--table",
-        default=None,
-        metavar="DEVICE",
-        help="a latency table name, family (name without -HxW), device (cpu, cuda) or file; default: this CPU's",
-    )
-    add_resolution_option(parser, None, "with --table a family or device: its table at HxW")
+    add_device_option(parser)
+    add_resolution_option(parser, None, "with --device a family or device: its table at HxW")
     parser.add_argument("--measure", action="store_true", help="also measure the sub-network end to end here")
     parser.add_argument("--repetitions", type=int, default=3, help="timed runs with --measure (default: 3)")
     add_supernet_option(parser)
@@ -110,7 +106,7 @@ def _latency(args: argparse.Namespace) -> int:
 
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
-    table = TableCatalog().resolve(args.table, resolution).table
+    table = TableCatalog().resolve(args.device, resolution).table
     out: dict[str, Any] = {
         "arch": arch.to_json(),
         "table": table.name,
@@ -133,8 +129,8 @@ def _latency(args: argparse.Namespace) -> int:
 
 
 def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--table", required=True, metavar="DEVICE", help="a latency table name, family, device or file")
-    add_resolution_option(parser, None, "with --table a family or device: its table at HxW")
+    add_device_option(parser, required=True)
+    add_resolution_option(parser, None, "with --device a family or device: its table at HxW")
     parser.add_argument(
         "-o",
         "--output",
@@ -156,7 +152,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from easnet_search.latency.folders import calibrate_hint, shipped_dir, user_tables_dir
 
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
-    entry = TableCatalog().resolve(args.table, resolution)
+    entry = TableCatalog().resolve(args.device, resolution)
     packaged = entry.path is None or entry.path.resolve().is_relative_to(shipped_dir().resolve())
     if args.output is not None:
         output = Path(args.output)
@@ -189,7 +185,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _profile_resize_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--table", required=True, metavar="DEVICE", help="a latency table name or file")
+    add_device_option(parser, required=True)
     parser.add_argument(
         "--camera",
         action="append",
@@ -222,7 +218,7 @@ def _profile_resize(args: argparse.Namespace) -> int:
     if args.validate < 0:
         raise ValueError(f"--validate must be >= 0, got {args.validate}")
     cameras = [parse_resolution_option(c, "--camera") for c in args.camera] if args.camera else None
-    table = TableCatalog().resolve(args.table).table
+    table = TableCatalog().resolve(args.device).table
     table = profile_resize(
         table,
         load_supernet(args.supernet),

@@ -139,6 +139,18 @@ def add_arch_option(parser: argparse.ArgumentParser, default: str | None = None)
     )
 
 
+def add_device_option(parser: argparse.ArgumentParser, required: bool = False) -> None:
+    """``--device``: the device a command is for, named as the catalog resolves it (and as HTTP's ``device``)."""
+    parser.add_argument(
+        "--device",
+        required=required,
+        default=None,
+        metavar="DEVICE",
+        help="a latency table's name (see `easnet-search --list-devices`), its family (the name without -HxW), a "
+        "device (cpu, cuda, cuda:N) or a table file" + ("" if required else "; default: the table for this CPU"),
+    )
+
+
 def add_resolution_option(parser: argparse.ArgumentParser, default: str | None = "540x960", help: str = "") -> None:
     """``--resolution HxW``."""
     shown = help or f"input resolution HxW (default: {default})"

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
 from easnet_search.cli.options import (
+    add_device_option,
     add_predictor_option,
     add_recalibrate_option,
     add_supernet_option,
@@ -32,7 +33,7 @@ SEARCH_PROG = "easnet-search"
 
 # easnet-search -------------------------------------------------------------------------------------
 def _front_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--device", default=None, metavar="NAME|PATH", help="latency table (default: this machine's)")
+    add_device_option(parser)
     parser.add_argument("--resolution", default=None, help="with --device a family or device: its table at HxW")
     parser.add_argument(
         "--method",
@@ -102,13 +103,7 @@ def build_search_parser() -> argparse.ArgumentParser:
         metavar="LATENCY",
         help="latency budget: 100ms, 12.5ms, 0.1s or 100 (ms)",
     )
-    parser.add_argument(
-        "--device",
-        default=None,
-        metavar="NAME|PATH",
-        help="latency table: a name from --list-devices, a family (a name without -HxW), a device (cpu, cuda) "
-        "or a table file; default: the table for this machine's CPU",
-    )
+    add_device_option(parser)
     parser.add_argument(
         "--resolution",
         default=None,

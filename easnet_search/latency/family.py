@@ -163,7 +163,7 @@ def _why_not(device: str, entries: Sequence[TableEntry], camera: tuple[int, int]
     names = ", ".join(e.name for e in smaller)
     return (
         f"no table of {device!r} can serve a {cam} camera: {names} run below it but have no resize cost measured "
-        f"(`easnet profile-resize --table NAME --camera {cam}` measures one), and none is profiled at {cam} "
+        f"(`easnet profile-resize --device NAME --camera {cam}` measures one), and none is profiled at {cam} "
         f"(available: {offered})"
     )
 

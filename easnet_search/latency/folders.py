@@ -28,8 +28,8 @@ def user_tables_dir() -> Path | None:
 def calibrate_hint(name: str) -> str:
     """The command that writes a calibrated copy of table ``name`` where the catalog finds it first."""
     if user_tables_dir() is not None:
-        return f"`easnet calibrate --table {name}`"
+        return f"`easnet calibrate --device {name}`"
     return (
         f"`export {TABLES_ENV}=$HOME/.easnet/tables` (a folder of your own, searched before the shipped one), "
-        f"then `easnet calibrate --table {name}`"
+        f"then `easnet calibrate --device {name}`"
     )

@@ -126,7 +126,7 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
         "easnet_search.latency.calibrate.calibrate_table", functools.partial(calibrate_table, clock=clock)
     )
     out = tmp_path / "out" / "dev.json"
-    assert main(["calibrate", "--table", str(path), "-o", str(out), "--repetitions", "1", "--json"]) == 0
+    assert main(["calibrate", "--device", str(path), "-o", str(out), "--repetitions", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["slope"] == pytest.approx(2.0) and report["after"]["within_10pct"] == 1.0
     written = LatencyTable.load(out)
@@ -140,9 +140,9 @@ def test_easnet_calibrate_will_not_overwrite_a_shipped_table(monkeypatch, capsys
 
     monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
     name = list_tables()[0].name
-    assert main(["calibrate", "--table", name]) == 2
+    assert main(["calibrate", "--device", name]) == 2
     err = capsys.readouterr().err
-    assert "is shipped with easnet" in err and "export EASNET_TABLES_DIR=" in err and f"--table {name}" in err
+    assert "is shipped with easnet" in err and "export EASNET_TABLES_DIR=" in err and f"--device {name}" in err
 
 
 def test_easnet_calibrate_writes_a_shipped_tables_copy_into_the_users_folder(tmp_path, monkeypatch, capsys) -> None:
@@ -155,7 +155,7 @@ def test_easnet_calibrate_writes_a_shipped_tables_copy_into_the_users_folder(tmp
     refit = shipped.with_calibration(replace(shipped.calibration, slope=shipped.calibration.slope * 1.25))
     report = SimpleNamespace(table=refit, archs=[], figures=lambda: {"seconds": 1.0, "slope": 1.25})
     monkeypatch.setattr("easnet_search.latency.calibrate.calibrate_table", lambda *a, **k: report)
-    assert main(["calibrate", "--table", shipped.name, "--json"]) == 0
+    assert main(["calibrate", "--device", shipped.name, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["output"] == str(own / f"{shipped.name}.json")
     found = TableCatalog().resolve(shipped.name)  # the copy shadows the shipped table
     assert found.path == own / f"{shipped.name}.json"

@@ -19,7 +19,7 @@ def random_supernet(monkeypatch):
 
 def test_latency_json(tmp_path, capsys):
     path = write_fake_table(tmp_path, "dev")
-    assert main(["latency", "--arch", "S", "--table", str(path), "--json"]) == 0
+    assert main(["latency", "--arch", "S", "--device", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["table"] == "dev" and out["resolution"] == "96x192"
     assert out["predicted_ms"] == pytest.approx(LatencyTable.load(path).predict(Arch.preset("S")))
@@ -27,13 +27,13 @@ def test_latency_json(tmp_path, capsys):
 
 def test_latency_measure(tmp_path, capsys):
     path = write_fake_table(tmp_path, "dev", resolution=[48, 96])
-    assert main(["latency", "--arch", "S", "--table", str(path), "--measure", "--repetitions", "1", "--json"]) == 0
+    assert main(["latency", "--arch", "S", "--device", str(path), "--measure", "--repetitions", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["measured_ms"] > 0 and "error_pct" in out
 
 
 def test_latency_unknown_table(capsys):
-    assert main(["latency", "--arch", "S", "--table", "no-such-table"]) == 2
+    assert main(["latency", "--arch", "S", "--device", "no-such-table"]) == 2
     assert "unknown device 'no-such-table'; known latency tables" in capsys.readouterr().err
 
 

@@ -26,7 +26,7 @@ def test_the_ratio_is_the_geometric_mean_of_now_over_then(fingerprint: dict, fac
     check = compare("dev", fingerprint, now)
     assert check.ratio == pytest.approx(factor) and check.off == off
     assert ("slower" if factor > 1 else "faster") in check.message() or factor == 1.0
-    assert ("easnet calibrate --table dev" in check.message()) == off
+    assert ("easnet calibrate --device dev" in check.message()) == off
 
 
 def test_one_slow_operation_moves_the_ratio_by_its_share(fingerprint: dict) -> None:
@@ -51,7 +51,7 @@ def test_a_table_without_a_fingerprint_is_not_benchmarked(tmp_path, monkeypatch)
 def test_the_hint_names_a_command_that_works_with_and_without_a_tables_folder(monkeypatch, fingerprint) -> None:
     monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
     unset = compare("dev", None, fingerprint).message()
-    assert "export EASNET_TABLES_DIR=" in unset and "easnet calibrate --table dev" in unset
+    assert "export EASNET_TABLES_DIR=" in unset and "easnet calibrate --device dev" in unset
     monkeypatch.setenv("EASNET_TABLES_DIR", "/somewhere")
     assert "export" not in compare("dev", None, fingerprint).message()
 
