@@ -106,14 +106,8 @@ def _evolution(args: argparse.Namespace) -> None:
 
 
 def _fronts(args: argparse.Namespace) -> None:
-    from easnet_search.search.front import (
-        FRONT_METHODS,
-        FrontIndex,
-        build_front_nsga2,
-        save_front,
-        shipped_fronts_dir,
-        sweep_budgets,
-    )
+    from easnet_search.search.front import FRONT_METHODS, build_front_nsga2, sweep_budgets
+    from easnet_search.search.front_store import FrontIndex, save_front, shipped_fronts_dir
 
     catalog = TableCatalog()
     predictor = AccuracyPredictor.default()

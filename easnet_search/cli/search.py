@@ -57,7 +57,8 @@ def _front(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from easnet_search.latency import TableCatalog
-    from easnet_search.search.front import FRONT_METHODS, save_front
+    from easnet_search.search.front import FRONT_METHODS
+    from easnet_search.search.front_store import save_front
     from easnet_search.search.predictor import AccuracyPredictor
 
     if args.budgets is not None and (args.budgets < 1 or args.method == "nsga2"):

@@ -137,7 +137,7 @@ def lookup_subnet(
     """The answer of ``table``'s stored Pareto front for ``budget_ms`` (a bisection), or None when no front of this
     table and predictor is stored (``easnet front`` builds one). Raises ``NoFeasibleArch`` like ``find_subnet``.
     ``fronts``: a ``FrontIndex`` of ``predictor`` to look in (default: the shipped and the user's folders)."""
-    from easnet_search.search.front import stored_front
+    from easnet_search.search.front_store import stored_front
 
     if predictor is None:
         from easnet_search.search.predictor import AccuracyPredictor

@@ -3,9 +3,7 @@ once and stored, so that any budget is answered by a bisection instead of a sear
 
 The front is kept in the table's *raw* milliseconds (the plain sum of its entries): a calibration is an
 increasing linear map of them, so recalibrating a table (``easnet calibrate``) keeps the front valid, and only
-new entries or a new predictor call for a new one. Fronts are found in ``latency_tables/fronts/`` (shipped with
-the package, for the shipped tables) and in the user's front cache (``$EASNET_FRONTS_DIR``, default
-``$XDG_CACHE_HOME/easnet/fronts``), named by the table and the two hashes.
+new entries or a new predictor call for a new one. Where fronts are stored and found: ``front_store``.
 """
 
 from __future__ import annotations
@@ -15,18 +13,15 @@ import functools
 import hashlib
 import json
 import logging
-import os
 import time
-import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from easnet_search.arch import Arch
-from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.table import LatencyTable
 from easnet_search.search.budget import NoFeasibleArch, check_budget
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
 from easnet_search.search.scoring import AccuracyModel, Candidate, accuracy_at, pareto_front
@@ -38,7 +33,7 @@ FRONT_FORMAT = "easnet-front/1"
 SWEEP_BUDGETS = 24
 
 
-def entries_id(table: Any) -> str:
+def entries_id(table: LatencyTable) -> str:
     """SHA-256 of what a front depends on in a table: its entries and resolution (not its calibration); kept on
     the table after the first call (tables are frozen: a changed table is a new object)."""
     cached = getattr(table, "_entries_sha256", None)
@@ -53,7 +48,7 @@ def entries_id(table: Any) -> str:
     return digest
 
 
-def predictor_id(predictor: Any) -> str:
+def predictor_id(predictor: AccuracyModel) -> str:
     """SHA-256 of the predictor's JSON form (any change of model or features gives a new id); a predictor with no
     JSON form gets an id of its own object, which no stored front matches."""
     to_json = getattr(predictor, "to_json", None)
@@ -89,11 +84,11 @@ class Front:
             raise ValueError("a front needs points sorted by latency with strictly falling predicted EPE")
         object.__setattr__(self, "_raws", raws)
 
-    def matches(self, table: Any, predictor: Any) -> bool:
+    def matches(self, table: LatencyTable, predictor: AccuracyModel) -> bool:
         """Whether this front describes ``table``'s entries and ``predictor``."""
         return self.entries_id == entries_id(table) and self.predictor_id == predictor_id(predictor)
 
-    def lookup(self, table: Any, budget_ms: float) -> Candidate:
+    def lookup(self, table: LatencyTable, budget_ms: float) -> Candidate:
         """The most accurate point whose calibrated latency on ``table`` is within ``budget_ms``.
 
         ``NoFeasibleArch`` when even the fastest point is over it (the front starts at the table's fastest).
@@ -155,13 +150,13 @@ def front_file_name(table_name: str, entries: str, predictor: str) -> str:
     return f"{table_name}-{entries[:16]}-{predictor[:16]}.json"
 
 
-def sweep_budgets(table: Any, n: int = SWEEP_BUDGETS) -> list[float]:
+def sweep_budgets(table: LatencyTable, n: int = SWEEP_BUDGETS) -> list[float]:
     """``n`` budgets from just above the table's fastest to its slowest, geometrically spaced."""
     lo, hi = table.fastest()[1], table.slowest()[1]
     return [float(b) for b in np.geomspace(lo * 1.001, hi, n)] if n > 1 else [float(hi)]
 
 
-def _with_fastest(table: Any, predictor: Any, pool: dict[str, Candidate]) -> dict[str, Candidate]:
+def _with_fastest(table: LatencyTable, predictor: AccuracyModel, pool: dict[str, Candidate]) -> dict[str, Candidate]:
     fastest = table.fastest()[0]
     if fastest.id not in pool:  # so that the front answers every feasible budget
         epe = float(np.asarray(accuracy_at(predictor, table.resolution).predict([fastest]))[0])
@@ -169,7 +164,9 @@ def _with_fastest(table: Any, predictor: Any, pool: dict[str, Candidate]) -> dic
     return pool
 
 
-def _front_of(table: Any, predictor: Any, pool: dict[str, Candidate], method: str, started: float) -> Front:
+def _front_of(
+    table: LatencyTable, predictor: AccuracyModel, pool: dict[str, Candidate], method: str, started: float
+) -> Front:
     front = pareto_front(list(_with_fastest(table, predictor, pool).values()))  # raw latency: same set as calibrated
     points = tuple(FrontPoint(c.arch, c.predicted_latency_ms, c.predicted_epe) for c in front)
     seconds = time.perf_counter() - started
@@ -180,7 +177,7 @@ def _front_of(table: Any, predictor: Any, pool: dict[str, Candidate], method: st
 
 
 def _sweep_pool(
-    table: Any, predictor: AccuracyModel, budgets: int, seed: int, config: EvolutionConfig | None
+    table: LatencyTable, predictor: AccuracyModel, budgets: int, seed: int, config: EvolutionConfig | None
 ) -> dict[str, Candidate]:
     pool: dict[str, Candidate] = {}
     for k, budget in enumerate(sweep_budgets(table, budgets)):
@@ -191,7 +188,7 @@ def _sweep_pool(
 
 
 def build_front(
-    table: Any,
+    table: LatencyTable,
     predictor: AccuracyModel,
     budgets: int = SWEEP_BUDGETS,
     seed: int = 0,
@@ -203,7 +200,9 @@ def build_front(
     return _front_of(table, predictor, _sweep_pool(table, predictor, budgets, seed, config), "evolution-sweep", started)
 
 
-def _nsga2_pool(table: Any, predictor: Any, population: int, generations: int, seed: int) -> dict[str, Candidate]:
+def _nsga2_pool(
+    table: LatencyTable, predictor: AccuracyModel, population: int, generations: int, seed: int
+) -> dict[str, Candidate]:
     try:
         from pymoo.algorithms.moo.nsga2 import NSGA2
         from pymoo.core.problem import Problem
@@ -246,8 +245,8 @@ def _nsga2_pool(table: Any, predictor: Any, population: int, generations: int, s
 
 
 def build_front_nsga2(
-    table: Any,
-    predictor: Any,
+    table: LatencyTable,
+    predictor: AccuracyModel,
     population: int = 200,
     generations: int = 150,
     seed: int = 0,
@@ -263,8 +262,8 @@ UNION_BUDGETS, UNION_SEEDS = 2 * SWEEP_BUDGETS, 3
 
 
 def build_front_union(
-    table: Any,
-    predictor: Any,
+    table: LatencyTable,
+    predictor: AccuracyModel,
     budgets: int = UNION_BUDGETS,
     seeds: int = UNION_SEEDS,
     config: EvolutionConfig | None = None,
@@ -297,82 +296,8 @@ FRONT_METHODS = {"evolution-sweep": build_front, "nsga2": build_front_nsga2, "un
 
 # storage ----------------------------------------------------------------------------------------------------------
 @functools.cache
-def shipped_fronts_dir() -> Path:
-    """The fronts shipped with the package (for the shipped tables and predictor)."""
-    return Path(__file__).resolve().parent.parent / "latency_tables" / "fronts"
-
-
-def user_fronts_dir() -> Path:
-    """Where fronts built on this machine are kept: ``$EASNET_FRONTS_DIR`` or ``$XDG_CACHE_HOME/easnet/fronts``."""
-    if os.environ.get("EASNET_FRONTS_DIR"):
-        return Path(os.environ["EASNET_FRONTS_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "easnet" / "fronts"
-
-
-#: the default folders' index of each predictor object, so that repeated lookups from Python hash nothing
-_INDEXES: weakref.WeakKeyDictionary[Any, FrontIndex] = weakref.WeakKeyDictionary()
-
-
-def stored_front(table: Any, predictor: Any, dirs: Sequence[Path] | None = None) -> Front | None:
-    """The stored front of ``table``'s entries and ``predictor``, or None (an unreadable file is skipped)."""
-    if dirs is not None:
-        return FrontIndex(predictor, dirs).get(table)
-    try:
-        index = _INDEXES.get(predictor)
-    except TypeError:  # not weakly referenceable
-        return FrontIndex(predictor).get(table)
-    if index is None or index.dirs != [shipped_fronts_dir(), user_fronts_dir()]:  # $EASNET_FRONTS_DIR changed
-        index = _INDEXES[predictor] = FrontIndex(predictor)
-    return index.get(table)
-
-
-class FrontIndex:
-    """Stored fronts for one predictor, read once per table content: ``index.get(table)`` in microseconds after
-    the first call (the service keeps one; the predictor's hash is computed once)."""
-
-    def __init__(self, predictor: Any, dirs: Sequence[Path] | None = None) -> None:
-        self.predictor = predictor
-        self.predictor_id = predictor_id(predictor)
-        self.dirs = list(dirs) if dirs is not None else [shipped_fronts_dir(), user_fronts_dir()]
-        self._fronts: dict[tuple[str, str], Front | None] = {}
-
-    def get(self, table: Any) -> Front | None:
-        """The stored front of ``table``'s entries, or None."""
-        key = (table.name, entries_id(table))
-        if key not in self._fronts or self._fronts[key] is None:  # a missing front may be built meanwhile
-            self._fronts[key] = self._read(table, key[1])
-        return self._fronts[key]
-
-    def _read(self, table: Any, entries: str) -> Front | None:
-        name = front_file_name(table.name, entries, self.predictor_id)
-        for folder in self.dirs:
-            path = Path(folder) / name
-            try:
-                front = Front.from_json(json.loads(path.read_text()), str(path))
-            except FileNotFoundError:
-                continue
-            except (OSError, ValueError) as exc:
-                log.warning("ignoring %s: %s", path, exc)
-                continue
-            if front.entries_id == entries and front.predictor_id == self.predictor_id:
-                return front
-        return None
-
-    def add(self, front: Front) -> None:
-        """Use ``front`` from now on (after building and saving it)."""
-        self._fronts[(front.table_name, front.entries_id)] = front
-
-
-def save_front(front: Front, folder: Path | None = None) -> Path:
-    """Write ``front`` atomically into ``folder`` (default: the user's front cache); its path."""
-    path = Path(folder if folder is not None else user_fronts_dir()) / front.file_name()
-    atomic_write_bytes(path, (json.dumps(front.to_json(), indent=1) + "\n").encode())
-    return path
-
-
 def front_quality(
-    front: Front, table: Any, predictor: AccuracyModel, budgets: Sequence[float], seed: int = 0
+    front: Front, table: LatencyTable, predictor: AccuracyModel, budgets: Sequence[float], seed: int = 0
 ) -> list[dict[str, float]]:
     """Per budget: the front's answer against a fresh per-budget evolution (predicted EPE of both, and the gap)."""
     rows = []
@@ -397,14 +322,10 @@ __all__ = [
     "FRONT_METHODS",
     "build_front_nsga2",
     "Front",
-    "FrontIndex",
     "FrontPoint",
     "build_front",
     "entries_id",
     "front_quality",
     "predictor_id",
-    "save_front",
-    "stored_front",
     "sweep_budgets",
-    "user_fronts_dir",
 ]

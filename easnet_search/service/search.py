@@ -25,7 +25,7 @@ class SearchAdapter:
     with the service's predictor and seed (both raise ``NoFeasibleArch`` for infeasible budgets)."""
 
     def __init__(self, predictor: Any, seed: int, fronts_dir: Path | None = None) -> None:
-        from easnet_search.search.front import FrontIndex, shipped_fronts_dir, user_fronts_dir
+        from easnet_search.search.front_store import FrontIndex, shipped_fronts_dir, user_fronts_dir
 
         self.predictor = predictor
         self.seed = seed
@@ -42,7 +42,8 @@ class SearchAdapter:
 
     def build_missing_fronts(self, tables: list[Table]) -> int:
         """Build and store the front of every table that has none (one at a time); how many were built."""
-        from easnet_search.search.front import build_front, save_front
+        from easnet_search.search.front import build_front
+        from easnet_search.search.front_store import save_front
 
         built = 0
         with self._building:

@@ -13,7 +13,8 @@ from easnet_search.cli import main, search_main
 from easnet_search.latency import Calibration, LatencyTable
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.evolution import EvolutionConfig
-from easnet_search.search.front import Front, FrontIndex, build_front, save_front, stored_front, sweep_budgets
+from easnet_search.search.front import Front, build_front, sweep_budgets
+from easnet_search.search.front_store import FrontIndex, save_front, stored_front
 
 QUICK = EvolutionConfig(population=24, generations=4)
 
