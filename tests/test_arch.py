@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import SHARED, missing_reason
 
 from easnet_search import Arch
 
@@ -17,7 +18,7 @@ EXPANDS = (2, 4, 6, 8)
 DEPTHS = (2, 3, 4)
 SCALES = (2, 3, 4)
 
-SPEC = Path(__file__).resolve().parents[1].parent / "shared" / "design" / "ARCHITECTURE.md"
+SPEC = SHARED / "design" / "ARCHITECTURE.md"
 
 # ARCHITECTURE.md, "Fidelity target": preset -> (K, W, D, S)
 PRESET_TABLE = {"L": (7, 8, 4, 4), "M": (7, 8, 2, 4), "S": (3, 2, 2, 2)}
@@ -223,7 +224,7 @@ def _table_from_spec() -> dict[str, tuple[int, int, int, int]]:
 
 def test_preset_table_in_spec_matches_constants() -> None:
     if not SPEC.is_file():
-        pytest.skip(f"{SPEC} not present")
+        pytest.skip(missing_reason(SPEC, "the architecture document"))
     assert _table_from_spec() == PRESET_TABLE
 
 

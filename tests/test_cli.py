@@ -329,8 +329,7 @@ def _console_script(name: str) -> str | None:
 def test_python_m_matches_console_script() -> None:
     """``python -m easnet_search`` and the ``easnet`` console script print identical output."""
     script = _console_script("easnet")
-    if script is None:
-        pytest.skip("the easnet console script is not installed (pip install -e .)")
+    assert script is not None, "the easnet console script is not installed: install the project (pip install -e .)"
     args = ["info", "--arch", "S", "--resolution", RES, "--json"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     via_module = subprocess.run([sys.executable, "-m", "easnet_search", *args], capture_output=True, text=True, env=env)

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from shared_data import needs
 
 from easnet_search import Arch, EASNet, load_subnet
 from easnet_search.cli import main
@@ -68,7 +69,7 @@ def test_export_cli_and_service_give_the_python_api_network(shipped: EASNet, rec
     _same_state(load_subnet(tmp_path / "svc" / WEIGHTS_FILE), api)
 
 
-@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@needs(default_sample_path(), "the real Scene Flow pair")
 # one arch: it runs the real pair three times (L alone was 127 s of CI on the 2-core VM, a sampled one 33 s);
 # every arch takes this code path
 @pytest.mark.parametrize("name", ["S"])

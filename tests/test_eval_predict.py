@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from shared_data import needs
 
 from easnet_search import Arch, EASNet
 from easnet_search.cli import main
@@ -44,7 +45,7 @@ def test_eval_on_synthetic_validation_set(capsys, data):
     assert Arch.from_json(out["arch"]) == Arch.preset("S")
 
 
-@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@needs(default_sample_path(), "the real Scene Flow pair")
 @pytest.mark.slow
 def test_eval_on_sceneflow_sample(capsys):
     out = _eval_json(
@@ -130,7 +131,7 @@ def test_shipped_supernet_loads():
     assert pretrained_path().stat().st_size < 25 * 2**20
 
 
-@pytest.mark.skipif(not default_sample_path().is_dir(), reason="Scene Flow sample not available")
+@needs(default_sample_path(), "the real Scene Flow pair")
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # EASNet-L with BN recalibration on a full 540x960 pair: the slowest test
 def test_shipped_supernet_meets_the_quality_bar_on_the_real_pair():

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file, save_file
+from shared_data import SHARED, missing_reason
 
 from easnet_search import Arch, EASNet, StereoTrace
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+REF = SHARED / "reference"
 WEIGHTS = REF / "reference-random-weights.safetensors"
 OUTPUTS = REF / "reference-outputs.npz"
 MANIFEST = REF / "reference-manifest.json"
@@ -24,7 +25,10 @@ REL_TOL = 1e-4
 DISP_ABS_TOL = 1e-3  # px
 
 if not (WEIGHTS.is_file() and OUTPUTS.is_file() and MANIFEST.is_file()):
-    pytest.skip(f"reference test vectors not present under {REF}", allow_module_level=True)
+    pytest.skip(
+        missing_reason(REF, "the reference test vectors (the authors' implementation as numbers)"),
+        allow_module_level=True,
+    )
 
 
 # ---------------------------------------------------------------------------------------------- fixtures ------------

@@ -28,8 +28,7 @@ def test_import_needs_no_scikit_learn() -> None:
 
 def test_shipped_predictor_file_is_stable() -> None:
     """The shipped predictor loads, predicts finite EPEs by both paths, and saves back to the very same bytes."""
-    if not P.DEFAULT_PATH.is_file():
-        pytest.skip(f"no shipped predictor at {P.DEFAULT_PATH}")
+    assert P.DEFAULT_PATH.is_file(), f"the shipped predictor is missing: {P.DEFAULT_PATH}"
     predictor = P.AccuracyPredictor.default()
     archs = [Arch.sample(np.random.default_rng(i)) for i in range(20)]
     for res in predictor.resolutions or [(288, 576)]:

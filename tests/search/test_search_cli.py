@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from search_fakes import linear_predictor, write_accuracy_csv, write_table
+from shared_data import SHARED, needs
 
 from easnet_search import Arch, EASNet, EASNetSubnet, load_subnet
 from easnet_search.cli import main, search_main
@@ -325,12 +326,12 @@ def test_another_supernet_needs_its_own_predictor(
     assert "no such accuracy predictor" in capsys.readouterr().err
 
 
-REFERENCE = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "reference-random-weights.safetensors"
+REFERENCE = SHARED / "reference" / "reference-random-weights.safetensors"
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.skipif(not REFERENCE.is_file(), reason=f"no reference checkpoint at {REFERENCE}")
+@needs(REFERENCE, "the authors' checkpoint with random weights")
 def test_from_the_authors_checkpoint_to_answers(tables: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]):
     """The README's path for a user holding the authors' checkpoint: import it, measure a (tiny) dataset on it, fit
     its predictor, search with both; the shipped predictor refuses it."""
