@@ -30,3 +30,13 @@ def served(tmp_path: Path) -> Iterator[tuple[TestClient, Fakes, Path]]:
 def client(served: tuple[TestClient, Fakes, Path]) -> TestClient:
     """Just the client."""
     return served[0]
+
+
+@pytest.fixture(scope="session")
+def real_fronts(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The fronts of the real-server tests' table (and of its 5 % slower profile), built once per session: the
+    ``EASNET_FRONTS_DIR`` of their servers."""
+    from serve_process import build_fronts, slower_table_json
+    from service_fakes import real_table_json
+
+    return build_fronts(tmp_path_factory.mktemp("fronts"), [real_table_json(), slower_table_json(1.05)])

@@ -1,4 +1,5 @@
-"""Start a real ``easnet serve`` process on loopback for the end-to-end and fault tests."""
+"""Start a real ``easnet serve`` process on loopback for the end-to-end and fault tests, and the Pareto fronts of
+their one small table, built once per session."""
 
 from __future__ import annotations
 
@@ -8,12 +9,44 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
+from service_fakes import real_table_json
 
 STARTUP_S = 180
+#: the one latency table of the real-server tests
+TABLE = "tiny-cpu-96x192"
+#: budgets of the tests' fronts: few, since a front answers every feasible budget whatever their number (it holds
+#: the table's fastest sub-network); 4 build in seconds where the default took a minute of the 2-core VM
+FRONT_BUDGETS = 4
+
+
+def slower_table_json(factor: float) -> dict[str, Any]:
+    """``real_table_json()`` profiled ``factor`` times slower (every mean and median)."""
+    doc = real_table_json()
+    for entry in doc["entries"].values():
+        entry["median_ms"] *= factor
+        entry["mean_ms"] *= factor
+    return doc
+
+
+def build_fronts(folder: Path, docs: Sequence[dict[str, Any]]) -> Path:
+    """``folder`` holding the front of each of ``docs`` (as table ``TABLE``) for the shipped predictor: a server
+    given it as ``EASNET_FRONTS_DIR`` answers by lookup at once, instead of building the front in the background,
+    where it held the cores (unlike the niced build worker) for a minute of every server's first build."""
+    from easnet_search.latency import LatencyTable
+    from easnet_search.search.front import build_front
+    from easnet_search.search.front_store import save_front
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    predictor = AccuracyPredictor.default()
+    for doc in docs:
+        save_front(build_front(LatencyTable.from_json(doc, name=TABLE), predictor, FRONT_BUDGETS), folder)
+    return folder
 
 
 def free_port() -> int:

@@ -7,20 +7,19 @@ import errno
 import hashlib
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 from conftest import TOKEN
 from fastapi.testclient import TestClient
-from serve_process import start_server
+from serve_process import TABLE, ServeProcess, slower_table_json, start_server
 from service_fakes import FakeBuild, leftovers, make_app, real_table_json, wait_ready
 
 from easnet_search.latency import LatencyTable
 from easnet_search.service import cache as cache_module
 from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
-
-TABLE = "tiny-cpu-96x192"
 
 
 def _check_downloads(http: httpx.Client | TestClient, out: dict) -> None:
@@ -90,19 +89,37 @@ def test_a_full_disk_when_the_answer_is_stored(tmp_path: Path, monkeypatch: pyte
 
 
 # a real server ---------------------------------------------------------------------------------------------------
-@pytest.fixture
-def env(tmp_path: Path) -> dict[str, str]:
-    uploads = tmp_path / "tables"
+def _env(root: Path, fronts: Path) -> dict[str, str]:
+    """The settings of a real server with its state under ``root``, one small table, and its stored fronts."""
+    uploads = root / "tables"
     LatencyTable.from_json(real_table_json(), name=TABLE).save(uploads / f"{TABLE}.json")
     return {
-        "EASNET_DATA_DIR": str(tmp_path / "data"),
+        "EASNET_DATA_DIR": str(root / "data"),
         "EASNET_UPLOAD_DIR": str(uploads),
-        "EASNET_TABLES_DIR": str(tmp_path / "no-such-dir"),
+        "EASNET_TABLES_DIR": str(root / "no-such-dir"),
+        "EASNET_FRONTS_DIR": str(fronts),  # answered by lookup: no front is built beside the builds under test
         "EASNET_RECALIBRATE": "2",  # a build of a few seconds: long enough to be interrupted
         "EASNET_BUILD_THREADS": "1",
         "EASNET_API_TOKEN": TOKEN,
         "EASNET_ANSWER_WAIT_S": "600",  # these tests are about the files: answers wait for them
     }
+
+
+@pytest.fixture
+def env(tmp_path: Path, real_fronts: Path) -> dict[str, str]:
+    return _env(tmp_path, real_fronts)
+
+
+@pytest.fixture(scope="module")
+def shared_server(tmp_path_factory: pytest.TempPathFactory, real_fronts: Path) -> Iterator[tuple[ServeProcess, Path]]:
+    """One real server (and its state folder) for the fault tests that leave it serving: each starts from what the
+    others left (entries built, the table's profile replaced), as a long-running server does."""
+    root = tmp_path_factory.mktemp("faults-server")
+    server = start_server(root, _env(root, real_fronts))
+    try:
+        yield server, root
+    finally:
+        assert server.stop() == 0, server.log()
 
 
 def _budget(http: httpx.Client, factor: float = 1.02) -> float:
@@ -144,61 +161,54 @@ def _swallow(http: httpx.Client, budget: float) -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_damaged_cache_files_on_a_real_server_are_never_served_and_are_repaired(
-    tmp_path: Path, env: dict[str, str]
+    shared_server: tuple[ServeProcess, Path],
 ) -> None:
-    server = start_server(tmp_path, env)
-    try:
-        with httpx.Client(base_url=server.base, timeout=300) as http:
-            body = {"device": TABLE, "latency_ms": _budget(http)}
-            out = http.post("/subnet", json=body).json()
-            folder = tmp_path / "data" / "cache" / out["subnet_id"].split("-")[0]
-            weights = folder / WEIGHTS_FILE
-            weights.write_bytes(weights.read_bytes()[:1000])  # truncated
-            for kind in ("weights", "onnx"):  # the truncated entry is moved aside at the first read: both 404
-                assert http.get(out[f"{kind}_url"]).status_code == 404
-            again = http.post("/subnet", json=body)
-            assert again.status_code == 200
-            _check_downloads(http, again.json())
-            (folder / ONNX_FILE).unlink()  # deleted behind the server's back
-            third = http.post("/subnet", json=body)
-            assert third.status_code == 200
-            _check_downloads(http, third.json())
-    finally:
-        assert server.stop() == 0, server.log()
+    server, root = shared_server
+    with httpx.Client(base_url=server.base, timeout=300) as http:
+        body = {"device": TABLE, "latency_ms": _budget(http)}
+        first = http.post("/subnet", json=body)
+        assert first.status_code == 200, first.text
+        out = first.json()
+        folder = root / "data" / "cache" / out["subnet_id"].split("-")[0]
+        weights = folder / WEIGHTS_FILE
+        weights.write_bytes(weights.read_bytes()[:1000])  # truncated
+        for kind in ("weights", "onnx"):  # the truncated entry is moved aside at the first read: both 404
+            assert http.get(out[f"{kind}_url"]).status_code == 404
+        again = http.post("/subnet", json=body)
+        assert again.status_code == 200
+        _check_downloads(http, again.json())
+        (folder / ONNX_FILE).unlink()  # deleted behind the server's back
+        third = http.post("/subnet", json=body)
+        assert third.status_code == 200
+        _check_downloads(http, third.json())
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-def test_a_table_replaced_while_requests_run(tmp_path: Path, env: dict[str, str]) -> None:
-    server = start_server(tmp_path, env)
-    path = Path(env["EASNET_UPLOAD_DIR"]) / f"{TABLE}.json"
-    versions = [real_table_json(), real_table_json()]
-    for entry in versions[1]["entries"].values():  # a second, 5 % slower profile of the same device
-        entry["median_ms"] *= 1.05
-        entry["mean_ms"] *= 1.05
+def test_a_table_replaced_while_requests_run(shared_server: tuple[ServeProcess, Path]) -> None:
+    server, root = shared_server
+    path = root / "tables" / f"{TABLE}.json"
+    versions = [real_table_json(), slower_table_json(1.05)]  # a second, 5 % slower profile of the same device
     statuses: list[int] = []
-    try:
-        with httpx.Client(base_url=server.base, timeout=300) as http:
-            budget = _budget(http, 1.1)  # both versions meet it (the second is 5 % slower); a short search
-            stop = threading.Event()
+    with httpx.Client(base_url=server.base, timeout=300) as http:
+        budget = _budget(http, 1.1)  # both versions meet it (the second is 5 % slower); a short search
+        stop = threading.Event()
 
-            def ask() -> None:
-                i = 0
-                while not stop.is_set():
-                    i += 1
-                    r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget + i * 1e-3})
-                    statuses.append(r.status_code)
+        def ask() -> None:
+            i = 0
+            while not stop.is_set():
+                i += 1
+                r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget + i * 1e-3})
+                statuses.append(r.status_code)
 
-            worker = threading.Thread(target=ask)
-            worker.start()
-            for k in range(20):
-                LatencyTable.from_json(versions[k % 2], name=TABLE).save(path)  # atomic replace
-                time.sleep(0.1)
-            stop.set()
-            worker.join(120)
-            assert statuses and all(s == 200 for s in statuses), statuses
-            r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget})
-            assert r.status_code == 200
-            _check_downloads(http, r.json())
-    finally:
-        assert server.stop() == 0, server.log()
+        worker = threading.Thread(target=ask)
+        worker.start()
+        for k in range(20):
+            LatencyTable.from_json(versions[k % 2], name=TABLE).save(path)  # atomic replace
+            time.sleep(0.1)
+        stop.set()
+        worker.join(120)
+        assert statuses and all(s == 200 for s in statuses), statuses
+        r = http.post("/subnet", json={"device": TABLE, "latency_ms": budget})
+        assert r.status_code == 200
+        _check_downloads(http, r.json())

@@ -12,7 +12,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
-from serve_process import start_server
+from serve_process import TABLE, start_server
 from service_fakes import real_table_json
 
 from easnet_search import load_subnet, normalize_image
@@ -22,7 +22,6 @@ pytestmark = pytest.mark.slow  # a real server process
 
 
 TOKEN = "serve-test-token"
-TABLE = "tiny-cpu-96x192"
 
 
 def _predictor_missing() -> str | None:
@@ -36,7 +35,7 @@ def _predictor_missing() -> str | None:
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+def server(tmp_path: Path, real_fronts: Path) -> Iterator[tuple[str, Path]]:
     """``easnet serve`` with its state in ``tmp_path`` and one small latency table; its base URL."""
     missing = _predictor_missing()
     if missing:
@@ -50,6 +49,7 @@ def server(tmp_path: Path) -> Iterator[tuple[str, Path]]:
         "EASNET_RECALIBRATE": "0",
         "EASNET_WORKER_THREADS": "2",
         "EASNET_API_TOKEN": TOKEN,
+        "EASNET_FRONTS_DIR": str(real_fronts),  # the table's front: answered by lookup, nothing built beside
     }
     server = start_server(tmp_path, env)
     try:
