@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The one prepared GPU training call (issue 14): continue the shipped supernet on a lent CUDA machine within the
 # device tool's 10-minute command limit, and bring the result back small enough to return (fp16, 10 MB).
-# The world is session 9's finding (BENCHMARKS.md, "Session 9 training experiment"): thin structures and
+# The world is runs 7-10's (BENCHMARKS.md, "The shipped supernet"): thin structures and
 # textureless layers, at Scene Flow's half and full scales. Two time-boxed phases, each checkpointed every 50
 # steps, so whatever the time allows comes back:
 #   1. the full network (`large`) for LARGE_SECONDS;

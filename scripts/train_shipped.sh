@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # The exact recipe of the supernet shipped in easnet_search/assets/ (CPU only, synthetic data only).
 # Seven runs, each resumable: run the script again after an interruption and it continues where it stopped.
-#   1. session 1 (61 min): 600 full-network steps and 4 x 40 shrinking steps on 144x288 scenes
+#   1. 2026-12-14 (61 min): 600 full-network steps and 4 x 40 shrinking steps on 144x288 scenes
 #      rendered at the crop size, disparities up to 96 px;
-#   2. session 3 (2026-12-15, ~90 min): 2200 more full-network steps from run 1's result, on random 144x288 crops
+#   2. 2026-12-15 (~90 min): 2200 more full-network steps from run 1's result, on random 144x288 crops
 #      of 288x576 scenes with 10-28 layers (scene scale and disparity range of Scene Flow at half resolution);
-#   3. session 3 (19 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result
-#      (shipped from session 3 to session 9);
-#   4. session 6 (72 min): 1600 full-network steps in a Scene Flow-like world (thin structures, textureless layers);
-#   7-10. session 9 (2 h 28 min): that world at two scales; 900 full-network steps, the four shrinking stages with
-#      the sandwich rule, then 280 full-space steps with the full sandwich rule (shipped from session 10).
+#   3. 2026-12-15 (19 min): the four shrinking stages again, gently (50 steps each at 2e-4), from run 2's result
+#      (shipped until 2026-12-16);
+#   4. 2026-12-16 (72 min): 1600 full-network steps in a Scene Flow-like world (thin structures, textureless layers);
+#   7-10. 2026-12-16 (2 h 28 min): that world at two scales; 900 full-network steps, the four shrinking stages with
+#      the sandwich rule, then 280 full-space steps with the full sandwich rule (shipped since 2026-12-16;
+#      BENCHMARKS.md, "The shipped supernet").
 # (Runs 5 and 6, shrinking run 4 at 2e-4, measured worse and are in scripts/train_experiment_thin.sh.)
 # Usage: scripts/train_shipped.sh [OUT_DIR]   (it writes the final supernet to easnet_search/assets/)
 set -euo pipefail
@@ -41,18 +42,18 @@ run "$out/2-large" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-
 run "$out/3-shrink" --synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 \
   --stages kernel,depth,width,scale --stage-steps 50 --lr-stage 2e-4 --seed 2 \
   --init "$out/2-large/supernet.safetensors"
-# run 3 as it was shipped (fp16, EASNet-L's statistics in its own world): what session 6 continued from
+# run 3 as it was shipped (fp16, EASNet-L's statistics in its own world): what run 4 continued from
 [ -f "$out/3-shrink/shipped_fp16.safetensors" ] ||
   ship "$out/3-shrink/supernet.safetensors" "$out/3-shrink/shipped_fp16.safetensors" 0 0
 
-# 4. session 6 (2026-12-16): a Scene Flow-like world (thin structures: poles, wires, fences, 30 % of the layers,
+# 4. 2026-12-16: a Scene Flow-like world (thin structures: poles, wires, fences, 30 % of the layers,
 #    nearer than the rest; textureless surfaces, 10 %), 1600 more full-network steps at 5e-4 (halved at 640, 1280).
 thin=(--synthetic-size 288x576 --synthetic-max-disp 96 --synthetic-layers 10-28 --synthetic-thin 0.3
   --synthetic-plain 0.1)
 run "$out/4-large" "${thin[@]}" --stages large --large-steps 1600 --lr-large 5e-4 --seed 3 \
   --init "$out/3-shrink/shipped_fp16.safetensors"
 
-# 7-10. session 9 (2026-12-16): run 4's world seen at two scales. Every other scene is the same world zoomed 1.875x
+# 7-10. 2026-12-16: run 4's world seen at two scales. Every other scene is the same world zoomed 1.875x
 #    (540x1080, disparities to 180 px), because at 540x960 the real pair's disparities (to 153 px) and thin bars are
 #    twice the size of anything a 288x576 scene with disparities to 96 px holds.
 zoom=("${thin[@]}" --synthetic-scales 1,1.875)

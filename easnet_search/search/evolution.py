@@ -89,6 +89,10 @@ class EvolutionConfig:
         return min(self.population - self.num_parents, int(round(self.mutation_ratio * self.population)))
 
 
+#: the settings a search uses when none are given
+DEFAULT_CONFIG = EvolutionConfig()
+
+
 def _check_rng(rng: object) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -205,7 +209,7 @@ def evolutionary_search(
     Raises ``NoFeasibleArch`` (with the fastest latency) when nothing fits; with ``latency.fastest()`` available
     that is decided before any search.
     """
-    config = config if config is not None else EvolutionConfig()
+    config = config if config is not None else DEFAULT_CONFIG
     if not isinstance(config, EvolutionConfig):
         raise ValueError(f"config must be an EvolutionConfig, got {type(config).__name__}")
     rng = _check_rng(rng if rng is not None else np.random.default_rng(0))

@@ -105,7 +105,9 @@ def test_easnet_front_then_easnet_search_answers_by_lookup(
     table_path = write_table(tmp_path, "fake-cpu-96x192", (96, 192))
     monkeypatch.setenv("EASNET_FRONTS_DIR", str(tmp_path / "fronts"))
     monkeypatch.setattr("easnet_search.search.predictor.AccuracyPredictor.default", classmethod(lambda cls: predictor))
-    assert main(["front", "--device", str(table_path), "--budgets", "2", "--json"]) == 0
+    # the command, not the method (the union's NSGA-II half is tested below): the quickest front
+    argv = ["front", "--device", str(table_path), "--method", "evolution-sweep", "--budgets", "2", "--json"]
+    assert main(argv) == 0
     built = json.loads(capsys.readouterr().out)
     assert Path(built["path"]).is_file() and built["points"] > 1
     table = LatencyTable.load(table_path)

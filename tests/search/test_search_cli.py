@@ -13,8 +13,10 @@ from shared_data import SHARED, needs
 from easnet_search import Arch, EASNet, EASNetSubnet, load_subnet
 from easnet_search.cli import main, search_main
 from easnet_search.cli import search as search_cli
+from easnet_search.search import evolution
 from easnet_search.search import predictor as P
 from easnet_search.search.encoding import arch_flops
+from easnet_search.search.evolution import EvolutionConfig
 from easnet_search.search.find import SubnetChoice, find_subnet
 
 CHOICE_KEYS = {
@@ -47,6 +49,8 @@ def tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     pred = tmp_path / "predictor.json"
     linear_predictor().save(pred)
     monkeypatch.setattr(P, "DEFAULT_PATH", pred)
+    # these tests are about the command, not the search's quality (tests/search/test_evolution.py): a small search
+    monkeypatch.setattr(evolution, "DEFAULT_CONFIG", EvolutionConfig(population=24, generations=6))
     return folder
 
 

@@ -52,6 +52,6 @@ def candidates(seed: int, n_features: int) -> dict[str, Candidate]:
         ),
         "gradient_boosting": Candidate(boosting, True),
         # a smooth model and a piecewise-constant one err differently, so their mean ranks better than either
-        # (session 9: held-out tau 0.862 against 0.844 and 0.836)
+        # (measured 2026-12-16: held-out tau 0.862 against 0.844 and 0.836)
         "svr_boosting_mean": Candidate(lambda: VotingRegressor([("svr", svr()), ("boosting", boosting())]), True),
     }
