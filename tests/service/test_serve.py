@@ -38,8 +38,8 @@ def _predictor_missing() -> str | None:
 def server(tmp_path: Path, real_fronts: Path) -> Iterator[tuple[str, Path]]:
     """``easnet serve`` with its state in ``tmp_path`` and one small latency table; its base URL."""
     missing = _predictor_missing()
-    if missing:
-        pytest.skip(f"no accuracy predictor to search with: {missing}")
+    if missing:  # the predictor ships in the repository: without it the installation is broken, not the test
+        pytest.fail(f"no accuracy predictor to search with: {missing}")
     uploads = tmp_path / "tables"
     LatencyTable.from_json(real_table_json(), name=TABLE).save(uploads / f"{TABLE}.json")
     env = {
