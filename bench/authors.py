@@ -118,7 +118,7 @@ def correspondence_check(
     theirs_plain: nn.Module, arch: Arch, weights: Path, left: torch.Tensor, right: torch.Tensor
 ) -> dict[str, float]:
     """Our plain-conv sub-network built from the same reference weights as theirs vs theirs, fp32, one pair."""
-    ref = EASNet.from_reference_checkpoint(weights).extract(arch, calibration=None).eval()
+    ref = EASNet.from_reference_checkpoint(weights).extract(arch, recalibrate=None).eval()
     ref_plain, _ = ours_plain(ref)
     with torch.no_grad():
         a = disparity(ref_plain(left, right))
@@ -158,7 +158,7 @@ def prepare_preset(
     info["params_theirs_timed_plain"] = num_params(theirs)
     theirs = theirs.eval().to(memory_format=torch.channels_last)
 
-    extracted = ours_net.extract(arch, calibration=None).eval()
+    extracted = ours_net.extract(arch, recalibrate=None).eval()
     info["params_ours"] = extracted.num_params()
     info["params_diff_theirs_minus_ours"] = info["params_theirs"] - info["params_ours"]
     info["params_ours_timed_plain"] = num_params(ours_plain(extracted)[0])

@@ -188,7 +188,7 @@ def _warmup_one(net: EASNet, name: str, args: argparse.Namespace) -> list[dict[s
     for phase in ("fresh process", "prepared again"):
         backend = _backend(table)
         images = image_pair(table.resolution, 0)
-        runs = {n: backend.prepare(net.extract(a, calibration=None).fuse().eval(), images) for n, a in archs.items()}
+        runs = {n: backend.prepare(net.extract(a, recalibrate=None).fuse().eval(), images) for n, a in archs.items()}
         times = harness.alternate(runs, args.rounds, warmup=0)  # no warm-up: the first calls are the point
         ratios = {n: [1e3 * t / table.predict(archs[n]) for t in ts] for n, ts in times.items()}
         steady = {n: statistics.median(r[args.rounds // 2 :]) for n, r in ratios.items()}

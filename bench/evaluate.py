@@ -116,7 +116,7 @@ def variants(args: argparse.Namespace) -> dict[str, Prepare]:
             for seed in range(args.seeds):
 
                 def seeded(net: EASNet, a: Arch, res: Any, count: int = count, seed: int = seed) -> tuple[Any, Context]:
-                    return net.extract(a, deploy.calibration_batches(count, seed=1000 + seed)).eval(), fp32
+                    return net.extract(a, deploy.recalibration_batches(count, seed=1000 + seed)).eval(), fp32
 
                 out[f"batches{count}/seed{seed}"] = seeded
         return out
@@ -222,8 +222,8 @@ def main() -> None:
     parser.add_argument("--synthetic", type=int, default=0, help="scenes of the synthetic validation set")
     parser.add_argument("--detail", type=int, default=0, help="scenes of the synthetic-detail validation set")
     parser.add_argument("--recalibrate", type=int, default=8, help="deployment batches for BN recalibration")
-    parser.add_argument("--thin", type=float, default=deploy.CALIBRATION_THIN, help="the batches' thin share")
-    parser.add_argument("--plain", type=float, default=deploy.CALIBRATION_PLAIN, help="their textureless share")
+    parser.add_argument("--thin", type=float, default=deploy.RECALIBRATION_THIN, help="the batches' thin share")
+    parser.add_argument("--plain", type=float, default=deploy.RECALIBRATION_PLAIN, help="their textureless share")
     parser.add_argument("--batches", type=lambda s: [int(c) for c in s.split(",")], default=[2, 8],
                         help="--vary recalibration: batch counts")  # fmt: skip
     parser.add_argument("--seeds", type=int, default=5, help="--vary recalibration: seeds per count")
@@ -232,7 +232,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.vary == "backend" and (args.synthetic or args.detail):
         parser.error("--vary backend scores the real pair only (its graphs are built at each run resolution)")
-    deploy.CALIBRATION_THIN, deploy.CALIBRATION_PLAIN = args.thin, args.plain  # read when the batches are rendered
+    deploy.RECALIBRATION_THIN, deploy.RECALIBRATION_PLAIN = args.thin, args.plain  # read when the batches are rendered
     nets: dict[str, EASNet] = {}
     for spec in args.supernet or ["shipped="]:
         name, _, path = spec.partition("=")

@@ -71,7 +71,7 @@ def bf16_reference_error() -> dict[str, float] | None:
     net = EASNet.from_reference_checkpoint(weights)
     out: dict[str, float] = {}
     for name in ("L", "M", "S"):
-        sub = net.extract(Arch.preset(name), calibration=None).fuse().to(memory_format=torch.channels_last)
+        sub = net.extract(Arch.preset(name), recalibrate=None).fuse().to(memory_format=torch.channels_last)
         fp32 = torch_call(sub, (left, right), False)()
         bf16 = torch_call(sub, (left.contiguous(memory_format=torch.channels_last), right), True)()
         out[f"{name}_rel_l2"] = float(torch.linalg.norm(bf16 - fp32) / torch.linalg.norm(fp32))
@@ -113,7 +113,7 @@ def _backends(args: argparse.Namespace) -> None:
     info = throughput()
     presets = {}
     for name in args.presets:
-        sub = net.extract(Arch.preset(name), calibration=None).eval()
+        sub = net.extract(Arch.preset(name), recalibrate=None).eval()
         row: dict[str, float] = {"params": sub.num_params(), "flops": count_flops(sub, res)}
         med = harness.medians(harness.alternate(backend_modes(sub, res), args.rounds, args.warmup))
         row.update({f"{m}_s": v for m, v in med.items()})
@@ -146,7 +146,7 @@ def deform_cases(resolution: tuple[int, int], presets: list[str]) -> dict[str, C
     net = EASNet.from_pretrained()
     left = torch.rand(1, 3, *resolution).contiguous(memory_format=torch.channels_last)
     for name in presets:
-        sub = net.extract(Arch.preset(name), calibration=None).fuse().to(memory_format=torch.channels_last)
+        sub = net.extract(Arch.preset(name), recalibrate=None).fuse().to(memory_format=torch.channels_last)
         out[f"{name}_bf16"] = torch_call(sub, (left, left), True)
         out[f"{name}_fp32"] = torch_call(sub, (left, left), False)
     return out

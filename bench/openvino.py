@@ -47,7 +47,7 @@ def _nodes(args: argparse.Namespace) -> None:
 
     resolution = args.resolution[0]
     arch = Arch.parse(args.arch)
-    sub = EASNet.from_pretrained().extract(arch, calibration=None).eval()
+    sub = EASNet.from_pretrained().extract(arch, recalibrate=None).eval()
     model = read_onnx(subnet_onnx(sub, resolution))
     config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": PRECISIONS[args.dtype], "PERF_COUNT": True}
     request = ov.Core().compile_model(model, "CPU", config).create_infer_request()

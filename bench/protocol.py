@@ -86,7 +86,7 @@ def _init(sample_dir: str | None) -> None:
 
 def _measure(item: tuple[str, dict]) -> tuple[str, dict]:
     from easnet_search import Arch
-    from easnet_search.deploy import calibration_batches
+    from easnet_search.deploy import recalibration_batches
     from easnet_search.search.accuracy_terms import real_terms, scene_terms
 
     name, arch_json = item
@@ -109,7 +109,7 @@ def _measure(item: tuple[str, dict]) -> tuple[str, dict]:
     row.update({f"A_zoom{k[3:]}": v for k, v in zoom.items()})
     row.update({f"A_{k}": v for k, v in timed("A_real", lambda: real_terms(sub, _W["real"])).items()})
 
-    both = list(calibration_batches(4)) + list(calibration_batches(4, seed=8, zoom=ZOOM))
+    both = list(recalibration_batches(4)) + list(recalibration_batches(4, seed=8, zoom=ZOOM))
     sub = timed("B_extract", lambda: net.extract(arch, both).eval().fuse())
     row.update({f"B_{k}": v for k, v in timed("B_syn", lambda: scene_terms(sub, _W["syn"][:N_SYN_B])).items()})
     row.update({f"B_{k}": v for k, v in timed("B_real", lambda: real_terms(sub, _W["real"])).items()})

@@ -11,23 +11,23 @@ from torch.utils.data import Dataset
 from easnet_search.data import SyntheticStereo, TrainAugment
 
 #: what BN recalibration draws from: crops of synthetic training scenes, as the shipped supernet saw them
-CALIBRATION_CROP = (144, 288)
-CALIBRATION_SCENE = (288, 576)
-CALIBRATION_LAYERS = (10, 28)
+RECALIBRATION_CROP = (144, 288)
+RECALIBRATION_SCENE = (288, 576)
+RECALIBRATION_LAYERS = (10, 28)
 #: the disparity range the shipped supernet was trained on (scripts/train_shipped.sh: --synthetic-max-disp 96)
 CALIBRATION_MAX_DISP = 96.0
 #: its shares of thin structures and textureless layers (scripts/train_shipped.sh: --synthetic-thin/--synthetic-plain)
-CALIBRATION_THIN = 0.3
-CALIBRATION_PLAIN = 0.1
+RECALIBRATION_THIN = 0.3
+RECALIBRATION_PLAIN = 0.1
 
 
-def calibration_batches(
+def recalibration_batches(
     n: int,
     batch_size: int = 4,
-    crop: tuple[int, int] = CALIBRATION_CROP,
+    crop: tuple[int, int] = RECALIBRATION_CROP,
     seed: int = 7,
-    scene: tuple[int, int] | None = CALIBRATION_SCENE,
-    layers: tuple[int, int] = CALIBRATION_LAYERS,
+    scene: tuple[int, int] | None = RECALIBRATION_SCENE,
+    layers: tuple[int, int] = RECALIBRATION_LAYERS,
     zoom: float = 1.0,
 ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
     """``n`` normalised synthetic training batches for BN recalibration (deterministic per ``seed``): random
@@ -61,8 +61,8 @@ def _rendered(
         max_disp=CALIBRATION_MAX_DISP * zoom,
         seed=seed,
         layers=layers,
-        thin=CALIBRATION_THIN,
-        plain=CALIBRATION_PLAIN,
+        thin=RECALIBRATION_THIN,
+        plain=RECALIBRATION_PLAIN,
     )
     ds = TrainAugment(ds, crop=crop, seed=seed)
     out = []

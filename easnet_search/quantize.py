@@ -4,7 +4,7 @@ The graph is the one ``easnet export --format openvino`` writes (BN folded, fixe
 ``FakeQuantize`` nodes before the convolutions and matrix products, with ranges measured on calibration inputs;
 OpenVINO's CPU plugin then runs those operations on 8-bit integers and the rest (deformable convolution, the
 soft-argmax regression, the warp, the resizes) in the precision it is compiled at. The calibration inputs are the
-deployment recipe's synthetic scenes (``deploy.calibration_batches``) rendered at the graph's own size, so nothing
+deployment recipe's synthetic scenes (``deploy.recalibration_batches``) rendered at the graph's own size, so nothing
 is read or downloaded. ``KEEP`` names what stays in floating point, chosen by measurement (BENCHMARKS.md,
 "INT8").
 """
@@ -79,10 +79,10 @@ class QuantizeReport:
 
 def calibration_inputs(resolution: tuple[int, int], samples: int, seed: int = 7) -> list[list[np.ndarray]]:
     """``samples`` normalised ``[left, right]`` pairs at ``resolution``: the deployment recipe's synthetic scenes."""
-    from easnet_search.deploy import calibration_batches
+    from easnet_search.deploy import recalibration_batches
 
     out: list[list[np.ndarray]] = []
-    for left, right in calibration_batches(samples, batch_size=1, crop=tuple(resolution), seed=seed, scene=None):
+    for left, right in recalibration_batches(samples, batch_size=1, crop=tuple(resolution), seed=seed, scene=None):
         out.append([left.numpy().astype(np.float32), right.numpy().astype(np.float32)])
     return out
 

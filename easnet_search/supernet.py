@@ -11,14 +11,14 @@ import torch
 
 from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes, load_tensors, read_config, save_weights
-from easnet_search.modules.calibration import recalibrate_bn
+from easnet_search.modules.bn_recalibration import recalibrate_bn
 from easnet_search.modules.features import ElasticFeatures
 from easnet_search.stereo import StereoNet, StereoTrace, trace_inputs
 from easnet_search.subnet import EASNetSubnet
 
 SUPERNET_FORMAT = "easnet-supernet/1"
 #: BN recalibration batches ``extract`` uses unless told otherwise: the deployment recipe's synthetic batches
-DEFAULT_CALIBRATION_BATCHES = 8
+DEFAULT_RECALIBRATION_BATCHES = 8
 
 
 class EASNet(StereoNet):
@@ -51,19 +51,19 @@ class EASNet(StereoNet):
     def extract(
         self,
         arch: Arch | None = None,
-        calibration: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None = DEFAULT_CALIBRATION_BATCHES,
+        recalibrate: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None = DEFAULT_RECALIBRATION_BATCHES,
     ) -> EASNetSubnet:
         """A standalone static sub-network holding only the weights ``arch`` uses, with BN statistics for ``arch``.
 
         The supernet's own BN statistics describe one sub-network at most (the shipped file stores EASNet-L's), so
         by default the sub-network's are re-estimated on the deployment recipe's built-in synthetic batches
-        (``calibration`` = their count, 8: about 11 s for EASNet-L on two CPU cores the first time, when the scenes are
-        rendered, less after; ``easnet_search.deploy.calibration_batches``).
-        ``calibration`` may also be normalised ``(left, right)`` batches to use instead, or ``None`` (or 0) to keep
+        (``recalibrate`` = their count, 8: about 11 s for EASNet-L on two CPU cores the first time, when the scenes are
+        rendered, less after; ``easnet_search.deploy.recalibration_batches``).
+        ``recalibrate`` may also be normalised ``(left, right)`` batches to use instead, or ``None`` (or 0) to keep
         the supernet's statistics: for training code, and for timing, where they do not matter.
         """
         arch = _resolve(arch)
-        batches = _calibration(calibration)
+        batches = _recalibration_batches(recalibrate)
         sub = EASNetSubnet(arch, self.features.extract(arch))
         sub.aggregation = self.aggregation.extract(arch.s)
         for mine, theirs in zip(sub.refinement, self.refinement):  # the first arch.r stages only
@@ -125,24 +125,24 @@ def _resolve(arch: Arch | None) -> Arch:
     return arch
 
 
-def _calibration(
-    calibration: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None,
+def _recalibration_batches(
+    recalibrate: int | Iterable[tuple[torch.Tensor, torch.Tensor]] | None,
 ) -> Iterable[tuple[torch.Tensor, torch.Tensor]] | None:
-    """``extract``'s calibration argument as batches (None: keep the statistics)."""
-    if calibration is None:
+    """``extract``'s ``recalibrate`` argument as batches (None: keep the statistics)."""
+    if recalibrate is None:
         return None
-    bad_count = isinstance(calibration, bool) or (isinstance(calibration, int) and calibration < 0)
-    if bad_count or not isinstance(calibration, int | Iterable):
+    bad_count = isinstance(recalibrate, bool) or (isinstance(recalibrate, int) and recalibrate < 0)
+    if bad_count or not isinstance(recalibrate, int | Iterable):
         raise ValueError(
-            f"calibration must be a batch count >= 0, an iterable of (left, right) batches or None, got {calibration!r}"
+            f"recalibrate must be a batch count >= 0, an iterable of (left, right) batches or None, got {recalibrate!r}"
         )
-    if isinstance(calibration, int):
-        if calibration == 0:
+    if isinstance(recalibrate, int):
+        if recalibrate == 0:
             return None
-        from easnet_search.deploy import calibration_batches  # the data tier, only when a sub-network needs it
+        from easnet_search.deploy import recalibration_batches  # the data tier, only when a sub-network needs it
 
-        return calibration_batches(calibration)
-    return calibration
+        return recalibration_batches(recalibrate)
+    return recalibrate
 
 
 def _load_strict(net: EASNet, state: dict[str, torch.Tensor], source: str) -> None:

@@ -24,13 +24,13 @@ import sys
 import torch
 
 from easnet_search import EASNet, deploy
-from easnet_search.modules.calibration import recalibrate_bn
+from easnet_search.modules.bn_recalibration import recalibrate_bn
 
 src, dst, thin, plain = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 # the 8 deployment calibration batches, rendered in the world SRC was trained in
-deploy.CALIBRATION_THIN, deploy.CALIBRATION_PLAIN = thin, plain
+deploy.RECALIBRATION_THIN, deploy.RECALIBRATION_PLAIN = thin, plain
 net = EASNet.load(src)
-recalibrate_bn(net, deploy.calibration_batches(8), net.trace)  # trace with no arch runs the largest, EASNet-L
+recalibrate_bn(net, deploy.recalibration_batches(8), net.trace)  # trace with no arch runs the largest, EASNet-L
 net.save(dst, dtype=torch.float16)
 PY
 }

@@ -92,7 +92,7 @@ def test_parse_takes_the_arch_of_a_saved_subnetworks_record(tmp_path: Path) -> N
 
     arch = SAMPLED[0]
     net = EASNet()
-    net.extract(arch, calibration=None).save(tmp_path / "sub.safetensors")
+    net.extract(arch, recalibrate=None).save(tmp_path / "sub.safetensors")
     assert Arch.parse(str(tmp_path / "sub.json")) == arch  # what --save-weights writes beside its weights
     (tmp_path / "answer.json").write_text(json.dumps({"arch": arch.to_json(), "predicted_epe": 1.0}))
     assert Arch.parse(str(tmp_path / "answer.json")) == arch  # an easnet-search --json answer

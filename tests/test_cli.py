@@ -36,7 +36,7 @@ def test_info_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert set(info) == {"arch", "params", "flops", "resolution"}
     arch = Arch.preset("S")
     assert info["arch"] == arch.to_json()
-    assert info["params"] == EASNet().extract(arch, calibration=None).num_params()
+    assert info["params"] == EASNet().extract(arch, recalibrate=None).num_params()
     assert isinstance(info["flops"], int) and info["flops"] > 0
     assert info["resolution"] == [96, 96]
 

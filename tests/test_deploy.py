@@ -12,7 +12,7 @@ from shared_data import needs
 from easnet_search import Arch, EASNet, load_subnet
 from easnet_search.cli import main
 from easnet_search.data.datasets import default_sample_path
-from easnet_search.deploy import calibration_batches
+from easnet_search.deploy import recalibration_batches
 from easnet_search.evaluate import evaluate
 from easnet_search.service.builder import WEIGHTS_FILE, SubnetBuilder
 
@@ -40,18 +40,18 @@ def _same_state(a: torch.nn.Module, b: torch.nn.Module) -> None:
 def test_extract_recalibrates_by_default_and_opts_out_with_none(shipped: EASNet, recalibrated: dict):
     arch = ARCHS["S"]
     default = recalibrated["S"]
-    explicit = shipped.extract(arch, calibration=calibration_batches(8))
-    raw = shipped.extract(arch, calibration=None)
+    explicit = shipped.extract(arch, recalibrate=recalibration_batches(8))
+    raw = shipped.extract(arch, recalibrate=None)
     _same_state(default, explicit)
     bn = "features.units.0.0.expand.bn.running_var"
     assert not torch.equal(default.state_dict()[bn], raw.state_dict()[bn])
-    _same_state(raw, shipped.extract(arch, calibration=0))
+    _same_state(raw, shipped.extract(arch, recalibrate=0))
 
 
 @pytest.mark.parametrize("bad", [-1, True, 2.5])
-def test_extract_refuses_a_bad_calibration(shipped: EASNet, bad: object):
-    with pytest.raises((ValueError, TypeError), match="calibration"):
-        shipped.extract(ARCHS["S"], calibration=bad)  # type: ignore[arg-type]
+def test_extract_refuses_a_bad_recalibrate_argument(shipped: EASNet, bad: object):
+    with pytest.raises((ValueError, TypeError), match="recalibrate"):
+        shipped.extract(ARCHS["S"], recalibrate=bad)  # type: ignore[arg-type]
 
 
 # a preset and a sampled arch: the code path is one for every arch (L, M and another sampled one added 125 s of CI
@@ -88,5 +88,5 @@ def test_out_of_the_box_epe_is_the_recalibrated_one_on_the_real_pair(
     assert main([*argv, "--json"]) == 0
     assert abs(json.loads(capsys.readouterr().out)["epe"] - default) <= 0.2
     # the stored statistics are EASNet-L's own: for every other sub-network they are wrong
-    raw = evaluate(shipped.extract(arch, calibration=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
+    raw = evaluate(shipped.extract(arch, recalibrate=None).eval(), pair, resolution=(270, 480)).metrics["epe"]
     assert raw > default + 1.0, (raw, default)

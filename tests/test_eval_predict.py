@@ -13,7 +13,7 @@ from shared_data import needs
 from easnet_search import Arch, EASNet
 from easnet_search.cli import main
 from easnet_search.data import default_sample_path, read_pfm
-from easnet_search.deploy import calibration_batches
+from easnet_search.deploy import recalibration_batches
 from easnet_search.evaluate import evaluate, predict_disparity, synthetic_validation_set
 from easnet_search.supernet import pretrained_path
 
@@ -72,7 +72,7 @@ def test_running_at_lower_resolution_rescales_disparity():
 
 
 def test_evaluate_counts_every_pair():
-    sub = EASNet().extract(Arch.preset("S"), calibration=None).eval()
+    sub = EASNet().extract(Arch.preset("S"), recalibrate=None).eval()
     result = evaluate(sub, synthetic_validation_set(2), resolution=(96, 192))
     assert result.metrics["pairs"] == 2 and result.seconds_per_pair > 0
 
@@ -145,15 +145,15 @@ def test_shipped_supernet_meets_the_quality_bar_on_the_real_pair():
 
 
 @pytest.mark.parametrize("scene", [(96, 192), None])
-def test_calibration_batches_are_normalised_deterministic_crops(scene):
-    batches = list(calibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
-    again = list(calibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
+def test_recalibration_batches_are_normalised_deterministic_crops(scene):
+    batches = list(recalibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
+    again = list(recalibration_batches(2, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6)))
     assert len(batches) == 2
     for (left, right), (left2, right2) in zip(batches, again):
         assert left.shape == right.shape == (2, 3, 48, 96)
         assert torch.equal(left, left2) and torch.equal(right, right2)
         assert float(left.min()) < 0 < float(left.max())  # ImageNet-normalised, not [0, 1]
-    other = next(calibration_batches(1, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6), seed=8))
+    other = next(recalibration_batches(1, batch_size=2, crop=(48, 96), scene=scene, layers=(2, 6), seed=8))
     assert not torch.equal(other[0], batches[0][0])
 
 

@@ -58,7 +58,7 @@ def exported(net: EASNet, tmp_path_factory: pytest.TempPathFactory) -> dict[str,
     folder = tmp_path_factory.mktemp("onnx")
     out = {}
     for name, (arch, res) in CASES.items():
-        sub = net.extract(arch, calibration=None)
+        sub = net.extract(arch, recalibrate=None)
         path = folder / f"{name}.onnx"
         export_onnx(sub, path, resolution=res)
         out[name] = (sub, path)
@@ -113,7 +113,7 @@ def test_export_leaves_module_unchanged(exported: dict) -> None:
 def test_bad_resolution_raises(net: EASNet, tmp_path: Path, resolution: object) -> None:
     path = tmp_path / "bad.onnx"
     with pytest.raises(ValueError):
-        export_onnx(net.extract(Arch.preset("S"), calibration=None), path, resolution=resolution)  # type: ignore[arg-type]
+        export_onnx(net.extract(Arch.preset("S"), recalibrate=None), path, resolution=resolution)  # type: ignore[arg-type]
     assert not path.exists()
 
 

@@ -75,7 +75,7 @@ def net() -> EASNet:
 )
 def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) -> None:
     """``export_openvino`` writes .xml + .bin that load back and compute the fused sub-network's disparity."""
-    sub = net.extract(arch, calibration=None).eval()
+    sub = net.extract(arch, recalibrate=None).eval()
     xml = tmp_path / "ir" / "sub.xml"
     xml.parent.mkdir()
     written = export_openvino(sub, xml, RES)
@@ -95,7 +95,7 @@ def test_ir_round_trip_matches_torch(net: EASNet, tmp_path: Path, arch: Arch) ->
 
 def test_export_openvino_refuses_other_suffixes_and_supernets(net: EASNet, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"NAME\.xml"):
-        export_openvino(net.extract(Arch.preset("S"), calibration=None), tmp_path / "sub.onnx", RES)
+        export_openvino(net.extract(Arch.preset("S"), recalibrate=None), tmp_path / "sub.onnx", RES)
     with pytest.raises(ValueError, match="extracted sub-network"):
         export_openvino(net, tmp_path / "sub.xml", RES)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="accepted"):
@@ -195,7 +195,7 @@ def test_cli_exports_an_int8_ir(net: EASNet, tmp_path: Path, capsys: pytest.Capt
     assert any(op.get_type_name() == "FakeQuantize" for op in int8.get_ops())
     x = torch.rand(1, 3, 48, 96)
     with torch.no_grad():
-        expected = net.extract(Arch.preset("S"), calibration=None).eval()(x, x).numpy()
+        expected = net.extract(Arch.preset("S"), recalibrate=None).eval()(x, x).numpy()
     got = _run(int8, x, x, dtype="int8")
     assert got.shape == expected.shape == (1, 48, 96) and np.isfinite(got).all()
     assert np.abs(got - expected).mean() < 0.1 * np.abs(expected).mean() + 0.5

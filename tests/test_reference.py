@@ -130,7 +130,7 @@ def test_supernet_reproduces_reference(traces: dict[str, StereoTrace], ref: dict
 @pytest.mark.parametrize("name", NAMES)
 def test_extracted_subnet_reproduces_reference(net: EASNet, ref: dict, manifest: dict, name: str) -> None:
     arch = _arch(manifest, name)
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     with torch.no_grad():
         trace = sub.trace(ref["left"], ref["right"])
     _compare(trace, ref, name, arch)
@@ -146,7 +146,7 @@ def test_output_shapes_and_parameter_counts_match_manifest(
     # The authors' extracted network keeps all four final 1x1 convs (with bias) of the aggregation even when S < 4;
     # ours holds only the S it uses. Everything else must count the same.
     unused_heads = sum(d * d + d for d in DISPARITIES[arch.s :])
-    assert net.extract(arch, calibration=None).num_params() + unused_heads == info["params_extracted_reference"]
+    assert net.extract(arch, recalibrate=None).num_params() + unused_heads == info["params_extracted_reference"]
 
 
 @pytest.mark.slow

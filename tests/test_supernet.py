@@ -59,7 +59,7 @@ def fresh(net: EASNet) -> EASNet:
 @pytest.mark.parametrize("arch", ARCHS, ids=ARCH_IDS)
 def test_extracted_equals_supernet(net: EASNet, arch: Arch) -> None:
     left, right = images(seed=1)
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     assert isinstance(sub, EASNetSubnet)
     assert not sub.training
     with torch.no_grad():
@@ -75,7 +75,7 @@ def test_extracted_equals_supernet_odd_size_batch(net: EASNet, arch: Arch) -> No
     left, right = images(*ODD, b=2, seed=2)
     with torch.no_grad():
         ref = net(left, right, arch=arch)
-        out = net.extract(arch, calibration=None)(left, right)
+        out = net.extract(arch, recalibrate=None)(left, right)
     assert ref.shape == out.shape == (2, *ODD)
     assert rel_l2(out, ref) < 1e-5
 
@@ -85,7 +85,7 @@ def test_extracted_trace_equals_supernet_trace(net: EASNet) -> None:
     left, right = images(seed=3)
     with torch.no_grad():
         a = net.trace(left, right, arch)
-        b = net.extract(arch, calibration=None).trace(left, right)
+        b = net.extract(arch, recalibrate=None).trace(left, right)
     for name in ("features", "costs", "aggregated", "outputs"):
         xs, ys = getattr(a, name), getattr(b, name)
         assert len(xs) == len(ys)
@@ -132,7 +132,7 @@ def test_arch_must_be_an_arch(net: EASNet) -> None:
         with pytest.raises(ValueError):
             net(left, right, arch=bad)
         with pytest.raises(ValueError):
-            net.extract(bad, calibration=None)
+            net.extract(bad, recalibrate=None)
 
 
 # ------------------------------------------------------------- (b) parameter counts -----------------------------------
@@ -140,7 +140,7 @@ def test_arch_must_be_an_arch(net: EASNet) -> None:
 
 @pytest.mark.parametrize(("name", "expected"), [("L", 5.067e6), ("M", 3.032e6), ("S", 0.782e6)])
 def test_extracted_parameter_counts(net: EASNet, name: str, expected: float) -> None:
-    sub = net.extract(PRESETS[name], calibration=None)
+    sub = net.extract(PRESETS[name], recalibrate=None)
     n = sub.num_params()
     assert n == sum(p.numel() for p in sub.parameters())
     assert abs(n - expected) / expected < 0.01, n
@@ -150,14 +150,14 @@ def test_supernet_parameter_count(net: EASNet) -> None:
     n = sum(p.numel() for p in net.parameters())
     assert abs(n - 5.079e6) / 5.079e6 < 1e-3, n
     # the supernet holds exactly the largest sub-network plus the kernel-transform matrices (16 x (625 + 81))
-    assert n == net.extract(Arch.largest(), calibration=None).num_params() + 16 * (25 * 25 + 9 * 9)
+    assert n == net.extract(Arch.largest(), recalibrate=None).num_params() + 16 * (25 * 25 + 9 * 9)
 
 
 def test_sampled_parameter_counts_are_between_smallest_and_largest(net: EASNet) -> None:
-    smallest = net.extract(Arch.uniform(3, 2, 2, 2, r=0), calibration=None).num_params()
-    largest = net.extract(Arch.largest(), calibration=None).num_params()
+    smallest = net.extract(Arch.uniform(3, 2, 2, 2, r=0), recalibrate=None).num_params()
+    largest = net.extract(Arch.largest(), recalibrate=None).num_params()
     for arch in SAMPLED:
-        assert smallest <= net.extract(arch, calibration=None).num_params() <= largest, arch.summary()
+        assert smallest <= net.extract(arch, recalibrate=None).num_params() <= largest, arch.summary()
 
 
 # ----------------------------------------------------------------- (c) train mode -------------------------------------
@@ -181,7 +181,7 @@ def test_train_mode_outputs(net: EASNet, arch: Arch) -> None:
     first = model.features.units[0][0].expand.conv.weight
     assert first.grad is not None and first.grad.abs().sum() > 0
     # the extracted sub-network of a training supernet trains too (it holds and runs its r refinements)
-    sub = model.extract(arch, calibration=None)
+    sub = model.extract(arch, recalibrate=None)
     assert sub.training
     assert len(sub(left, right)) == arch.s + arch.r
 
@@ -199,7 +199,7 @@ def test_refinement_depth_answers_with_the_stage_it_stops_at(net: EASNet, r: int
         trace = net.trace(left, right, base)
         expected = upsample_disparity(trace.outputs[base.s - 1 + r].unsqueeze(1), (H, W)).squeeze(1)
         got = net(left, right, arch=arch)
-        sub = net.extract(arch, calibration=None)
+        sub = net.extract(arch, recalibrate=None)
         assert len(sub.refinement) == r
         assert not any(k.startswith(f"refinement.{r}.") for k in sub.state_dict())
         out = sub(left, right)
@@ -210,7 +210,7 @@ def test_refinement_depth_answers_with_the_stage_it_stops_at(net: EASNet, r: int
     if r < 2:
         with torch.no_grad():
             assert rel_l2(got, net(left, right, arch=base)) > 1e-3  # a different answer, not the full network
-    full_flops = count_flops(net.extract(base, calibration=None), (H, W))
+    full_flops = count_flops(net.extract(base, recalibrate=None), (H, W))
     if r < 2:  # fewer refinement stages cost less; r = 2 is the base network itself
         assert count_flops(sub, (H, W)) < full_flops
     else:
@@ -230,7 +230,7 @@ def test_train_mode_requires_multiple_of_48(train_net: EASNet) -> None:
         with pytest.raises(ValueError, match="48"):
             model(left, right, arch=PRESETS["S"])
         with pytest.raises(ValueError, match="48"):
-            model.extract(PRESETS["S"], calibration=None)(left, right)
+            model.extract(PRESETS["S"], recalibrate=None)(left, right)
 
 
 def test_trace_requires_a_multiple_of_48_and_says_so(net: EASNet) -> None:
@@ -239,7 +239,7 @@ def test_trace_requires_a_multiple_of_48_and_says_so(net: EASNet) -> None:
     with torch.no_grad():
         for call in (
             lambda: net.trace(left, right, PRESETS["S"]),
-            lambda: net.extract(PRESETS["S"], calibration=None).trace(left, right),
+            lambda: net.extract(PRESETS["S"], recalibrate=None).trace(left, right),
         ):
             with pytest.raises(ValueError, match="multiple of 48"):
                 call()
@@ -273,7 +273,7 @@ BAD_PAIRS = {
 
 @pytest.fixture(scope="module")
 def small_sub(net: EASNet) -> EASNetSubnet:
-    return net.extract(PRESETS["S"], calibration=None)
+    return net.extract(PRESETS["S"], recalibrate=None)
 
 
 @pytest.fixture(scope="module")
@@ -391,7 +391,7 @@ def test_supernet_save_float16(net: EASNet, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("arch", [PRESETS["S"], SAMPLED[1]], ids=["S", "sampled1"])
 def test_subnet_save_load_round_trip(net: EASNet, arch: Arch, tmp_path: Path) -> None:
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     path = tmp_path / "sub.safetensors"
     sub.save(path)
     loaded = load_subnet(path)
@@ -411,7 +411,7 @@ def test_subnet_of_float16_supernet_file(net: EASNet, tmp_path: Path) -> None:
     path = tmp_path / "supernet16.safetensors"
     net.save(path, dtype=torch.float16)
     arch = SAMPLED[2]
-    sub = EASNet.load(path).extract(arch, calibration=None)
+    sub = EASNet.load(path).extract(arch, recalibrate=None)
     sub_path = tmp_path / "sub16.safetensors"
     sub.save(sub_path)
     loaded = load_subnet(sub_path)
@@ -424,7 +424,7 @@ def test_loaders_reject_the_other_format(net: EASNet, tmp_path: Path) -> None:
     sup = tmp_path / "supernet.safetensors"
     net.save(sup)
     sub = tmp_path / "sub.safetensors"
-    net.extract(PRESETS["S"], calibration=None).save(sub)
+    net.extract(PRESETS["S"], recalibrate=None).save(sub)
     with pytest.raises(ValueError):
         load_subnet(sup)
     with pytest.raises(ValueError):
@@ -480,7 +480,7 @@ def test_sort_channels_is_idempotent(net: EASNet) -> None:
     "arch", [pytest.param(PRESETS["L"], marks=pytest.mark.slow), PRESETS["S"], SAMPLED[3]], ids=["L", "S", "sampled3"]
 )
 def test_fuse_equals_unfused(net: EASNet, arch: Arch) -> None:
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     fused = sub.fuse()
     assert fused is not sub
     assert not any(isinstance(m, nn.BatchNorm2d) for m in fused.modules())
@@ -494,7 +494,7 @@ def test_fuse_equals_unfused(net: EASNet, arch: Arch) -> None:
 
 
 def test_fuse_of_training_subnet_uses_running_statistics(net: EASNet) -> None:
-    sub = net.extract(PRESETS["S"], calibration=None).train()
+    sub = net.extract(PRESETS["S"], recalibrate=None).train()
     fused = sub.fuse()
     assert not fused.training
     left, right = images(seed=13)
@@ -518,7 +518,7 @@ def _expected_blocks(arch: Arch) -> list[tuple[int, int, int, int]]:
 
 @pytest.mark.parametrize("arch", ARCHS, ids=ARCH_IDS)
 def test_extracted_module_holds_only_what_it_uses(net: EASNet, arch: Arch) -> None:
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     keys = list(sub.state_dict())
     assert not any("transform_" in k for k in keys)
     assert not any(type(m).__name__.startswith("Elastic") for m in sub.modules())
@@ -544,7 +544,7 @@ def test_extracted_module_holds_only_what_it_uses(net: EASNet, arch: Arch) -> No
 @pytest.mark.parametrize("arch", [PRESETS["S"], SAMPLED[0]], ids=["S", "sampled0"])
 def test_every_extracted_parameter_is_used(net: EASNet, arch: Arch) -> None:
     # train mode: the loss reads every output (the coarse pyramid maps too), so every parameter must get a gradient
-    sub = fresh(net).extract(arch, calibration=None).train()
+    sub = fresh(net).extract(arch, recalibrate=None).train()
     left, right = images(b=2, seed=14)
     sum(o.mean() for o in sub(left, right)).backward()
     unused = [n for n, p in sub.named_parameters() if p.grad is None]
@@ -553,7 +553,7 @@ def test_every_extracted_parameter_is_used(net: EASNet, arch: Arch) -> None:
 
 @pytest.mark.parametrize("arch", [PRESETS["S"], SAMPLED[1]], ids=["S", "sampled1"])
 def test_extracted_runs_under_no_grad(net: EASNet, arch: Arch) -> None:
-    sub = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=None)
     for h, w, b in ((H, W, 2), (*ODD, 1)):
         left, right = images(h, w, b=b, seed=15)
         with torch.no_grad():
@@ -568,7 +568,7 @@ def test_extracted_runs_under_no_grad(net: EASNet, arch: Arch) -> None:
 def test_extraction_does_not_share_storage_with_supernet(net: EASNet) -> None:
     model = fresh(net)
     arch = PRESETS["S"]
-    sub = model.extract(arch, calibration=None)
+    sub = model.extract(arch, recalibrate=None)
     left, right = images(seed=16)
     with torch.no_grad():
         before = sub(left, right)
@@ -588,7 +588,7 @@ def test_extraction_does_not_share_storage_with_supernet(net: EASNet) -> None:
     [pytest.param("L", 249e9, marks=pytest.mark.slow), pytest.param("M", 231e9, marks=pytest.mark.slow), ("S", 202e9)],
 )
 def test_flops_at_540x960(net: EASNet, name: str, expected: float) -> None:
-    flops = count_flops(net.extract(PRESETS[name], calibration=None), (540, 960))
+    flops = count_flops(net.extract(PRESETS[name], recalibrate=None), (540, 960))
     assert abs(flops - expected) / expected < 0.01, flops / 1e9
     # 540 pads to 576: the same count as the padded size
-    assert flops == count_flops(net.extract(PRESETS[name], calibration=None), (576, 960))
+    assert flops == count_flops(net.extract(PRESETS[name], recalibrate=None), (576, 960))

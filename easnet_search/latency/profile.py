@@ -113,7 +113,7 @@ def profile_table(
             progress("preparing", len(jobs), total)
     for role, archs in (("calibration", cal_archs), ("validation", val_archs)):
         for arch in archs:
-            run = runner.prepare(net.extract(arch, calibration=None).fuse().eval(), images)
+            run = runner.prepare(net.extract(arch, recalibrate=None).fuse().eval(), images)
             run()  # the first call of a new network pays one-off setup
             jobs.append(_Job(role, arch.id, arch, run, []))
             if progress:

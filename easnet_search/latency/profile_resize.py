@@ -133,7 +133,7 @@ def validate_camera_graphs(
     resize_ms = table.resize_ms(camera)
     samples = []
     for arch in validation_archs(table, n):
-        sub = net.extract(arch, calibration=None).fuse().eval()
+        sub = net.extract(arch, recalibrate=None).fuse().eval()
         at_camera = backend.prepare(sub.running_at(run), image_pair(camera, 0))
         at_run = backend.prepare(sub, image_pair(run, 0))
         camera_ms, run_ms = _alternate([at_camera, at_run], repetitions)

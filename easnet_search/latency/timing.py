@@ -81,7 +81,7 @@ def measure_arch(
     seed: int = 0,
 ) -> Timing:
     """End-to-end latency of ``arch`` extracted from ``net`` and run on ``backend`` at ``resolution`` (ms)."""
-    sub = net.extract(arch, calibration=None).fuse().eval()  # timing: statistics do not matter
+    sub = net.extract(arch, recalibrate=None).fuse().eval()  # timing: statistics do not matter
     return time_callable(backend.prepare(sub, image_pair(resolution, seed)), repetitions, warmup)
 
 
@@ -104,7 +104,7 @@ def time_archs(
     """Median end-to-end milliseconds of each of ``archs`` (extracted, fused) on ``backend``, after ``warmup``
     interleaved untimed rounds, timed in ``repetitions`` interleaved rounds."""
     images = image_pair(resolution, 0)
-    runs = [backend.prepare(net.extract(arch, calibration=None).fuse().eval(), images) for arch in archs]
+    runs = [backend.prepare(net.extract(arch, recalibrate=None).fuse().eval(), images) for arch in archs]
     for _ in range(max(warmup, 1)):  # a new network's first calls pay one-off setup
         for run in runs:
             run()

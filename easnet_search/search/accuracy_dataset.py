@@ -1,7 +1,7 @@
 """Measured sub-networks: the training data of the accuracy predictor.
 
 Each row is one sub-network, extracted from the supernet with the deployment recipe (BN-recalibrated on the
-synthetic batches of ``easnet_search.deploy.calibration_batches``) and measured on the *terms* of
+synthetic batches of ``easnet_search.deploy.recalibration_batches``) and measured on the *terms* of
 ``easnet_search.search.accuracy_terms``: the EPE on each of the first ``val_pairs`` scenes of a fixed synthetic
 validation set (run at ``resolution``, 288x576 by default, the scale the supernet was trained at) and, when the
 target reads it, on the four parts of the real Scene Flow sample pair (``accuracy_terms.HALVES``) run at 270x480

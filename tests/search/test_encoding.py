@@ -103,7 +103,7 @@ def test_params_are_exact() -> None:
     for arch in [Arch.preset("L"), Arch.preset("S"), *(Arch.sample(rng) for _ in range(4))]:
         assert enc.arch_params(arch) == EASNetSubnet(arch).num_params()
     arch = Arch.sample(rng)
-    assert enc.arch_params(arch) == EASNet().extract(arch, calibration=None).num_params()
+    assert enc.arch_params(arch) == EASNet().extract(arch, recalibrate=None).num_params()
 
 
 @pytest.mark.slow

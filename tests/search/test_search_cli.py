@@ -214,7 +214,7 @@ def test_export_weights_and_plot(
     arch = Arch.from_json(out["arch"])
     sub = load_subnet(weights)
     assert sub.arch == arch and weights.with_suffix(".json").is_file()
-    ref = net.extract(arch, calibration=None).eval()
+    ref = net.extract(arch, recalibrate=None).eval()
     for (k, v), (k2, v2) in zip(sub.state_dict().items(), ref.state_dict().items()):
         assert k == k2 and torch.equal(v, v2)
     model = onnx.load(str(onnx_path))

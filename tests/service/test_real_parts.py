@@ -119,7 +119,7 @@ def test_real_build_downloads_load_and_run(tmp_path: Path) -> None:
     left = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
     right = normalize_image(torch.rand(1, 3, 96, 192, generator=g))
     with torch.no_grad():
-        expected = net.extract(Arch.preset("S"), calibration=None).eval()(left, right)
+        expected = net.extract(Arch.preset("S"), recalibrate=None).eval()(left, right)
         got = sub(left, right)
     torch.testing.assert_close(got, expected)
     session = ort.InferenceSession(onnx_file.content, providers=["CPUExecutionProvider"])

@@ -5,7 +5,7 @@ import torch
 from torch import nn
 
 from easnet_search import Arch, EASNet
-from easnet_search.modules.calibration import recalibrate_bn
+from easnet_search.modules.bn_recalibration import recalibrate_bn
 
 
 def _batch(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -14,7 +14,7 @@ def _batch(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def test_recalibration_is_the_average_over_batches():
-    sub = EASNet().extract(Arch.preset("S"), calibration=None).eval()
+    sub = EASNet().extract(Arch.preset("S"), recalibrate=None).eval()
     first_bn = sub.features.units[0][0].expand.bn
     conv = sub.features.units[0][0].expand.conv
     b1, b2 = _batch(1), _batch(2)
@@ -51,19 +51,19 @@ def test_recalibration_changes_supernet_output_for_the_arch():
 
 def test_recalibration_needs_batches():
     with pytest.raises(ValueError, match="at least one"):
-        recalibrate_bn(EASNet().extract(Arch.preset("S"), calibration=None), [])
+        recalibrate_bn(EASNet().extract(Arch.preset("S"), recalibrate=None), [])
 
 
 def test_extract_with_calibration_recalibrates_the_subnet():
     net = EASNet().eval()
     arch = Arch.preset("S")
     batches = [_batch(5)]
-    sub = net.extract(arch, calibration=batches)
-    manual = net.extract(arch, calibration=None)
+    sub = net.extract(arch, recalibrate=batches)
+    manual = net.extract(arch, recalibrate=None)
     recalibrate_bn(manual, batches, manual.trace)
     for a, b in zip(sub.state_dict().values(), manual.state_dict().values()):
         assert torch.equal(a, b)
     assert not torch.equal(
         sub.features.units[0][0].expand.bn.running_mean,
-        net.extract(arch, calibration=None).features.units[0][0].expand.bn.running_mean,
+        net.extract(arch, recalibrate=None).features.units[0][0].expand.bn.running_mean,
     )
