@@ -15,7 +15,7 @@ RECALIBRATION_CROP = (144, 288)
 RECALIBRATION_SCENE = (288, 576)
 RECALIBRATION_LAYERS = (10, 28)
 #: the disparity range the shipped supernet was trained on (scripts/train_shipped.sh: --synthetic-max-disp 96)
-CALIBRATION_MAX_DISP = 96.0
+RECALIBRATION_MAX_DISP = 96.0
 #: its shares of thin structures and textureless layers (scripts/train_shipped.sh: --synthetic-thin/--synthetic-plain)
 RECALIBRATION_THIN = 0.3
 RECALIBRATION_PLAIN = 0.1
@@ -58,7 +58,7 @@ def _rendered(
     ds: Dataset = SyntheticStereo(
         length=n * batch_size,
         size=size,
-        max_disp=CALIBRATION_MAX_DISP * zoom,
+        max_disp=RECALIBRATION_MAX_DISP * zoom,
         seed=seed,
         layers=layers,
         thin=RECALIBRATION_THIN,

@@ -21,6 +21,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
+from easnet_search.latency.entry import Table
 from easnet_search.latency.folders import calibrate_hint
 
 FINGERPRINT_VERSION = 1
@@ -127,7 +128,7 @@ def compare(table_name: str, stored: dict[str, Any] | None, now: dict[str, Any])
     return MachineCheck(table_name, ratio, ratios, stored.get("measured_at"))
 
 
-def check_machine(table: Any) -> MachineCheck:
+def check_machine(table: Table) -> MachineCheck:
     """Re-run the fingerprint at ``table``'s resolution and precision and compare with the one it stores."""
     stored = table.meta.get("fingerprint")
     if not isinstance(stored, dict):  # nothing to compare with: no micro-benchmark either
