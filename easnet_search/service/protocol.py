@@ -1,0 +1,131 @@
+"""The HTTP protocol ``easnet serve`` runs: uvicorn's h11 protocol with a deadline on the request head, and the
+refusals of its connection limit counted.
+
+uvicorn (0.58) bounds an idle keep-alive connection (``timeout_keep_alive``) and the size of an unfinished head
+(``h11_max_incomplete_event_size``), but not the time a head takes: its keep-alive timer is first armed after a
+response and is cancelled by the first byte of the next request, so a client that opens a connection and sends
+nothing, or sends its head a byte at a time, holds the connection (and a slot of ``limit_concurrency``) for ever.
+ASGI middleware runs only once the head is complete, too late. Here a timer is armed whenever the connection
+waits for a request head (when it opens, and after each response) and cancelled once the head is complete; when
+it fires the connection is closed (with a 408 if part of a head had arrived).
+
+The limit on connections is uvicorn's own test, made where the refusal can be counted and logged at WARNING
+once per ``connection_stats.LOG_EVERY_S`` with the running count (uvicorn logs every refusal, uncounted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import logging
+from typing import Any
+
+import h11
+from uvicorn.config import Config
+from uvicorn.protocols.http.flow_control import service_unavailable
+from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.server import ServerState
+
+from easnet_search.service.connection_stats import HEAD_TIMEOUTS, REJECTED
+
+log = logging.getLogger(__name__)
+
+#: what a client that began a head and did not finish it in time is told before the connection closes
+REQUEST_TIMEOUT = (
+    b"HTTP/1.1 408 Request Timeout\r\ncontent-type: text/plain; charset=utf-8\r\nconnection: close\r\n"
+    b"content-length: 15\r\n\r\nRequest Timeout"
+)
+#: ``uvicorn.run(http=...)`` takes an import path: ``--workers`` processes import the class themselves
+PROTOCOL_PATH = "easnet_search.service.protocol:GuardedH11Protocol"
+
+
+@functools.cache
+def configured_head_timeout_s() -> float:
+    """``EASNET_HEADER_TIMEOUT_S`` of this process (each uvicorn worker reads its settings from the environment)."""
+    from easnet_search.service.settings import Settings
+
+    return Settings().header_timeout_s
+
+
+class GuardedH11Protocol(H11Protocol):
+    """uvicorn's ``H11Protocol`` with a request-head deadline and counted connection-limit refusals."""
+
+    #: seconds a request head may take (None: ``EASNET_HEADER_TIMEOUT_S``)
+    head_timeout_s: float | None = None
+
+    def __init__(
+        self,
+        config: Config,
+        server_state: ServerState,
+        app_state: dict[str, Any],
+        _loop: asyncio.AbstractEventLoop | None = None,
+    ) -> None:
+        super().__init__(config, server_state, app_state, _loop)
+        self._head_timeout = self.head_timeout_s if self.head_timeout_s is not None else configured_head_timeout_s()
+        self._head_timer: asyncio.TimerHandle | None = None
+        # uvicorn's own test refuses without a trace we can count: the gate below makes the same test instead
+        self._connection_limit, self.limit_concurrency = self.limit_concurrency, None
+        self.app = functools.partial(self._gate, self.app)
+
+    async def _gate(self, app: Any, scope: Any, receive: Any, send: Any) -> None:
+        """uvicorn's ``limit_concurrency`` test (503 over it), counted; run inside the request's task."""
+        limit = self._connection_limit
+        # uvicorn tests before it adds the request's task to ``tasks``; this runs in it, so it is one more here
+        if limit is not None and (len(self.connections) >= limit or len(self.tasks) - 1 >= limit):
+            REJECTED.add(
+                f"{len(self.connections)} connections, {len(self.tasks) - 1} requests in flight; {self._client()}"
+            )
+            await service_unavailable(scope, receive, send)
+            return
+        await app(scope, receive, send)
+
+    def _client(self) -> str:
+        return f"{self.client[0]}:{self.client[1]}" if self.client else "unknown client"
+
+    # the head deadline -----------------------------------------------------------------------------------------
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        """Open the connection and give its first request head ``head_timeout_s`` to arrive."""
+        super().connection_made(transport)
+        self._watch_head()
+
+    def data_received(self, data: bytes) -> None:
+        """Parse as uvicorn does; a complete head stops the timer (a partial one leaves it running)."""
+        super().data_received(data)
+        self._watch_head()
+
+    def on_response_complete(self) -> None:
+        """After a response the connection waits for the next head: a fresh deadline for it."""
+        super().on_response_complete()
+        self._watch_head()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        """Close as uvicorn does, and stop the timer."""
+        self._stop_head_timer()
+        super().connection_lost(exc)
+
+    def _waiting_for_head(self) -> bool:
+        return self.conn.their_state is h11.IDLE and self.conn.our_state is h11.IDLE
+
+    def _watch_head(self) -> None:
+        """Arm the timer while a head is awaited (never re-armed by more bytes of it), stop it once it is in."""
+        if self.transport is None or self.transport.is_closing() or not self._waiting_for_head():
+            self._stop_head_timer()
+        elif self._head_timer is None:
+            self._head_timer = self.loop.call_later(self._head_timeout, self._head_timed_out)
+
+    def _stop_head_timer(self) -> None:
+        if self._head_timer is not None:
+            self._head_timer.cancel()
+            self._head_timer = None
+
+    def _head_timed_out(self) -> None:
+        """Close a connection whose head did not arrive in time (408 first when part of one had)."""
+        self._head_timer = None
+        if self.transport.is_closing() or not self._waiting_for_head():
+            return
+        started = bool(self.conn.trailing_data[0])
+        what = f"{len(self.conn.trailing_data[0])} bytes of a head" if started else "no request"
+        HEAD_TIMEOUTS.add(f"{what} in {self._head_timeout:g} s from {self._client()}")
+        if started:  # nothing else is being written on this connection: no response is in flight
+            self.transport.write(REQUEST_TIMEOUT)
+        self.transport.close()
