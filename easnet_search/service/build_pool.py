@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import resource
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -22,7 +23,26 @@ from easnet_search.arch import Arch
 log = logging.getLogger(__name__)
 
 _builder = None  # the worker process's SubnetBuilder (set by _init_worker)
+_memory_mb = 0  # the worker process's address-space ceiling (0: none)
 ORPHAN_CHECK_S = 1.0  #: how often a worker checks that its server is alive
+#: what torch and the libraries under it say when an allocation fails (under RLIMIT_AS: the ceiling was reached)
+ALLOCATION_FAILURES = ("can't allocate memory", "bad_alloc", "out of memory", "Cannot allocate memory")
+
+
+class BuildMemoryExceeded(MemoryError):
+    """A build needed more memory than the build worker's ceiling (``EASNET_BUILD_MEMORY_MB``); its worker is
+    replaced."""
+
+
+def limit_memory(megabytes: int) -> None:
+    """Cap this process's address space at ``megabytes`` MiB (``RLIMIT_AS``; 0: leave it), within the hard limit."""
+    if megabytes <= 0:
+        return
+    _, hard = resource.getrlimit(resource.RLIMIT_AS)
+    soft = megabytes * 1024 * 1024
+    if hard != resource.RLIM_INFINITY:
+        soft = min(soft, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
 def start_orphan_watch(parent: int, interval: float = ORPHAN_CHECK_S) -> threading.Thread:
@@ -43,11 +63,17 @@ def start_orphan_watch(parent: int, interval: float = ORPHAN_CHECK_S) -> threadi
     return thread
 
 
-def _init_worker(weights: str | None, recalibrate: int, threads: int, nice: int, parent: int | None = None) -> None:
-    """Exit with the server, load the supernet once per worker process, cap torch's threads, lower the priority."""
-    global _builder
+def _init_worker(
+    weights: str | None, recalibrate: int, threads: int, nice: int, parent: int | None = None, memory_mb: int = 0
+) -> None:
+    """Exit with the server, cap the memory, load the supernet once per worker process, cap torch's threads, lower
+    the priority."""
+    global _builder, _memory_mb
     if parent is not None:
         start_orphan_watch(parent)
+    # before anything is loaded: the ceiling bounds the whole worker, whose supernet is part of what a build costs
+    limit_memory(memory_mb)
+    _memory_mb = memory_mb
     import torch
 
     from easnet_search.service.builder import SubnetBuilder
@@ -90,17 +116,32 @@ def _build(
     extra: dict[str, Any] = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
     if openvino:
         extra["openvino"] = str(openvino)
-    _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
+    try:
+        _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
+    except (MemoryError, RuntimeError) as exc:
+        if _memory_mb and (isinstance(exc, MemoryError) or any(m in str(exc) for m in ALLOCATION_FAILURES)):
+            raise BuildMemoryExceeded(
+                f"the build needed more than the build worker's memory ceiling of {_memory_mb} MB "
+                f"(EASNET_BUILD_MEMORY_MB): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+            ) from None
+        raise
 
 
 class ProcessSubnetBuilder:
     """``builder(arch, resolution, folder)`` like ``SubnetBuilder``, run in a pool of ``processes`` workers."""
 
     def __init__(
-        self, weights: Path | None, recalibrate: int, processes: int = 1, threads: int = 2, nice: int = 10
+        self,
+        weights: Path | None,
+        recalibrate: int,
+        processes: int = 1,
+        threads: int = 2,
+        nice: int = 10,
+        memory_mb: int = 0,
     ) -> None:
         self.args = (str(weights) if weights is not None else None, recalibrate, threads, nice)
         self.processes = processes
+        self.memory_mb = memory_mb
         self._lock = threading.Lock()
         self._pool = self._new_pool()
 
@@ -109,8 +150,15 @@ class ProcessSubnetBuilder:
             self.processes,
             mp_context=multiprocessing.get_context("spawn"),  # never fork a process that runs threads
             initializer=_init_worker,
-            initargs=(*self.args, os.getpid()),
+            initargs=(*self.args, os.getpid(), self.memory_mb),
         )
+
+    def _replace_pool(self, pool: ProcessPoolExecutor) -> None:
+        """A new pool in place of ``pool`` (unless another call replaced it already); ``pool``'s workers stop."""
+        with self._lock:
+            if self._pool is pool:
+                self._pool = self._new_pool()
+        pool.shutdown(wait=False, cancel_futures=False)
 
     def start(self, timeout: float = 300.0) -> None:
         """Start a worker and load the supernet in it now (a broken supernet fails loading, not the first build)."""
@@ -123,8 +171,18 @@ class ProcessSubnetBuilder:
             pool = self._pool
             try:
                 return pool.submit(fn, *args).result()
-            except BrokenProcessPool:
+            except BuildMemoryExceeded as exc:
+                # not run again (it would need as much); the worker goes: what it freed may not be given back
+                log.warning("%s; replacing the build worker process", exc)
+                self._replace_pool(pool)
+                raise
+            except BrokenProcessPool as exc:
                 if attempt == 2:
+                    if self.memory_mb:
+                        raise BrokenProcessPool(
+                            f"{exc}; the build worker died twice running {fn.__name__} (its memory ceiling is "
+                            f"{self.memory_mb} MB, EASNET_BUILD_MEMORY_MB)"
+                        ) from exc
                     raise
                 log.warning("a build worker process died; starting a new pool and running %s again", fn.__name__)
                 with self._lock:

@@ -68,7 +68,11 @@ def load_services(settings: Settings) -> Services:
         from easnet_search.service.build_pool import ProcessSubnetBuilder
 
         pool = ProcessSubnetBuilder(
-            settings.supernet_weights, settings.recalibrate, settings.build_processes, settings.build_threads
+            settings.supernet_weights,
+            settings.recalibrate,
+            settings.build_processes,
+            settings.build_threads,
+            memory_mb=settings.build_memory_mb,
         )
         pool.start()  # loads the supernet in the worker: a broken file fails loading here
         build, close, calibrate, fingerprint = pool, pool.close, pool.calibrate, pool.fingerprint

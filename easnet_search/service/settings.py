@@ -10,6 +10,8 @@ from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 MIB = 1024 * 1024
+#: below this a build process cannot even load torch and the supernet (about 0.8 GiB of address space)
+MIN_BUILD_MEMORY_MB = 1024
 
 
 def default_data_dir() -> Path:
@@ -75,6 +77,13 @@ class Settings(BaseSettings):
         1, ge=0, le=64, description="processes that extract and export sub-networks (0: threads of the server)"
     )
     build_threads: int = Field(2, ge=1, le=256, description="torch threads of each build process")
+    build_memory_mb: int = Field(
+        16384,
+        ge=0,
+        le=1 << 30,
+        description="address-space ceiling of each build process in MiB (RLIMIT_AS; EASNet-L at 270x480 with its "
+        "IR peaks near 1.6 GiB); a build over it fails (files: failed) and its process is replaced; 0: none",
+    )
     answer_wait_s: float = Field(
         0.0,
         ge=0,
@@ -122,6 +131,17 @@ class Settings(BaseSettings):
     background_load: bool = Field(
         True, description="load the supernet and tables after the server starts listening (/readyz 503 meanwhile)"
     )
+
+    @field_validator("build_memory_mb")
+    @classmethod
+    def _enough_to_load(cls, value: int) -> int:
+        """0 (no ceiling) or enough for a worker to load torch and the supernet at all."""
+        if 0 < value < MIN_BUILD_MEMORY_MB:
+            raise ValueError(
+                f"must be 0 (no ceiling) or at least {MIN_BUILD_MEMORY_MB} MiB: a build process needs about that "
+                "to load torch and the supernet before it builds anything"
+            )
+        return value
 
     @field_validator("extra_tables_dirs", mode="before")
     @classmethod

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from easnet_search import Arch, EASNet, load_subnet
-from easnet_search.service.build_pool import ProcessSubnetBuilder, _ping
+from easnet_search.service.build_pool import BuildMemoryExceeded, ProcessSubnetBuilder, _ping
 from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")]
@@ -40,6 +40,29 @@ def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_wor
         fingerprint = pool.fingerprint((48, 96), "float32")
         assert set(fingerprint["ops_ms"]) == {"gemm", "conv3x3", "grid_sample", "memcopy"}
         assert fingerprint["resolution"] == [48, 96] and fingerprint["threads"] == 1
+    finally:
+        pool.close()
+
+
+def test_a_build_over_the_memory_ceiling_fails_naming_it_and_its_worker_is_replaced(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    weights = tmp_path / "supernet.safetensors"
+    EASNet().eval().save(weights)
+    # the worker loads torch and the supernet in about 0.8 GiB of address space; a small build fits the rest
+    pool = ProcessSubnetBuilder(weights, recalibrate=0, processes=1, threads=1, nice=0, memory_mb=1536)
+    try:
+        pool.start()
+        arch = Arch.preset("S")
+        (tmp_path / "small").mkdir()
+        pool(arch, (96, 192), tmp_path / "small")
+        worker = pool._pool.submit(_ping).result()
+        (tmp_path / "huge").mkdir()
+        with pytest.raises(BuildMemoryExceeded, match=r"memory ceiling of 1536 MB \(EASNET_BUILD_MEMORY_MB\)"):
+            pool(arch, (4800, 9600), tmp_path / "huge")  # its input pair alone is 1.1 GB
+        (tmp_path / "after").mkdir()
+        pool(arch, (96, 192), tmp_path / "after")  # a new worker builds
+        assert (tmp_path / "after" / ONNX_FILE).stat().st_size > 0
+        assert pool._pool.submit(_ping).result() != worker
     finally:
         pool.close()
 

@@ -91,6 +91,21 @@ def test_settings_come_from_easnet_variables(monkeypatch: pytest.MonkeyPatch, tm
         Settings()
 
 
+def test_the_limits_on_builds_and_heads_are_settings_with_clear_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "2048")
+    monkeypatch.setenv("EASNET_HEADER_TIMEOUT_S", "2.5")
+    assert Settings().build_memory_mb == 2048 and Settings().header_timeout_s == 2.5
+    monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "0")  # no ceiling
+    assert Settings().build_memory_mb == 0
+    monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "100")
+    with pytest.raises(ValidationError, match="(?s)build_memory_mb.*at least 1024 MiB"):
+        Settings()
+    monkeypatch.delenv("EASNET_BUILD_MEMORY_MB")
+    monkeypatch.setenv("EASNET_HEADER_TIMEOUT_S", "0")
+    with pytest.raises(ValidationError, match="header_timeout_s"):
+        Settings()
+
+
 def test_the_service_refuses_a_predictor_of_another_supernet(tmp_path) -> None:
     """EASNET_SUPERNET_WEIGHTS without its own EASNET_ACCURACY_PREDICTOR would rank another supernet's
     sub-networks with the shipped predictor: loading stops first, saying how to make the right one."""
