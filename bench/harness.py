@@ -90,14 +90,10 @@ def median_seconds(fn: Callable[[], object], rounds: int, warmup: int = 1) -> fl
 
 
 def cpu_model() -> str:
-    """This machine's CPU model name (``/proc/cpuinfo``), else what ``platform`` says."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
+    """This machine's CPU model name, as latency tables record it (``easnet_search.latency.machine``)."""
+    from easnet_search.latency.machine import machine_model
+
+    return machine_model("cpu")
 
 
 def machine() -> dict[str, Any]:
