@@ -122,8 +122,41 @@ async def subnet_record(
     if openvino:
         meta["openvino_ir"] = True
         options["openvino"] = openvino
-    build = partial(services.build, choice.arch, camera, **options)
+    build = partial(_build_publishing_weights, services.build, choice.arch, camera, options)
     return await answer(cache, builds, offload, key, build, meta, record, wait_s)
+
+
+def _build_publishing_weights(
+    build: Callable[..., None],
+    arch: Arch,
+    camera: tuple[int, int],
+    options: dict[str, Any],
+    folder: Path,
+    publish: Callable[[], None],
+) -> None:
+    """The cache's ``build(folder, publish)`` as the builder's call: the weights are published once written."""
+    build(arch, camera, folder, on_weights=publish, **options)
+
+
+#: the downloadable files of an answer, by the name the answer gives them (``sha256``, ``artifacts``)
+ARTIFACT_FILES = {"weights": WEIGHTS_FILE, "onnx": ONNX_FILE, "openvino_xml": IR_XML_FILE, "openvino_bin": IR_BIN_FILE}
+
+
+def artifact_states(record: dict[str, Any], early: dict[str, str] | None = None) -> dict[str, dict[str, Any]]:
+    """Per downloadable file of ``record``: ``{"state", "sha256"}``; all ``ready`` once its files are, else
+    ``ready`` for those its build in flight has published (``early``: file name -> SHA-256) and the answer's
+    ``files`` state for the others."""
+    kinds = [k for k in ARTIFACT_FILES if k in ("weights", "onnx") or record.get("openvino_ir")]
+    files, sha, early = record.get("files", "ready"), record.get("sha256") or {}, early or {}
+    out: dict[str, dict[str, Any]] = {}
+    for kind in kinds:
+        if files == "ready":
+            out[kind] = {"state": "ready", "sha256": sha.get(kind)}
+        elif ARTIFACT_FILES[kind] in early:
+            out[kind] = {"state": "ready", "sha256": early[ARTIFACT_FILES[kind]]}
+        else:
+            out[kind] = {"state": files, "sha256": None}
+    return out
 
 
 async def answer(
@@ -154,7 +187,8 @@ async def answer(
             return task.result()
         return {**record, "sha256": None, "files": "failed", "files_error": f"{type(exc).__name__}: {exc}"}
     state, reason = builds.state(key)
-    return {**record, "sha256": None, "files": state, "files_error": reason}
+    waiting = {**record, "sha256": None, "files": state, "files_error": reason}
+    return {**waiting, "artifacts": artifact_states(waiting, await offload.io(cache.early_sha256, key))}
 
 
 async def _build_and_store(

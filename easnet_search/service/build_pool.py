@@ -7,23 +7,28 @@ lower scheduling priority and with torch's threads capped, the server process ke
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
 import resource
 import threading
 import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
 from easnet_search.arch import Arch
+from easnet_search.service.builder import WEIGHTS_FILE
 
 log = logging.getLogger(__name__)
 
 _builder = None  # the worker process's SubnetBuilder (set by _init_worker)
 _memory_mb = 0  # the worker process's address-space ceiling (0: none)
+_prerender: threading.Thread | None = None  # renders the recalibration scenes while the worker waits for work
+_kept: tuple[str, Any] | None = None  # (folder, sub-network) of the weights this worker wrote last
 ORPHAN_CHECK_S = 1.0  #: how often a worker checks that its server is alive
 #: what torch and the libraries under it say when an allocation fails (under RLIMIT_AS: the ceiling was reached)
 ALLOCATION_FAILURES = ("can't allocate memory", "bad_alloc", "out of memory", "Cannot allocate memory")
@@ -68,7 +73,7 @@ def _init_worker(
 ) -> None:
     """Exit with the server, cap the memory, load the supernet once per worker process, cap torch's threads, lower
     the priority."""
-    global _builder, _memory_mb
+    global _builder, _memory_mb, _prerender
     if parent is not None:
         start_orphan_watch(parent)
     # before anything is loaded: the ceiling bounds the whole worker, whose supernet is part of what a build costs
@@ -84,6 +89,30 @@ def _init_worker(
     torch.set_num_threads(threads)
     net = EASNet.load(weights) if weights is not None else EASNet.from_pretrained()
     _builder = SubnetBuilder(net, recalibrate)
+    if recalibrate > 0:
+        _prerender = start_prerender(recalibrate)
+
+
+def start_prerender(batches: int) -> threading.Thread:
+    """Render the deployment recipe's ``batches`` recalibration batches in a thread: they are memoised per process
+    (``deploy.recalibration_batches``), so the worker's first build does not wait for its scenes (seconds: a tenth
+    of that build on the 2-core VM). Rendering them earlier changes none of their values."""
+
+    def render() -> None:
+        from easnet_search.deploy import recalibration_batches
+
+        for _ in recalibration_batches(batches):
+            pass
+
+    thread = threading.Thread(target=render, name="prerender-recalibration", daemon=True)
+    thread.start()
+    return thread
+
+
+def _rendered() -> None:
+    """Wait until the scenes are rendered: a build would render them a second time, a timing would be disturbed."""
+    if _prerender is not None:
+        _prerender.join()
 
 
 def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dict]:
@@ -91,6 +120,7 @@ def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dic
     from easnet_search.latency.calibrate import calibrate_table
 
     assert _builder is not None, "build worker not initialised"
+    _rendered()
     report = calibrate_table(LatencyTable.from_json(table_json, name, name=name), _builder.net, repetitions=repetitions)
     return report.table.to_json(), report.figures()
 
@@ -98,11 +128,53 @@ def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dic
 def _fingerprint(resolution: tuple[int, int], dtype: str) -> dict:
     from easnet_search.latency.fingerprint import measure_fingerprint
 
+    _rendered()
     return measure_fingerprint((int(resolution[0]), int(resolution[1])), dtype)
 
 
 def _ping() -> int:
     return os.getpid()
+
+
+@contextlib.contextmanager
+def _memory_guard() -> Iterator[None]:
+    """An allocation that failed under the worker's ceiling as ``BuildMemoryExceeded``, naming the setting."""
+    try:
+        yield
+    except (MemoryError, RuntimeError) as exc:
+        if _memory_mb and (isinstance(exc, MemoryError) or any(m in str(exc) for m in ALLOCATION_FAILURES)):
+            raise BuildMemoryExceeded(
+                f"the build needed more than the build worker's memory ceiling of {_memory_mb} MB "
+                f"(EASNET_BUILD_MEMORY_MB): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+            ) from None
+        raise
+
+
+def _build_weights(arch: dict, folder: str, run: tuple[int, int] | None = None) -> None:
+    """Extract ``arch`` and write its weights into ``folder`` (kept in memory for ``_build_exports``)."""
+    global _kept
+    assert _builder is not None, "build worker not initialised"
+    _rendered()
+    run_resolution = None if run is None else (int(run[0]), int(run[1]))
+    _kept = None
+    with _memory_guard():
+        sub = _builder.weights(Arch.from_json(arch), Path(folder), run_resolution)
+    _kept = (folder, sub)
+
+
+def _build_exports(resolution: tuple[int, int], folder: str, openvino: str | None = None) -> None:
+    """Write the ONNX export (and IR) of the weights in ``folder``: from memory when this worker wrote them,
+    else read from the file (another worker did, or this one was replaced)."""
+    global _kept
+    from easnet_search.subnet import load_subnet
+
+    assert _builder is not None, "build worker not initialised"
+    kept, _kept = _kept, None
+    with _memory_guard():
+        sub = kept[1] if kept is not None and kept[0] == folder else load_subnet(Path(folder) / WEIGHTS_FILE)
+        _builder.exports(
+            sub, (int(resolution[0]), int(resolution[1])), Path(folder), str(openvino) if openvino else None
+        )
 
 
 def _build(
@@ -112,19 +184,8 @@ def _build(
     run: tuple[int, int] | None = None,
     openvino: str | None = None,
 ) -> None:
-    assert _builder is not None, "build worker not initialised"
-    extra: dict[str, Any] = {} if run is None else {"run_resolution": (int(run[0]), int(run[1]))}
-    if openvino:
-        extra["openvino"] = str(openvino)
-    try:
-        _builder(Arch.from_json(arch), (int(resolution[0]), int(resolution[1])), Path(folder), **extra)
-    except (MemoryError, RuntimeError) as exc:
-        if _memory_mb and (isinstance(exc, MemoryError) or any(m in str(exc) for m in ALLOCATION_FAILURES)):
-            raise BuildMemoryExceeded(
-                f"the build needed more than the build worker's memory ceiling of {_memory_mb} MB "
-                f"(EASNET_BUILD_MEMORY_MB): {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-            ) from None
-        raise
+    _build_weights(arch, folder, run)
+    _build_exports(resolution, folder, openvino)
 
 
 class ProcessSubnetBuilder:
@@ -197,10 +258,18 @@ class ProcessSubnetBuilder:
         folder: Path,
         run_resolution: tuple[int, int] | None = None,
         openvino: str | None = None,
+        on_weights: Callable[[], None] | None = None,
     ) -> None:
-        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once."""
+        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once.
+        With ``on_weights``, the weights are written by one call and ``on_weights()`` is called before the exports
+        are made by another."""
         run = None if run_resolution is None else tuple(run_resolution)
-        self._run(_build, arch.to_json(), tuple(resolution), str(folder), run, openvino)
+        if on_weights is None:
+            self._run(_build, arch.to_json(), tuple(resolution), str(folder), run, openvino)
+            return
+        self._run(_build_weights, arch.to_json(), str(folder), run)
+        on_weights()
+        self._run(_build_exports, tuple(resolution), str(folder), openvino)
 
     def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
         """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,6 +18,7 @@ from easnet_search.arch import Arch
 if TYPE_CHECKING:
     from torch import nn
 
+    from easnet_search.subnet import EASNetSubnet
     from easnet_search.supernet import EASNet
 
 WEIGHTS_FILE = "weights.safetensors"
@@ -56,14 +58,28 @@ class SubnetBuilder:
         folder: Path,
         run_resolution: tuple[int, int] | None = None,
         openvino: str | None = None,
+        on_weights: Callable[[], None] | None = None,
     ) -> None:
         """Write ``folder/weights.safetensors`` (+ ``.json``) and ``folder/model.onnx`` for ``arch``, taking a
         ``resolution`` pair (run at ``run_resolution`` inside when given); with ``openvino`` (an IR variant,
-        ``"<precision>:<deform form>"``), its IR too."""
-        from easnet_search.export import export_onnx
+        ``"<precision>:<deform form>"``), its IR too. ``on_weights()`` is called once the weights are written."""
+        sub = self.weights(arch, folder, run_resolution)
+        if on_weights is not None:
+            on_weights()
+        self.exports(sub, resolution, folder, openvino)
 
+    def weights(self, arch: Arch, folder: Path, run_resolution: tuple[int, int] | None = None) -> EASNetSubnet:
+        """Extract ``arch`` (BN-recalibrated) and write ``folder/weights.safetensors``; the sub-network."""
         sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
         sub.save(folder / WEIGHTS_FILE)
+        return sub
+
+    def exports(
+        self, sub: EASNetSubnet, resolution: tuple[int, int], folder: Path, openvino: str | None = None
+    ) -> None:
+        """Write ``folder/model.onnx`` of ``sub`` at ``resolution`` and, with ``openvino``, its IR."""
+        from easnet_search.export import export_onnx
+
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the tracer's constant-shape warnings are expected at a fixed size
             export_onnx(sub, folder / ONNX_FILE, resolution)

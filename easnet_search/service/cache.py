@@ -19,7 +19,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import contextvars
-import errno
 import fcntl
 import functools
 import hashlib
@@ -37,9 +36,13 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.io import atomic_write_bytes, sha256_file
+from easnet_search.service.cache_early import EarlyFiles
 from easnet_search.service.cache_entry import (
     ENTRY_FILE,
+    KEY_RE,
     RECORDS_DIR,
+    STORAGE_ERRNOS,
+    CacheUnavailable,
     Entry,
     current_umask,
     file_signature,
@@ -48,6 +51,7 @@ from easnet_search.service.cache_entry import (
     repair_records,
     tree_bytes,
 )
+from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
 from easnet_search.service.single_flight import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
@@ -58,21 +62,15 @@ TRASH_PREFIX = ".trash-"
 LOCKS_DIR = ".locks"
 #: answers whose files are not built yet (``<root>/.pending/<id>.json``), so every worker process can give them
 PENDING_DIR = ".pending"
-#: matched with ``fullmatch`` (``$`` would let a trailing newline through)
-KEY_RE = re.compile(r"[0-9a-f]{24}")
 RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
 CHUNK = 1024 * 1024
 
-BuildFn = Callable[[Path], None]
-#: errors of a full, read-only or over-quota disk: the cache cannot take an entry now, the request may succeed later
-STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG})
+#: ``build(folder, publish)`` writes an entry's files into ``folder``; ``publish()`` serves those written so far
+#: before the build ends (``cache_early``)
+BuildFn = Callable[[Path, Callable[[], None]], None]
 
 
-class CacheUnavailable(OSError):
-    """The cache could not store a build (disk full, read-only, over quota); nothing was kept, retry later."""
-
-
-class ArtifactCache:
+class ArtifactCache(EarlyFiles):
     """The on-disk cache of built sub-networks under ``root``, bounded to ``max_bytes``."""
 
     def __init__(self, root: Path, max_bytes: int) -> None:
@@ -105,6 +103,7 @@ class ArtifactCache:
             for p in [*self.root.glob(f"*/{RECORDS_DIR}/.*.tmp"), *self.root.glob(f"{PENDING_DIR}/.*.tmp")]:
                 p.unlink(missing_ok=True)
             (self.root / PENDING_DIR).mkdir(exist_ok=True)
+            self.clear_early()  # they pointed into the staging folders just removed
 
     # lookups --------------------------------------------------------------------------------
     def lookup(self, key: str, touch: bool = True) -> Entry | None:
@@ -208,7 +207,7 @@ class ArtifactCache:
             started = time.perf_counter()
             log.info("building %s (%s)", key, json.dumps(meta, ensure_ascii=True))
             try:
-                build(staging)
+                build(staging, functools.partial(self.publish_early, key, staging))
                 built = [p for p in sorted(staging.iterdir()) if p.is_file() and not p.name.startswith(".")]
                 stats = {p.name: p.stat() for p in built}
                 files = {p.name: {"bytes": stats[p.name].st_size, "sha256": sha256_file(p)} for p in built}
@@ -221,9 +220,11 @@ class ArtifactCache:
                 if (self.root / key).exists():  # a damaged entry lookup could not read: set it aside first
                     self._quarantine(key, "replaced by a fresh build")
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
+                self.drop_early(key)
                 # hashed just now, from these very files (renaming their folder changes none of their signatures)
                 self._verified[key] = {n: (file_signature(st), files[n]["sha256"]) for n, st in stats.items()}
             except OSError as exc:
+                self.drop_early(key)
                 shutil.rmtree(staging, ignore_errors=True)
                 if exc.errno in STORAGE_ERRNOS:
                     log.error("cannot store cache entry %s: %s", key, exc)
@@ -233,6 +234,7 @@ class ArtifactCache:
                 log.error("build of %s failed after %.1f s: %s", key, time.perf_counter() - started, exc)
                 raise
             except BaseException as exc:
+                self.drop_early(key)
                 shutil.rmtree(staging, ignore_errors=True)
                 log.error(
                     "build of %s failed after %.1f s: %s: %s",
@@ -389,9 +391,3 @@ class ArtifactCache:
                 yield
             finally:
                 fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
-def _raise_storage_error(exc: OSError) -> None:
-    """Raise ``CacheUnavailable`` from ``exc`` when it is a full or read-only disk (else return: re-raise it)."""
-    if exc.errno in STORAGE_ERRNOS and not isinstance(exc, CacheUnavailable):
-        raise CacheUnavailable(exc.errno, f"the sub-network cache cannot be written: {exc.strerror or exc}") from exc

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import logging
 import os
@@ -13,7 +14,15 @@ from typing import Any
 
 ENTRY_FILE = "entry.json"
 RECORDS_DIR = "records"
+#: a cache key: 24 hex digits (matched with ``fullmatch``: ``$`` would let a trailing newline through)
+KEY_RE = re.compile(r"[0-9a-f]{24}")
 log = logging.getLogger("easnet_search.service.cache")
+#: errors of a full, read-only or over-quota disk: the cache cannot take an entry now, the request may succeed later
+STORAGE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG})
+
+
+class CacheUnavailable(OSError):
+    """The cache could not store a build (disk full, read-only, over quota); nothing was kept, retry later."""
 
 
 @dataclass(frozen=True)
@@ -102,3 +111,9 @@ def current_umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def raise_storage_error(exc: OSError) -> None:
+    """Raise ``CacheUnavailable`` from ``exc`` when it is a full or read-only disk (else return: re-raise it)."""
+    if exc.errno in STORAGE_ERRNOS and not isinstance(exc, CacheUnavailable):
+        raise CacheUnavailable(exc.errno, f"the sub-network cache cannot be written: {exc.strerror or exc}") from exc

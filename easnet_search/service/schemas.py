@@ -55,6 +55,13 @@ class Sha256(BaseModel):
     openvino_bin: str | None = Field(None, description="of the OpenVINO IR's .bin (answers for OpenVINO tables)")
 
 
+class ArtifactState(BaseModel):
+    """One downloadable file of an answer: whether it can be downloaded now, and its SHA-256 once it can."""
+
+    state: Literal["ready", "building", "failed", "not_built"]
+    sha256: str | None = None
+
+
 class SubnetRecord(BaseModel):
     """A chosen sub-network and its files, as stored in the cache."""
 
@@ -81,6 +88,12 @@ class SubnetRecord(BaseModel):
         "not_built: POST again to build them",
     )
     files_error: str | None = Field(None, description="why the last build of the files failed (files: failed)")
+    artifacts: dict[str, ArtifactState] | None = Field(
+        None,
+        description="per file (weights, onnx, and openvino_xml / openvino_bin for OpenVINO tables): its state and "
+        "SHA-256; the weights are ready while the ONNX export and IR still build (their downloads answer 200 as "
+        "soon as they are ready, before files says ready)",
+    )
 
 
 class SubnetResponse(SubnetRecord):

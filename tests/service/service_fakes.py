@@ -6,7 +6,7 @@ import json
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
@@ -136,12 +136,19 @@ class FakeBuild:
     """Writes placeholder files of ``size`` bytes (arch-dependent content) instead of extracting and exporting."""
 
     def __init__(
-        self, size: int = 1000, delay: float = 0.0, fail: bool = False, gate: threading.Event | None = None
+        self,
+        size: int = 1000,
+        delay: float = 0.0,
+        fail: bool = False,
+        gate: threading.Event | None = None,
+        exports_gate: threading.Event | None = None,
     ) -> None:
         self.size = size
         self.delay = delay
         self.fail = fail
         self.gate = gate  # when given, every build waits for it (after setting ``started``)
+        self.exports_gate = exports_gate  # when given, the exports wait for it (after the weights are published)
+        self.published = threading.Event()
         self.started = threading.Event()
         self.counter = Counter()
         self.openvino = Counter()  # the archs built with an OpenVINO IR
@@ -153,9 +160,11 @@ class FakeBuild:
         folder: Path,
         run_resolution: tuple[int, int] | None = None,
         openvino: bool = False,
+        on_weights: Callable[[], None] | None = None,
     ) -> None:
         """Write ``weights.safetensors`` and ``model.onnx`` into ``folder`` (``run_resolution``: as the builder
-        takes it for a camera larger than the table), and with ``openvino`` the IR's two files."""
+        takes it for a camera larger than the table), and with ``openvino`` the IR's two files; ``on_weights()``
+        between the weights and the rest, as the builder calls it."""
         self.counter.add(arch.id)
         self.started.set()
         if self.gate is not None and not self.gate.wait(30):
@@ -163,6 +172,11 @@ class FakeBuild:
         time.sleep(self.delay)
         seed = f"{arch.id}{resolution}".encode()
         atomic_write_bytes(folder / WEIGHTS_FILE, (b"W" + seed) * (self.size // (len(seed) + 1) + 1))
+        if on_weights is not None:
+            on_weights()
+            self.published.set()
+        if self.exports_gate is not None and not self.exports_gate.wait(30):
+            raise TimeoutError("the test never opened the exports gate")
         if self.fail:
             raise RuntimeError("build failed half-way")
         atomic_write_bytes(folder / ONNX_FILE, (b"O" + seed) * (self.size // (len(seed) + 1) + 1))

@@ -31,6 +31,7 @@ def test_the_answer_comes_before_the_files_and_the_downloads_wait_for_them(tmp_p
         assert out.status_code == 200, out.text
         out = out.json()
         assert out["files"] == "building" and out["sha256"] is None and out["arch"] and out["subnet_id"]
+        assert out["artifacts"] == {k: {"state": "building", "sha256": None} for k in ("weights", "onnx")}
         assert fakes.build.started.wait(10)
         # the answer is there for GET at once, and the downloads say "not yet" with Retry-After
         assert client.get(f"/subnet/{out['subnet_id']}").json()["files"] == "building"
@@ -42,14 +43,61 @@ def test_the_answer_comes_before_the_files_and_the_downloads_wait_for_them(tmp_p
         gate.set()
         done = _until_ready(client, out["subnet_id"])
         assert done["files"] == "ready" and done["files_error"] is None
-        assert {k: v for k, v in done.items() if k not in ("files", "sha256")} == {
-            k: v for k, v in out.items() if k not in ("files", "sha256")
+        assert {k: v for k, v in done.items() if k not in ("files", "sha256", "artifacts")} == {
+            k: v for k, v in out.items() if k not in ("files", "sha256", "artifacts")
         }
+        assert done["artifacts"] == {k: {"state": "ready", "sha256": done["sha256"][k]} for k in ("weights", "onnx")}
         for kind in ("weights", "onnx"):
             body = client.get(out[f"{kind}_url"]).content
             assert hashlib.sha256(body).hexdigest() == done["sha256"][kind]
         assert client.post("/subnet", json=BODY).json()["files"] == "ready"
     assert len(fakes.build.counter) == 1
+
+
+def test_the_weights_download_while_the_onnx_export_still_builds(tmp_path: Path) -> None:
+    """The weights are published once written: GET /subnet/{id} says so (artifacts) and they download (200, their
+    sha256 and ETag) while the ONNX file answers 503 with Retry-After until the build ends; files stays building."""
+    exports = threading.Event()
+    app, fakes = make_app(tmp_path, build=FakeBuild(exports_gate=exports), answer_wait_s=0)
+    try:
+        with TestClient(app) as client:
+            wait_ready(client)
+            out = client.post("/subnet", json=BODY).json()
+            assert fakes.build.published.wait(10)
+            now = client.get(f"/subnet/{out['subnet_id']}").json()
+            assert now["files"] == "building" and now["sha256"] is None
+            weights_sha = now["artifacts"]["weights"]["sha256"]
+            assert now["artifacts"] == {
+                "weights": {"state": "ready", "sha256": weights_sha},
+                "onnx": {"state": "building", "sha256": None},
+            }
+            r = client.get(out["weights_url"])
+            assert r.status_code == 200 and hashlib.sha256(r.content).hexdigest() == weights_sha
+            assert r.headers["etag"] == f'"{weights_sha}"' and "immutable" in r.headers["cache-control"]
+            assert client.get(out["weights_url"], headers={"Range": "bytes=0-9"}).status_code == 206
+            onnx = client.get(out["onnx_url"])
+            assert onnx.status_code == 503 and int(onnx.headers["retry-after"]) > 0
+            # a POST for the same answer says the same
+            again = client.post("/subnet", json=BODY).json()
+            assert again["files"] == "building" and again["artifacts"]["weights"]["state"] == "ready"
+            exports.set()
+            done = _until_ready(client, out["subnet_id"])
+            assert done["files"] == "ready" and done["sha256"]["weights"] == weights_sha
+            assert hashlib.sha256(client.get(out["onnx_url"]).content).hexdigest() == done["sha256"]["onnx"]
+            assert not list((tmp_path / "data" / "cache" / ".early").iterdir())  # the marker went with the build
+    finally:
+        exports.set()
+
+
+def test_a_build_that_fails_after_its_weights_withdraws_them(tmp_path: Path) -> None:
+    app, _ = make_app(tmp_path, build=FakeBuild(fail=True), answer_wait_s=30)
+    with TestClient(app) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        assert out["files"] == "failed"
+        assert out["artifacts"]["weights"] == {"state": "failed", "sha256": None}
+        assert client.get(out["weights_url"]).status_code == 503
+        assert not list((tmp_path / "data" / "cache" / ".early").iterdir())
 
 
 def test_searches_are_answered_while_builds_hold_every_build_thread(tmp_path: Path) -> None:

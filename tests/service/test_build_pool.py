@@ -44,6 +44,32 @@ def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_wor
         pool.close()
 
 
+def test_a_worker_publishes_the_weights_before_the_exports_and_they_are_the_recipes(tmp_path: Path) -> None:
+    """With ``on_weights`` the weights come first (the ONNX file is not there yet when it is called), recalibrated
+    on the scenes the worker rendered at start: the very tensors ``EASNet.extract`` gives in this process."""
+    torch.manual_seed(0)
+    net = EASNet().eval()
+    weights = tmp_path / "supernet.safetensors"
+    net.save(weights)
+    pool = ProcessSubnetBuilder(weights, recalibrate=1, processes=1, threads=1, nice=0)
+    try:
+        pool.start()
+        arch = Arch.preset("S")
+        seen: list[set[str]] = []
+        pool(arch, (96, 192), tmp_path, on_weights=lambda: seen.append({p.name for p in tmp_path.iterdir()}))
+        assert WEIGHTS_FILE in seen[0] and ONNX_FILE not in seen[0] and (tmp_path / ONNX_FILE).stat().st_size > 0
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # as the worker: BN statistics summed by other threads differ in their last bits
+        try:
+            expected = net.extract(arch, 1).state_dict()
+        finally:
+            torch.set_num_threads(threads)
+        got = load_subnet(tmp_path / WEIGHTS_FILE).state_dict()
+        assert set(got) == set(expected) and all(torch.equal(got[k], expected[k]) for k in got)
+    finally:
+        pool.close()
+
+
 def test_a_build_over_the_memory_ceiling_fails_naming_it_and_its_worker_is_replaced(tmp_path: Path) -> None:
     torch.manual_seed(0)
     weights = tmp_path / "supernet.safetensors"

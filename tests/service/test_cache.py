@@ -17,7 +17,7 @@ KEY = "0123456789abcdef01234567"
 
 
 def slow_writer(calls: list[int], delay: float = 0.3, size: int = 100):
-    def build(folder: Path) -> None:
+    def build(folder: Path, publish: object = None) -> None:
         calls.append(1)
         time.sleep(delay)
         (folder / "a.bin").write_bytes(b"a" * size)
@@ -118,7 +118,7 @@ def test_a_crash_between_files_and_index_leaves_no_entry(tmp_path: Path) -> None
     cache.prepare()
     stop = threading.Event()
 
-    def crashing(folder: Path) -> None:
+    def crashing(folder: Path, publish: object = None) -> None:
         (folder / "a.bin").write_bytes(b"half")
         stop.set()
         raise KeyboardInterrupt  # not even an Exception: the staging folder still goes
@@ -126,3 +126,42 @@ def test_a_crash_between_files_and_index_leaves_no_entry(tmp_path: Path) -> None
     with pytest.raises(KeyboardInterrupt):
         cache._build_sync(KEY, crashing, {})
     assert stop.is_set() and cache.lookup(KEY) is None and leftovers(tmp_path) == []
+
+
+def test_files_published_before_the_build_ends_are_served_only_while_intact(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    seen: dict[str, object] = {}
+
+    def build(folder: Path, publish) -> None:  # type: ignore[no-untyped-def]
+        (folder / "weights.safetensors").write_bytes(b"w" * 100)
+        assert cache.open_early(KEY, "weights.safetensors") is None  # not published yet
+        publish()
+        entry, handle = cache.open_early(KEY, "weights.safetensors")  # type: ignore[misc]
+        with handle:
+            seen["early"] = (handle.read(), entry.sha256("weights.safetensors"))
+        seen["sha"] = cache.early_sha256(KEY)
+        assert cache.lookup(KEY) is None  # the entry itself is not complete
+        (folder / "weights.safetensors").write_bytes(b"x" * 100)  # altered after publication: not served
+        seen["altered"] = cache.open_early(KEY, "weights.safetensors")
+        (folder / "weights.safetensors").write_bytes(b"w" * 100)
+        (folder / "model.onnx").write_bytes(b"o" * 10)
+
+    entry = cache._build_sync(KEY, build, {})
+    body, sha = seen["early"]  # type: ignore[misc]
+    assert body == b"w" * 100 and sha == entry.sha256("weights.safetensors")
+    assert seen["sha"] == {"weights.safetensors": sha} and seen["altered"] is None
+    # once the entry is complete nothing is early any more
+    assert cache.open_early(KEY, "weights.safetensors") is None and cache.early_sha256(KEY) == {}
+
+
+def test_an_early_marker_naming_another_folder_is_ignored(tmp_path: Path) -> None:
+    import json
+
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    (tmp_path / "secret").write_bytes(b"s")
+    sha = "0" * 64
+    doc = {"key": KEY, "files": {"secret": {"bytes": 1, "sha256": sha}}, "meta": {"folder": "."}}
+    (tmp_path / ".early" / f"{KEY}.json").write_text(json.dumps(doc))
+    assert cache.open_early(KEY, "secret") is None and cache.early_sha256(KEY) == {}

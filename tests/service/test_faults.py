@@ -38,12 +38,12 @@ class FullDiskBuild(FakeBuild):
         super().__init__()
         self.full = True
 
-    def __call__(self, arch, resolution, folder):  # type: ignore[no-untyped-def]
+    def __call__(self, arch, resolution, folder, **options):  # type: ignore[no-untyped-def]
         if self.full:
             self.full = False
             (folder / WEIGHTS_FILE).write_bytes(b"half")
             raise OSError(errno.ENOSPC, "No space left on device")
-        super().__call__(arch, resolution, folder)
+        super().__call__(arch, resolution, folder, **options)
 
 
 def test_a_full_disk_during_a_build_fails_the_files_and_nothing_is_kept(tmp_path: Path) -> None:

@@ -30,7 +30,7 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     assert set(out) == {
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
         "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256", "files",
-        "files_error", "openvino_xml_url", "openvino_bin_url",
+        "files_error", "artifacts", "openvino_xml_url", "openvino_bin_url",
     }  # fmt: skip
     assert out["openvino_xml_url"] is None  # an onnxruntime table: no OpenVINO IR
     assert out["files"] == "ready" and out["files_error"] is None
@@ -315,10 +315,13 @@ def test_leftovers_of_a_crash_are_cleaned_at_startup(tmp_path: Path) -> None:
     (cache / ".staging-0123456789abcdef01234567-xyz" / "weights.safetensors").write_bytes(b"half")
     (cache / "0123456789abcdef01234567").mkdir()  # an entry without entry.json is incomplete
     (cache / "0123456789abcdef01234567" / "model.onnx").write_bytes(b"half")
+    (cache / ".early").mkdir()  # the weights the crashed build had published
+    (cache / ".early" / "0123456789abcdef01234567.json").write_text("{}")
     app, _ = make_app(tmp_path)
     with TestClient(app) as client:
         wait_ready(client)
-    assert sorted(p.name for p in cache.iterdir()) == [".locks", ".pending"]
+    assert sorted(p.name for p in cache.iterdir()) == [".early", ".locks", ".pending"]
+    assert not list((cache / ".early").iterdir())
 
 
 class _RefinementSearch(FakeSearch):

@@ -11,7 +11,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import StreamingResponse
 
-from easnet_search.service.answers import subnet_record
+from easnet_search.service.answers import artifact_states, subnet_record
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import CHUNK, ArtifactCache
@@ -71,6 +71,8 @@ def _response(request: Request, settings: Settings, record: dict[str, Any]) -> S
             "openvino_xml_url": _url(request, settings, "get_subnet_openvino_xml", sid),
             "openvino_bin_url": _url(request, settings, "get_subnet_openvino_bin", sid),
         }
+    if record.get("artifacts") is None:
+        record = {**record, "artifacts": artifact_states(record)}
     return SubnetResponse(
         **{k: v for k, v in record.items() if k != "openvino_ir"},
         weights_url=_url(request, settings, "get_subnet_weights", sid),
@@ -171,8 +173,11 @@ async def get_subnet(
     pending = await offload.io(cache.get_pending, subnet_id)
     if pending is None:
         raise _unknown_id(subnet_id)
-    state, reason = builds.state(subnet_id.split("-")[0])
-    return _response(request, settings, {**pending, "sha256": None, "files": state, "files_error": reason})
+    key = subnet_id.split("-")[0]
+    state, reason = builds.state(key)
+    waiting = {**pending, "sha256": None, "files": state, "files_error": reason}
+    early = await offload.io(cache.early_sha256, key)
+    return _response(request, settings, {**waiting, "artifacts": artifact_states(waiting, early)})
 
 
 def _iter_file(f: IO[bytes], start: int = 0, length: int | None = None) -> Iterator[bytes]:
@@ -226,8 +231,13 @@ async def _download(
     kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload, builds: BuildTracker
 ) -> Response:
     name, media_type, suffix, cache_control = DOWNLOADS[kind]
+    key = subnet_id.split("-")[0]
     record = await offload.io(cache.get_record, subnet_id)
-    opened = await offload.io(cache.open_file, subnet_id.split("-")[0], name) if record is not None else None
+    opened = await offload.io(cache.open_file, key, name) if record is not None else None
+    if opened is None and record is None and await offload.io(cache.get_pending, subnet_id) is not None:
+        # an answer whose build is in flight: a file it has published already (the weights), or its entry once
+        # complete (before the answer's record is stored with it)
+        opened = await offload.io(cache.open_early, key, name) or await offload.io(cache.open_file, key, name)
     if opened is None:
         await _not_ready_or_unknown(subnet_id, cache, offload, builds)
     entry, handle = opened
