@@ -1,6 +1,6 @@
 """Files of a cache entry served before the entry is complete: a build publishes its safetensors weights as soon
 as they are written, while its ONNX export and OpenVINO IR are still being made (most of a build is the BN
-recalibration before the weights; the exports after them took 10-25 % more, an INT8 IR minutes).
+recalibration before the weights, 90 %; the exports after them are most of the rest, an INT8 IR minutes).
 
 A published file stays in the build's staging folder, which nothing else writes once it is published; a marker
 ``<root>/.early/<key>.json`` (``entry.json``'s form, naming the staging folder) tells every server process where
