@@ -18,10 +18,13 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
 from easnet_search.service.builder import WEIGHTS_FILE
+
+if TYPE_CHECKING:
+    from easnet_search.latency.table import LatencyTable
 
 log = logging.getLogger(__name__)
 
@@ -271,7 +274,7 @@ class ProcessSubnetBuilder:
         on_weights()
         self._run(_build_exports, tuple(resolution), str(folder), openvino)
 
-    def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
+    def calibrate(self, table: LatencyTable, repetitions: int = 3) -> tuple[LatencyTable, dict[str, Any]]:
         """``table`` recalibrated on this machine by a worker (it holds the supernet), and the report's figures."""
         from easnet_search.latency import LatencyTable
 

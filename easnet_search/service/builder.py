@@ -18,6 +18,7 @@ from easnet_search.arch import Arch
 if TYPE_CHECKING:
     from torch import nn
 
+    from easnet_search.latency.table import LatencyTable
     from easnet_search.subnet import EASNetSubnet
     from easnet_search.supernet import EASNet
 
@@ -103,7 +104,7 @@ class InProcessCalibrator:
     def __init__(self, net: EASNet) -> None:
         self.net = net
 
-    def calibrate(self, table: Any, repetitions: int = 3) -> tuple[Any, dict[str, Any]]:
+    def calibrate(self, table: LatencyTable, repetitions: int = 3) -> tuple[LatencyTable, dict[str, Any]]:
         """``table`` recalibrated here, and the report's figures."""
         from easnet_search.latency.calibrate import calibrate_table
 

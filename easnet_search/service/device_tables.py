@@ -24,6 +24,7 @@ from easnet_search.service.machine_checks import calibratable
 from easnet_search.service.settings import Settings, pixel_limit_problem
 
 if TYPE_CHECKING:
+    from easnet_search.latency.entry import Table
     from easnet_search.service.offload import Offload
     from easnet_search.service.services import Services
 
@@ -131,7 +132,9 @@ async def calibrate_here(
         return await offload.cpu(calibrate_and_store, services, catalog, entry.table, repetitions)
 
 
-def calibrate_and_store(services: Services, catalog: TableCatalog, table: Any, repetitions: int = 3) -> dict[str, Any]:
+def calibrate_and_store(
+    services: Services, catalog: TableCatalog, table: Table, repetitions: int = 3
+) -> dict[str, Any]:
     """Recalibrate ``table`` on this machine, write it into the upload folder (where it shadows a shipped table of
     the same name, atomically) and reload the catalog; the figures of the refit."""
     if services.calibrate is None or catalog.upload_dir is None:

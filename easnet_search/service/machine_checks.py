@@ -8,7 +8,10 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from easnet_search.latency.entry import Table
 
 log = logging.getLogger(__name__)
 
@@ -16,7 +19,7 @@ log = logging.getLogger(__name__)
 MeasureFn = Callable[[tuple[int, int], str], dict[str, Any]]
 
 
-def calibratable(table: Any) -> str | None:
+def calibratable(table: Table) -> str | None:
     """Why ``table`` cannot be calibrated on this machine (None: it can): calibration measures here, so only a
     CPU table profiled on this CPU model qualifies."""
     from easnet_search.latency.machine import machine_model, measurable_here
@@ -40,12 +43,12 @@ class MachineChecks:
         self._lock = threading.Lock()
         self._running = False
 
-    def get(self, table: Any) -> dict[str, Any] | None:
+    def get(self, table: Table) -> dict[str, Any] | None:
         """The latest check of ``table`` (None until one ran, or for tables of other machines)."""
         found = self._checks.get(table.name)
         return None if found is None else found[1]
 
-    def stale(self, tables: list[Any]) -> list[Any]:
+    def stale(self, tables: list[Table]) -> list[Table]:
         """The tables of this machine whose check is missing or older than ``max_age_s``."""
         now = time.monotonic()
         return [
@@ -55,7 +58,7 @@ class MachineChecks:
             and (t.name not in self._checks or now - self._checks[t.name][0] > self.max_age_s)
         ]
 
-    def refresh_in_background(self, tables: list[Any], executor: Executor, measure: MeasureFn | None = None) -> bool:
+    def refresh_in_background(self, tables: list[Table], executor: Executor, measure: MeasureFn | None = None) -> bool:
         """Start ``refresh`` in ``executor`` when a table of ``tables`` is stale (the answer does not wait for it);
         whether one was started."""
         if not self.stale(tables):
@@ -63,7 +66,7 @@ class MachineChecks:
         executor.submit(self.refresh, tables, measure)
         return True
 
-    def refresh(self, tables: list[Any], measure: MeasureFn | None = None) -> None:
+    def refresh(self, tables: list[Table], measure: MeasureFn | None = None) -> None:
         """Check every stale table (one refresh at a time; a second caller returns at once); ``measure(resolution,
         dtype)`` takes the fingerprint (default: in this process)."""
         from easnet_search.latency.fingerprint import compare, measure_fingerprint

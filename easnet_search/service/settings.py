@@ -62,7 +62,7 @@ class Settings(BaseSettings):
     max_latency_ms: float = Field(60_000.0, gt=0, allow_inf_nan=False, description="largest accepted latency_ms")
     max_pixels: int = Field(
         1080 * 1920,
-        ge=48 * 48,
+        ge=48 * 48,  # stereo.MIN_SIZE squared, the smallest pair (not imported: settings load without torch)
         description="largest camera resolution of a request and run resolution of an uploaded table, in pixels "
         "(H x W; what a build may cost grows with it; 422 above)",
     )
