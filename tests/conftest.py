@@ -1,1 +1,14 @@
-"""The test suite's root: its folder holds helpers every test folder imports (``shared_data``, ``net_helpers``)."""
+"""The test suite's root: its folder holds helpers every test folder imports (``shared_data``, ``net_helpers``).
+
+Under pytest-xdist (the README's command runs ``-n auto``) every worker gets its share of the cores: torch's
+default of one thread per core in each of N workers would put N times the threads on the cores, and an
+oversubscribed torch spins instead of computing. Set before torch is imported, so the processes tests start
+(servers, CLIs, build workers) inherit it too."""
+
+from __future__ import annotations
+
+import os
+
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1 and "OMP_NUM_THREADS" not in os.environ:
+    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _WORKERS))
