@@ -9,6 +9,19 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1 and "OMP_NUM_THREADS" not in os.environ:
     os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+
+
+def pytest_collection_modifyitems(items: list) -> None:
+    """Refuse a collection with repeated test ids: pytest-xdist schedules by id and would run such tests once
+    (schemathesis under pytest 9.2 names all its cases alike; constraints.txt pins the pytest it names apart)."""
+    seen: dict[str, int] = {}
+    for item in items:
+        seen[item.nodeid] = seen.get(item.nodeid, 0) + 1
+    repeated = {nodeid: n for nodeid, n in seen.items() if n > 1}
+    if repeated:
+        raise pytest.UsageError(f"test ids collected more than once (pytest-xdist would run them once): {repeated}")
