@@ -71,7 +71,9 @@ class EASNet(StereoNet):
         sub.train(self.training)
         if batches is not None:
             device = next(self.parameters()).device
-            recalibrate_bn(sub, ((left.to(device), right.to(device)) for left, right in batches), sub.trace)
+            # channels-last: 0.7-0.8x the time of the default layout on the 2-core Xeon (BENCHMARKS.md)
+            pairs = ((left.to(device), right.to(device)) for left, right in batches)
+            recalibrate_bn(sub, pairs, sub.trace, channels_last=True)
         return sub
 
     def sort_channels_(self) -> None:

@@ -60,10 +60,23 @@ def test_extract_with_calibration_recalibrates_the_subnet():
     batches = [_batch(5)]
     sub = net.extract(arch, recalibrate=batches)
     manual = net.extract(arch, recalibrate=None)
-    recalibrate_bn(manual, batches, manual.trace)
+    recalibrate_bn(manual, batches, manual.trace, channels_last=True)
     for a, b in zip(sub.state_dict().values(), manual.state_dict().values()):
         assert torch.equal(a, b)
     assert not torch.equal(
         sub.features.units[0][0].expand.bn.running_mean,
         net.extract(arch, recalibrate=None).features.units[0][0].expand.bn.running_mean,
     )
+
+
+def test_channels_last_gives_the_same_statistics_and_the_default_layout_back():
+    net = EASNet().eval()
+    arch = Arch.preset("S")
+    batches = [_batch(6), _batch(7)]
+    plain = net.extract(arch, recalibrate=None)
+    fast = net.extract(arch, recalibrate=None)
+    recalibrate_bn(plain, batches, plain.trace)
+    recalibrate_bn(fast, batches, fast.trace, channels_last=True)
+    for (name, a), b in zip(plain.state_dict().items(), fast.state_dict().values()):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
+        assert b.is_contiguous(), name  # the weights are saved and run in the default layout

@@ -16,6 +16,7 @@ def recalibrate_bn(
     net: nn.Module,
     batches: Iterable[tuple[torch.Tensor, ...]],
     forward: Callable[..., object] | None = None,
+    channels_last: bool = False,
 ) -> int:
     """Reset every BN's running statistics of ``net`` and set them to the exact average over ``batches``.
 
@@ -23,8 +24,14 @@ def recalibrate_bn(
     the rest of ``net`` runs in eval mode. Returns the number of batches. On the EASNet supernet pass
     ``lambda left, right: net.trace(left, right, arch)``: the statistics then describe ``arch`` (channels it
     does not use are reset too), so recalibrate again before evaluating another arch, or extract first.
+    ``channels_last`` runs the passes with ``net``'s 4-D weights and the batches' 4-D tensors channels-last (the
+    statistics agree to float32 rounding; on CPU oneDNN convolves that layout without reorders) and gives ``net``
+    its weights back in the default layout.
     """
     run = net if forward is None else forward
+    if channels_last:
+        net.to(memory_format=torch.channels_last)
+        batches = (tuple(_channels_last(t) for t in batch) for batch in batches)
     bns = [m for m in net.modules() if isinstance(m, _BATCH_NORMS)]
     saved = [(m.momentum, m.training) for m in bns]
     was_training = net.training
@@ -44,6 +51,13 @@ def recalibrate_bn(
             m.momentum = momentum
             m.train(training)
         net.train(was_training)
+        if channels_last:
+            net.to(memory_format=torch.contiguous_format)
     if n == 0:
         raise ValueError("recalibrate_bn needs at least one calibration batch")
     return n
+
+
+def _channels_last(t: object) -> object:
+    """A 4-D tensor channels-last; anything else as it is."""
+    return t.contiguous(memory_format=torch.channels_last) if isinstance(t, torch.Tensor) and t.dim() == 4 else t

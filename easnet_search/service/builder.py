@@ -29,7 +29,8 @@ IR_XML_FILE = "model.xml"
 #: the OpenVINO IR variant ("<precision>:<deformable-conv form>") read from the served ONNX file itself
 DEFAULT_IR = "float32:deformconv"
 IR_BIN_FILE = "model.bin"
-ARTIFACT_FORMAT = "easnet-service-artifact/1"
+#: /2: BN recalibration runs channels-last, so weights differ from /1's in their last bits
+ARTIFACT_FORMAT = "easnet-service-artifact/2"
 
 
 def state_dict_sha256(net: nn.Module) -> str:
