@@ -3,7 +3,8 @@
     python bench/service_load.py --requests 500 --concurrency 20 --json bench/results/service/mixed.json
 
 Starts ``easnet serve`` with its state in a temporary folder (or uses ``--url``), warms the cache with a few
-budgets per table, then sends ``--requests`` POST /subnet at ``--concurrency`` in flight, shuffled: a
+budgets per table, one at a time, each waited for until its files are ready (``first_weights``: when its weights
+and its other files could be downloaded, counted from its answer), then sends ``--requests`` POST /subnet at ``--concurrency`` in flight, shuffled: a
 ``--new-fraction`` of them with budgets not asked before (spread over each table's latency range, so the search
 mostly lands on sub-networks not built yet: search, extraction and ONNX export), the rest repeating the warm-up
 budgets (answered from the search memo and the disk cache). Reports throughput, p50 and p99 latency and errors,
@@ -177,6 +178,28 @@ async def fire(
     return list(shots), time.perf_counter() - t0
 
 
+async def files_ready(client: httpx.AsyncClient, shot: Shot, poll_s: float = 0.1) -> dict[str, Any]:
+    """Poll ``GET /subnet/{id}`` of ``shot``'s answer until all its files are ready: seconds from the POST's answer
+    to its weights being downloadable and to every file, and the build's outcome."""
+    t0 = time.perf_counter()
+    weights_s = None
+    while True:
+        body = (await client.get(f"/subnet/{shot.subnet_id}")).json()
+        now = time.perf_counter() - t0
+        if weights_s is None and (body.get("artifacts") or {}).get("weights", {}).get("state") == "ready":
+            weights_s = now
+        if body.get("files") in ("ready", "failed"):
+            break
+        await asyncio.sleep(poll_s)
+    return {
+        "answer_ms": 1000 * shot.seconds,
+        "weights_s": now if weights_s is None else weights_s,
+        "files_s": now,
+        "files": body.get("files"),
+        "arch_id": body.get("arch_id"),
+    }
+
+
 async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
     """Warm up, run the timed load, and report."""
     limits = httpx.Limits(max_connections=args.concurrency, max_keepalive_connections=args.concurrency)
@@ -191,7 +214,16 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
             raise SystemExit("the server has no latency tables to benchmark")
         warm, requests = plan(devices, args)
         log.info("warming %d budgets on %s", len(warm), ", ".join(d["name"] for d in devices))
-        warm_shots, warm_s = await fire(client, [("warm", d, b) for d, b in warm], args.concurrency)
+        # one at a time, each waited for until its files are ready: the time to first weights of a build with
+        # nothing else running, and a warm cache for the timed run (answers come at once, builds behind them)
+        t0 = time.perf_counter()
+        warm_shots, first_weights = [], []
+        for d, b in warm:
+            shot = (await fire(client, [("warm", d, b)], 1))[0][0]
+            warm_shots.append(shot)
+            if shot.subnet_id:
+                first_weights.append({"device": d, "budget_ms": b, **await files_ready(client, shot)})
+        warm_s = time.perf_counter() - t0
         warm_ids = {s.subnet_id for s in warm_shots if s.subnet_id}
         log.info("timed run: %d requests, concurrency %d", len(requests), args.concurrency)
         shots, seconds = await fire(client, requests, args.concurrency)
@@ -222,6 +254,7 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
         "new": summarise([s for s in shots if s.kind == "new"]),
         "rebudget": summarise(rebudget) if rebudget else None,
         "warmup": {**summarise(warm_shots, warm_s), "distinct_subnets": len(warm_ids)},
+        "first_weights": first_weights,
         "new_subnets_built": len(new_ids),
         "status_codes": codes,
         "healthz_after_p50_ms": 1000 * percentile(health, 0.5),
@@ -288,6 +321,9 @@ def main() -> int:
     }
     harness.write_report(args.json, report)
     o, c, n = report["overall"], report["cached"], report["new"]
+    for w in report["first_weights"]:
+        log.info("warm-up %s ms on %s: answered in %.0f ms, weights after %.1f s, every file after %.1f s (%s)",
+                 w["budget_ms"], w["device"], w["answer_ms"], w["weights_s"], w["files_s"], w["files"])  # fmt: skip
     log.info(
         "%d requests in %.1f s: %.2f req/s, p50 %.0f ms, p99 %.0f ms, %d errors; cached p50 %.1f ms, new p50 %.0f ms; "
         "%d new sub-networks built; report in %s",

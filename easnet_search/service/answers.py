@@ -37,11 +37,15 @@ def artifact_key(
     recalibrate: int,
     run_resolution: tuple[int, int] | None = None,
     openvino: str | None = None,
+    threads: int | None = None,
 ) -> str:
     """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
-    recalibration, the run resolution when it is lowered (so a network run at its camera's keeps its key), and
-    the OpenVINO IR variant the entry holds too, if any (only OpenVINO tables' answers pay for converting it)."""
+    recalibration, the run resolution when it is lowered (so a network run at its camera's keeps its key), the
+    OpenVINO IR variant the entry holds too, if any (only OpenVINO tables' answers pay for converting it), and the
+    builds' torch thread count when known (the weights' last bits depend on it)."""
     payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
+    if threads is not None:
+        payload += f"|threads={threads}"
     if run_resolution is not None and tuple(run_resolution) != tuple(resolution):
         payload += f"|run={format_resolution(run_resolution)}"
     if openvino:  # the default variant keeps the key it had before variants existed
@@ -108,7 +112,9 @@ async def subnet_record(
     camera, run = family.camera, entry.resolution
     lowered = run != camera
     openvino = wants_openvino_ir(entry)
-    key = artifact_key(choice.arch, services.supernet_id, camera, services.recalibrate, run, openvino)
+    key = artifact_key(
+        choice.arch, services.supernet_id, camera, services.recalibrate, run, openvino, services.build_threads
+    )
     record: dict[str, Any] = choice.to_json()
     # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
     variant_fields = {k: v for k, v in record.items() if lowered or k not in LOWERED_FIELDS} | {"table": variant}

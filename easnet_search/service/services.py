@@ -42,6 +42,9 @@ class Services:
     calibrate: Callable[..., tuple[Any, dict[str, Any]]] | None = None
     #: ``fingerprint(resolution, dtype)``: this machine's fingerprint (None: measured in the server process)
     fingerprint: Callable[[tuple[int, int], str], dict[str, Any]] | None = None
+    #: torch threads the builds run with: BN recalibration sums in that many parts, so a build's weights differ in
+    #: their last bits from another thread count's, and the cache key names it (None: left out of the key)
+    build_threads: int | None = None
 
 
 ServicesLoader = Callable[[Settings], Services]
@@ -76,12 +79,16 @@ def load_services(settings: Settings) -> Services:
         )
         pool.start()  # loads the supernet in the worker: a broken file fails loading here
         build, close, calibrate, fingerprint = pool, pool.close, pool.calibrate, pool.fingerprint
+        threads = settings.build_threads
     else:
         from easnet_search.service.builder import InProcessCalibrator, SubnetBuilder
 
         net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
         build, close = SubnetBuilder(net, settings.recalibrate), None
         calibrate, fingerprint = InProcessCalibrator(net).calibrate, None
+        import torch
+
+        threads = torch.get_num_threads()
     log.info("supernet %s (sha256 %s), %d latency tables", weights, supernet_id[:12], len(catalog.names()))
     return Services(
         catalog=catalog,
@@ -93,4 +100,5 @@ def load_services(settings: Settings) -> Services:
         close=close,
         calibrate=calibrate,
         fingerprint=fingerprint,
+        build_threads=threads,
     )

@@ -196,3 +196,5 @@ def test_an_int8_or_columns_table_gets_its_own_ir_variant_and_key() -> None:
     # the default variant keeps the key entries had before variants existed
     old = f"{ARTIFACT_FORMAT}|{Arch.preset('S').id}|sha|96x192|recalibrate=8|openvino-ir"
     assert default == hashlib.sha256(old.encode()).hexdigest()[:24]
+    # the builds' thread count decides the weights' last bits, so it is in the key when the service knows it
+    assert artifact_key(*args, threads=2) != artifact_key(*args, threads=1) != artifact_key(*args)
