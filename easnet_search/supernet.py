@@ -57,8 +57,9 @@ class EASNet(StereoNet):
 
         The supernet's own BN statistics describe one sub-network at most (the shipped file stores EASNet-L's), so
         by default the sub-network's are re-estimated on the deployment recipe's built-in synthetic batches
-        (``recalibrate`` = their count, 8: about 11 s for EASNet-L on two CPU cores the first time, when the scenes are
-        rendered, less after; ``easnet_search.deploy.recalibration_batches``).
+        (``recalibrate`` = their count, 8: about 14 s for EASNet-L and 8 s for EASNet-S on two 2.00 GHz Xeon cores,
+        and 5 s more the first time in a process, when the scenes are rendered;
+        ``easnet_search.deploy.recalibration_batches``).
         ``recalibrate`` may also be normalised ``(left, right)`` batches to use instead, or ``None`` (or 0) to keep
         the supernet's statistics: for training code, and for timing, where they do not matter.
         """
