@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,14 +18,25 @@ from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")]
 
 
-def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_worker(tmp_path: Path) -> None:
+@contextlib.contextmanager
+def _started_pool(
+    tmp_path: Path, recalibrate: int = 0, **options: int
+) -> Iterator[tuple[EASNet, ProcessSubnetBuilder]]:
+    """A seeded random supernet saved under ``tmp_path`` and a started one-worker pool on it (closed after)."""
     torch.manual_seed(0)
     net = EASNet().eval()
     weights = tmp_path / "supernet.safetensors"
     net.save(weights)
-    pool = ProcessSubnetBuilder(weights, recalibrate=0, processes=1, threads=1, nice=0)
+    pool = ProcessSubnetBuilder(weights, recalibrate=recalibrate, processes=1, threads=1, nice=0, **options)
     try:
         pool.start()
+        yield net, pool
+    finally:
+        pool.close()
+
+
+def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_worker(tmp_path: Path) -> None:
+    with _started_pool(tmp_path) as (net, pool):
         arch = Arch.preset("S")
         for attempt in ("first", "after-kill"):
             folder = tmp_path / attempt
@@ -40,20 +53,12 @@ def test_a_worker_process_builds_what_the_server_would_and_survives_a_killed_wor
         fingerprint = pool.fingerprint((48, 96), "float32")
         assert set(fingerprint["ops_ms"]) == {"gemm", "conv3x3", "grid_sample", "memcopy"}
         assert fingerprint["resolution"] == [48, 96] and fingerprint["threads"] == 1
-    finally:
-        pool.close()
 
 
 def test_a_worker_publishes_the_weights_before_the_exports_and_they_are_the_recipes(tmp_path: Path) -> None:
     """With ``on_weights`` the weights come first (the ONNX file is not there yet when it is called), recalibrated
     on the scenes the worker rendered at start: the very tensors ``EASNet.extract`` gives in this process."""
-    torch.manual_seed(0)
-    net = EASNet().eval()
-    weights = tmp_path / "supernet.safetensors"
-    net.save(weights)
-    pool = ProcessSubnetBuilder(weights, recalibrate=1, processes=1, threads=1, nice=0)
-    try:
-        pool.start()
+    with _started_pool(tmp_path, recalibrate=1) as (net, pool):
         arch = Arch.preset("S")
         seen: list[set[str]] = []
         pool(arch, (96, 192), tmp_path, on_weights=lambda: seen.append({p.name for p in tmp_path.iterdir()}))
@@ -66,18 +71,11 @@ def test_a_worker_publishes_the_weights_before_the_exports_and_they_are_the_reci
             torch.set_num_threads(threads)
         got = load_subnet(tmp_path / WEIGHTS_FILE).state_dict()
         assert set(got) == set(expected) and all(torch.equal(got[k], expected[k]) for k in got)
-    finally:
-        pool.close()
 
 
 def test_a_build_over_the_memory_ceiling_fails_naming_it_and_its_worker_is_replaced(tmp_path: Path) -> None:
-    torch.manual_seed(0)
-    weights = tmp_path / "supernet.safetensors"
-    EASNet().eval().save(weights)
     # the worker loads torch and the supernet in about 0.8 GiB of address space; a small build fits the rest
-    pool = ProcessSubnetBuilder(weights, recalibrate=0, processes=1, threads=1, nice=0, memory_mb=1536)
-    try:
-        pool.start()
+    with _started_pool(tmp_path, memory_mb=1536) as (_, pool):
         arch = Arch.preset("S")
         (tmp_path / "small").mkdir()
         pool(arch, (96, 192), tmp_path / "small")
@@ -89,8 +87,6 @@ def test_a_build_over_the_memory_ceiling_fails_naming_it_and_its_worker_is_repla
         pool(arch, (96, 192), tmp_path / "after")  # a new worker builds
         assert (tmp_path / "after" / ONNX_FILE).stat().st_size > 0
         assert pool._pool.submit(_ping).result() != worker
-    finally:
-        pool.close()
 
 
 _SERVER = """
