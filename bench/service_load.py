@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import os
 import random
@@ -28,9 +29,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import harness
 import httpx
@@ -50,6 +53,7 @@ class Shot:
     seconds: float
     subnet_id: str | None
     predicted_ms: float | None = None
+    started_s: float = 0.0  #: when it was sent, from the start of its run
 
 
 def free_port() -> int:
@@ -147,9 +151,78 @@ def plan(
     return warm, requests
 
 
-async def fire(
-    client: httpx.AsyncClient, requests: list[tuple[str, str, float]], concurrency: int
-) -> tuple[list[Shot], float]:
+class RawClient:
+    """A lean HTTP/1.1 keep-alive client for the timed POSTs: up to ``size`` connections, requests written as
+    bytes, answers read by Content-Length. httpx spends about 3 ms of CPU a request, which on a 2-core machine
+    saturates the client's core before the server's (measured: client 100 %, server 63 % of a core at 338 req/s),
+    so the percentiles measured the client."""
+
+    def __init__(self, url: str, size: int, timeout: float) -> None:
+        parts = urlsplit(url)
+        if parts.scheme != "http" or not parts.hostname:
+            raise SystemExit(f"--client raw speaks plain http to host:port, got {url!r}; use --client httpx")
+        self.host, self.port, self.timeout = parts.hostname, parts.port or 80, timeout
+        self.prefix = parts.path.rstrip("/")
+        self.idle: list[tuple[asyncio.StreamReader, asyncio.StreamWriter]] = []
+        self.gate = asyncio.Semaphore(size)
+
+    async def post(self, path: str, doc: dict[str, Any]) -> tuple[int, bytes]:
+        """POST ``doc`` as JSON to ``path``: the status and the body."""
+        body = json.dumps(doc).encode()
+        head = (
+            f"POST {self.prefix}{path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        ).encode()
+        async with self.gate:
+            conn = self.idle.pop() if self.idle else await asyncio.open_connection(self.host, self.port)
+            try:
+                status, data, keep = await asyncio.wait_for(self._exchange(conn, head + body), self.timeout)
+            except BaseException:
+                conn[1].close()
+                raise
+            if keep:
+                self.idle.append(conn)
+            else:
+                conn[1].close()
+            return status, data
+
+    @staticmethod
+    async def _exchange(
+        conn: tuple[asyncio.StreamReader, asyncio.StreamWriter], request: bytes
+    ) -> tuple[int, bytes, bool]:
+        reader, writer = conn
+        writer.write(request)
+        head = await reader.readuntil(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        status = int(lines[0].split(" ", 2)[1])
+        headers = {k.strip().lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:] if line)}
+        if "content-length" not in headers:
+            raise ValueError(f"answer without Content-Length: {lines[0]}")
+        data = await reader.readexactly(int(headers["content-length"]))
+        return status, data, headers.get("connection", "").lower() != "close"
+
+    async def aclose(self) -> None:
+        """Close the idle connections."""
+        for _, writer in self.idle:
+            writer.close()
+        self.idle.clear()
+
+
+#: ``post(path, doc) -> (status, body bytes)``: the transport of a timed request
+Post = Callable[[str, dict[str, Any]], Awaitable[tuple[int, bytes]]]
+
+
+def httpx_post(client: httpx.AsyncClient) -> Post:
+    """``client`` as a ``Post``."""
+
+    async def post(path: str, doc: dict[str, Any]) -> tuple[int, bytes]:
+        r = await client.post(path, json=doc)
+        return r.status_code, r.content
+
+    return post
+
+
+async def fire(post: Post, requests: list[tuple[str, str, float]], concurrency: int) -> tuple[list[Shot], float]:
     """Send ``requests`` with at most ``concurrency`` in flight; the outcomes and the wall time."""
     gate = asyncio.Semaphore(concurrency)
     done = 0
@@ -159,23 +232,24 @@ async def fire(
         async with gate:
             t0 = time.perf_counter()
             try:
-                r = await client.post("/subnet", json={"device": device, "latency_ms": budget})
-                body = r.json() if r.status_code == 200 else {}
-                status, sid, predicted = r.status_code, body.get("subnet_id"), body.get("predicted_latency_ms")
+                status, data = await post("/subnet", {"device": device, "latency_ms": budget})
+                seconds = time.perf_counter() - t0
+                body = json.loads(data) if status == 200 else {}
+                sid, predicted = body.get("subnet_id"), body.get("predicted_latency_ms")
                 if status != 200:
-                    log.warning("%s %s ms on %s: %d %s", kind, budget, device, status, r.text[:200])
-            except (httpx.HTTPError, ValueError) as exc:
-                status, sid, predicted = 0, None, None
+                    log.warning("%s %s ms on %s: %d %s", kind, budget, device, status, data[:200])
+            except (httpx.HTTPError, OSError, ValueError, asyncio.IncompleteReadError, TimeoutError) as exc:
+                status, sid, predicted, seconds = 0, None, None, time.perf_counter() - t0
                 log.warning("%s %s ms on %s failed: %s", kind, budget, device, exc)
-            shot = Shot(kind, device, budget, status, time.perf_counter() - t0, sid, predicted)
+            shot = Shot(kind, device, budget, status, seconds, sid, predicted, t0 - start)
             done += 1
             if done % 50 == 0:
                 log.info("%d / %d requests", done, len(requests))
             return shot
 
-    t0 = time.perf_counter()
+    start = time.perf_counter()
     shots = await asyncio.gather(*(one(*r) for r in requests))
-    return list(shots), time.perf_counter() - t0
+    return list(shots), time.perf_counter() - start
 
 
 async def files_ready(client: httpx.AsyncClient, shot: Shot, poll_s: float = 0.1) -> dict[str, Any]:
@@ -200,11 +274,30 @@ async def files_ready(client: httpx.AsyncClient, shot: Shot, poll_s: float = 0.1
     }
 
 
+async def list_devices(client: httpx.AsyncClient, timeout: float) -> list[dict[str, Any]]:
+    """``GET /devices``, retried while the server answers 503 or drops the connection: with ``--workers`` above 1,
+    ``/readyz`` answers from whichever process accepts it, and another may still be loading."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            r = await client.get("/devices")
+            if r.status_code == 200:
+                return list(r.json()["devices"])
+            detail = f"{r.status_code} {r.text[:200]}"
+        except httpx.TransportError as exc:
+            detail = str(exc)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"GET /devices did not answer 200 within {timeout:.0f} s: {detail}")
+        await asyncio.sleep(0.5)
+
+
 async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
     """Warm up, run the timed load, and report."""
     limits = httpx.Limits(max_connections=args.concurrency, max_keepalive_connections=args.concurrency)
+    raw = RawClient(url, args.concurrency, args.timeout) if args.client == "raw" else None
     async with httpx.AsyncClient(base_url=url, timeout=args.timeout, limits=limits) as client:
-        devices = (await client.get("/devices")).json()["devices"]
+        timed = raw.post if raw is not None else httpx_post(client)
+        devices = await list_devices(client, args.startup_timeout)
         if args.device:
             unknown = set(args.device) - {d["name"] for d in devices}
             if unknown:
@@ -219,14 +312,17 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
         t0 = time.perf_counter()
         warm_shots, first_weights = [], []
         for d, b in warm:
-            shot = (await fire(client, [("warm", d, b)], 1))[0][0]
+            shot = (await fire(httpx_post(client), [("warm", d, b)], 1))[0][0]
             warm_shots.append(shot)
             if shot.subnet_id:
                 first_weights.append({"device": d, "budget_ms": b, **await files_ready(client, shot)})
         warm_s = time.perf_counter() - t0
         warm_ids = {s.subnet_id for s in warm_shots if s.subnet_id}
+        if args.prime:  # untimed: every server process meets the warm budgets (its search memo) before the clock
+            log.info("priming: %d untimed requests of the warm budgets", args.prime)
+            await fire(timed, [("cached", *warm[i % len(warm)]) for i in range(args.prime)], args.concurrency)
         log.info("timed run: %d requests, concurrency %d", len(requests), args.concurrency)
-        shots, seconds = await fire(client, requests, args.concurrency)
+        shots, seconds = await fire(timed, requests, args.concurrency)
         rebudget: list[Shot] = []
         if args.rebudget:  # new budgets whose answer is a sub-network built already: lookup and cache, no build
             rng = random.Random(args.seed + 1)
@@ -235,7 +331,7 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
                 if w.predicted_ms is not None and w.budget > w.predicted_ms:
                     again += [("rebudget", w.device, round(rng.uniform(w.predicted_ms, w.budget), 6))
                               for _ in range(args.rebudget)]  # fmt: skip
-            rebudget, _ = await fire(client, again, args.concurrency)
+            rebudget, _ = await fire(timed, again, args.concurrency)
             bad = {s.subnet_id for s in rebudget} - warm_ids
             if bad:
                 log.warning("%d rebudget answers were not warm sub-networks", len(bad))
@@ -244,12 +340,19 @@ async def run(url: str, args: argparse.Namespace) -> dict[str, Any]:
             t0 = time.perf_counter()
             await client.get("/healthz")
             health.append(time.perf_counter() - t0)
+        if raw is not None:
+            await raw.aclose()
     new_ids = {s.subnet_id for s in shots if s.kind == "new" and s.subnet_id} - warm_ids
     codes: dict[str, int] = {}
     for s in shots:
         codes[str(s.status)] = codes.get(str(s.status), 0) + 1
     return {
         "overall": summarise(shots, seconds),
+        # where the tail is: the slowest answers, with when they were sent (seconds into the run)
+        "slowest": [
+            {"kind": s.kind, "started_s": round(s.started_s, 3), "ms": round(1000 * s.seconds, 1)}
+            for s in sorted(shots, key=lambda s: -s.seconds)[:10]
+        ],
         "cached": summarise([s for s in shots if s.kind == "cached"]),
         "new": summarise([s for s in shots if s.kind == "new"]),
         "rebudget": summarise(rebudget) if rebudget else None,
@@ -284,6 +387,19 @@ def main() -> int:
         default=0,
         help="after the run, this many new budgets per warm-up budget that the same, cached sub-network answers",
     )
+    parser.add_argument(
+        "--prime",
+        type=int,
+        default=0,
+        help="untimed requests of the warm budgets before the timed run (with --workers > 1 the warm-up reaches "
+        "one process; the others meet the budgets in the timed run otherwise)",
+    )
+    parser.add_argument(
+        "--client",
+        choices=["raw", "httpx"],
+        default="raw",
+        help="transport of the timed requests: raw (a lean keep-alive HTTP/1.1 client, default) or httpx",
+    )
     parser.add_argument("--json", default=str(RESULTS), help=f"report file (default: {RESULTS})")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
@@ -313,7 +429,18 @@ def main() -> int:
     report = {
         "config": {
             k: getattr(args, k)
-            for k in ("requests", "concurrency", "new_fraction", "warm", "workers", "threads", "recalibrate", "seed")
+            for k in (
+                "requests",
+                "concurrency",
+                "new_fraction",
+                "warm",
+                "workers",
+                "threads",
+                "recalibrate",
+                "seed",
+                "client",
+                "prime",
+            )
         },
         "server_started_by_bench": proc is not None,
         "startup_to_ready_s": startup if proc is not None else None,

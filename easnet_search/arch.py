@@ -9,6 +9,7 @@ means 2, and ``to_json`` leaves it out for ``r = 2`` so that every such arch kee
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Iterator
@@ -204,8 +205,8 @@ class Arch:
         d = tuple(dd if u < self.s else min(DEPTH_CHOICES) for u, dd in enumerate(self.d))
         return Arch(ks=ks, e=e, d=d, s=self.s, r=self.r)
 
-    @property
-    def id(self) -> str:
+    @functools.cached_property
+    def id(self) -> str:  # cached: an Arch is immutable, and searches and the service ask for it per candidate
         """A stable 16-hex-digit id of the canonical form (equal for equivalent archs)."""
         payload = json.dumps(self.canonical().to_json(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(payload.encode()).hexdigest()[:16]

@@ -34,6 +34,7 @@ from easnet_search.arch import (
 )
 from easnet_search.layers.mbconv import middle_channels, se_channels
 from easnet_search.modules.features import UNIT_STRIDES, block_io
+from easnet_search.search.head_costs import HEAD_FLOPS_PER_CELL, HEAD_PARAMS
 from easnet_search.stereo import PAD_MULTIPLE, check_resolution, padded_size
 
 #: number of choices of each of the 38 genes: 16 kernels, 16 expand ratios, 4 depths, 1 scale count, 1 refinement
@@ -345,9 +346,9 @@ def _smallest(s: int, r: int) -> Arch:
     return Arch.uniform(min(KERNEL_CHOICES), min(EXPAND_CHOICES), min(DEPTH_CHOICES), s, r)
 
 
-@functools.cache
-def _head_params(s: int, r: int) -> int:
-    """Parameters outside the feature pyramid (aggregation, refinement) with ``s`` scales and ``r`` refinements."""
+def measure_head_params(s: int, r: int) -> int:
+    """Parameters outside the feature pyramid (aggregation, refinement) with ``s`` scales and ``r`` refinements,
+    counted on the smallest such sub-network."""
     from easnet_search.subnet import EASNetSubnet
 
     arch = _smallest(s, r)
@@ -357,16 +358,6 @@ def _head_params(s: int, r: int) -> int:
 #: the head is measured at the smallest input (one 48x48 cell): every head layer's output then scales exactly
 #: with the number of 48x48 cells of the padded input (checked against count_flops in the tests)
 _CELL = (PAD_MULTIPLE, PAD_MULTIPLE)
-
-
-#: ``measure_head_flops_per_cell(s, r)`` for every scale count and refinement depth, stored: measuring one traces a
-#: network on the meta device, 6 s of imports and tracing in a fresh process, paid by a service's or a CLI's first
-#: search (tests/search/test_encoding.py keeps the two equal)
-HEAD_FLOPS_PER_CELL: dict[tuple[int, int], int] = {
-    (2, 0): 192811008, (2, 1): 321705984, (2, 2): 837285888,
-    (3, 0): 225026560, (3, 1): 353921536, (3, 2): 869501440,
-    (4, 0): 262704704, (4, 1): 391599680, (4, 2): 907179584,
-}  # fmt: skip
 
 
 def measure_head_flops_per_cell(s: int, r: int) -> int:
@@ -382,6 +373,10 @@ def measure_head_flops_per_cell(s: int, r: int) -> int:
 
 def _head_flops_per_cell(s: int, r: int) -> int:
     return HEAD_FLOPS_PER_CELL[(s, r)]
+
+
+def _head_params(s: int, r: int) -> int:
+    return HEAD_PARAMS[(s, r)]
 
 
 def arch_params(arch: Arch) -> int:

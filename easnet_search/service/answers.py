@@ -9,6 +9,7 @@ import json
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -65,14 +66,26 @@ def wants_openvino_ir(entry: TableEntry) -> str | None:
     return f"{precision}:{deform}"
 
 
+#: ``_table_variant`` per (table fingerprint, lowered): hashing a table's JSON was a third of a new budget's search
+_VARIANTS: dict[tuple[str, bool], str] = {}
+
+
 def _table_variant(entry: TableEntry, lowered: bool) -> str:
     """What of ``entry``'s table an answer depends on: all of it, less the resize costs for an answer run at the
     camera's resolution (so adding resize figures to a table keeps those answers' ids)."""
-    doc = entry.table.to_json()
-    if lowered or "resize" not in doc:
-        return entry.fingerprint
-    doc.pop("resize")
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+    memo_key = (entry.fingerprint, lowered)
+    variant = _VARIANTS.get(memo_key)
+    if variant is None:
+        doc = entry.table.to_json()
+        if lowered or "resize" not in doc:
+            variant = entry.fingerprint
+        else:
+            doc.pop("resize")
+            variant = hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+        if len(_VARIANTS) >= 256:  # tables are few; uploads replaced many times must not grow it for ever
+            _VARIANTS.clear()
+        _VARIANTS[memo_key] = variant
+    return variant
 
 
 def _search_family(services: Services, family: TableFamily, budget_ms: float) -> tuple[SubnetChoice, TableEntry, str]:
@@ -89,26 +102,24 @@ def _search_family(services: Services, family: TableFamily, budget_ms: float) ->
 LOWERED_FIELDS = ("run_resolution", "resize_ms")
 
 
-async def subnet_record(
-    services: Services,
-    cache: ArtifactCache,
-    memo: MemoLRU[Any, Any],
-    offload: Offload,
-    builds: BuildTracker,
-    family: TableFamily,
-    budget_ms: float,
-    wait_s: float = 0.0,
-) -> dict[str, Any]:
-    """The answer for the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
-    resolutions: ``easnet_search.search.find.choose_subnet``, the CLI's rule), with the state of its files
-    (``answer``): the choice's ``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) with its id.
+@dataclass(frozen=True)
+class Plan:
+    """What the answer for one (tables, camera, budget) is, worked out once and memoised: the chosen
+    sub-network, the cache key of its files, the answer's record (before the state of its files) and what a
+    build of it is given."""
 
-    The search is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
-    """
-    tables = tuple((e.name, e.fingerprint) for e in family.entries)
-    choice, entry, variant = await memo.get(
-        (tables, family.camera, budget_ms), partial(offload.cpu, _search_family, services, family, budget_ms)
-    )
+    arch: Arch
+    camera: tuple[int, int]
+    key: str
+    record: dict[str, Any]  #: never changed once made: answers copy it
+    meta: dict[str, Any]
+    options: dict[str, Any]
+
+
+def plan_answer(services: Services, family: TableFamily, budget_ms: float) -> Plan:
+    """The search for ``family``'s camera within ``budget_ms`` and everything its answer derives from the
+    choice (runs in the CPU pool: the search is the expensive part, the rest is hashing)."""
+    choice, entry, variant = _search_family(services, family, budget_ms)
     camera, run = family.camera, entry.resolution
     lowered = run != camera
     openvino = wants_openvino_ir(entry)
@@ -128,8 +139,31 @@ async def subnet_record(
     if openvino:
         meta["openvino_ir"] = True
         options["openvino"] = openvino
-    build = partial(_build_publishing_weights, services.build, choice.arch, camera, options)
-    return await answer(cache, builds, offload, key, build, meta, record, wait_s)
+    return Plan(choice.arch, camera, key, record, meta, options)
+
+
+async def subnet_record(
+    services: Services,
+    cache: ArtifactCache,
+    memo: MemoLRU[Any, Plan],
+    offload: Offload,
+    builds: BuildTracker,
+    family: TableFamily,
+    budget_ms: float,
+    wait_s: float = 0.0,
+) -> dict[str, Any]:
+    """The answer for the best sub-network for ``family``'s camera within ``budget_ms`` (over its run
+    resolutions: ``easnet_search.search.find.choose_subnet``, the CLI's rule), with the state of its files
+    (``answer``): the choice's ``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) with its id.
+
+    The plan is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
+    """
+    tables = tuple((e.name, e.fingerprint) for e in family.entries)
+    plan = await memo.get(
+        (tables, family.camera, budget_ms), partial(offload.cpu, plan_answer, services, family, budget_ms)
+    )
+    build = partial(_build_publishing_weights, services.build, plan.arch, plan.camera, plan.options)
+    return await answer(cache, builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s)
 
 
 def _build_publishing_weights(
@@ -177,12 +211,9 @@ async def answer(
 ) -> dict[str, Any]:
     """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
     is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
-    entry = await offload.io(cache.lookup, key)
-    if entry is not None:
-        try:
-            return await _store(cache, offload, entry, record)
-        except FileNotFoundError:  # evicted since the lookup: build it again, as if it had never been
-            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+    stored = await offload.io(_stored_answer, cache, key, record)  # one trip to the I/O threads when cached
+    if stored is not None:
+        return stored
     await offload.io(cache.put_pending, record["subnet_id"], record)
     task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
     if wait_s > 0:
@@ -209,7 +240,7 @@ async def _build_and_store(
     for attempt in (1, 2):
         entry = await cache.ensure(key, build, meta, offload.builds)
         try:
-            return await _store(cache, offload, entry, record)
+            return await offload.io(_store, cache, entry, record)
         except FileNotFoundError:  # evicted by a concurrent build before the record was written: once more
             if attempt == 2:
                 raise
@@ -217,12 +248,25 @@ async def _build_and_store(
     raise AssertionError("unreachable")
 
 
-async def _store(cache: ArtifactCache, offload: Offload, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
+def _stored_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, Any] | None:
+    """``record`` stored with the built entry ``key`` (``_store``), or None when the entry is not built (or was
+    evicted meanwhile): a cached answer's whole file work in one call."""
+    entry = cache.lookup(key)
+    if entry is None:
+        return None
+    try:
+        return _store(cache, entry, record)
+    except FileNotFoundError:  # evicted since the lookup: build it again, as if it had never been
+        log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+        return None
+
+
+def _store(cache: ArtifactCache, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
     """``record`` with ``entry``'s sha256, stored with the entry (and no longer pending)."""
     sha = {"weights": entry.sha256(WEIGHTS_FILE), "onnx": entry.sha256(ONNX_FILE)}
     if IR_XML_FILE in entry.files and IR_BIN_FILE in entry.files:
         sha |= {"openvino_xml": entry.sha256(IR_XML_FILE), "openvino_bin": entry.sha256(IR_BIN_FILE)}
     stored = {k: v for k, v in record.items() if k not in ("files", "files_error")} | {"sha256": sha}
-    await offload.io(cache.put_record, stored["subnet_id"], stored)
-    await offload.io(cache.drop_pending, stored["subnet_id"])
+    cache.put_record(stored["subnet_id"], stored)
+    cache.drop_pending(stored["subnet_id"])
     return {**stored, "files": "ready", "files_error": None}

@@ -4,8 +4,10 @@ load in the background; the middlewares bound and log every request."""
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
+import time
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
@@ -191,6 +193,18 @@ class AccessLogMiddleware:
             access_log.log(logging.DEBUG if probe else logging.INFO, json.dumps(record, ensure_ascii=True))
 
 
+def _freeze_heap() -> None:
+    """Collect once, then move every surviving object to the permanent generation (``gc.freeze``)."""
+    started = time.perf_counter()
+    gc.collect()
+    gc.freeze()
+    log.info(
+        "froze %d loaded objects out of garbage collection in %.0f ms",
+        gc.get_freeze_count(),
+        1000 * (time.perf_counter() - started),
+    )
+
+
 async def _load(state: AppState, loader: ServicesLoader) -> None:
     """Build the services in the thread pool and publish them on ``state`` (or the error)."""
     loop = asyncio.get_running_loop()
@@ -200,6 +214,10 @@ async def _load(state: AppState, loader: ServicesLoader) -> None:
         log.exception("loading the service failed")
         state.load_error = f"{type(exc).__name__}: {exc}"
         return
+    # The loaded heap (torch, the supernet, tables, predictor: ~200k objects) never becomes garbage; a full
+    # collection walked it in ~90 ms, stalling every request in flight (the p99 of cached answers at 20 in flight).
+    # Frozen, collections skip it.
+    await loop.run_in_executor(state.executor, _freeze_heap)
     state.services = services
     log.info("service ready")
     if state.settings.calibrate_on_start and services.calibrate is not None:
@@ -240,6 +258,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             yield
         finally:
             loading.cancel()
+            gc.unfreeze()  # what this app froze can be collected once it is gone (tests start many apps)
             await state.builds.close()
             services = state.services
             if services is not None and services.close is not None:

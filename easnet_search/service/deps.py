@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hmac
 from concurrent.futures import Executor
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, Security, status
@@ -67,7 +68,7 @@ async def get_executor(state: StateDep) -> Executor:
 
 async def get_offload(state: StateDep) -> Offload:
     """A runner of blocking work in the app's thread pools (searches and builds apart)."""
-    return Offload(state.executor, state.build_executor)
+    return state.offload
 
 
 async def get_builds(state: StateDep) -> BuildTracker:
@@ -88,6 +89,27 @@ async def get_catalog(
     if catalog.changed():
         await offload.io(catalog.refresh)
     return catalog
+
+
+@dataclass(frozen=True)
+class SubnetContext:
+    """Everything ``POST /subnet`` needs, resolved as one dependency: FastAPI pays per dependency and request
+    (about a fifth of a cached answer's event-loop time went to solving eight of them, py-spy)."""
+
+    settings: Settings
+    services: Services
+    catalog: TableCatalog
+    cache: ArtifactCache
+    memo: MemoLRU[Any, Any]
+    offload: Offload
+    builds: BuildTracker
+
+
+async def get_subnet_context(state: StateDep) -> SubnetContext:
+    """The loaded services (503 while loading, as ``get_services``), the fresh catalog and the app's caches."""
+    services = await get_services(state)
+    catalog = await get_catalog(services, state.offload)
+    return SubnetContext(state.settings, services, catalog, state.cache, state.search_memo, state.offload, state.builds)
 
 
 async def require_upload_token(
@@ -124,3 +146,4 @@ ExecutorDep = Annotated[Executor, Depends(get_executor)]
 OffloadDep = Annotated[Offload, Depends(get_offload)]
 CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]
 MachineChecksDep = Annotated[MachineChecks, Depends(get_machine_checks)]
+SubnetContextDep = Annotated[SubnetContext, Depends(get_subnet_context)]

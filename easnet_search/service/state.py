@@ -11,6 +11,7 @@ from typing import Any
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.machine_checks import MachineChecks
+from easnet_search.service.offload import Offload
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
 
@@ -27,6 +28,8 @@ class AppState:
     #: the threads that wait on builds (apart, so that searches never queue behind them)
     build_executor: Executor
     builds: BuildTracker
+    #: runs blocking work in ``executor`` (searches), ``build_executor`` (builds) and small file I/O apart
+    offload: Offload = field(init=False)
     machine_checks: MachineChecks = field(default_factory=MachineChecks)
     #: one table upload at a time (the conflict check and the write are one step)
     upload_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
@@ -37,3 +40,6 @@ class AppState:
     load_error: str | None = None
     loading: asyncio.Task[None] | None = None
     calibrating: asyncio.Future[None] | Future[None] | None = None
+
+    def __post_init__(self) -> None:
+        self.offload = Offload(self.executor, self.build_executor)

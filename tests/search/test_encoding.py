@@ -117,8 +117,9 @@ def test_flops_are_exact() -> None:
 
 @pytest.mark.parametrize("s", SCALE_CHOICES)
 @pytest.mark.parametrize("r", REFINE_CHOICES)
-def test_the_stored_head_flops_are_the_counted_ones(s: int, r: int) -> None:
+def test_the_stored_head_costs_are_the_counted_ones(s: int, r: int) -> None:
     assert enc.HEAD_FLOPS_PER_CELL[(s, r)] == enc.measure_head_flops_per_cell(s, r)
+    assert enc.HEAD_PARAMS[(s, r)] == enc.measure_head_params(s, r)
 
 
 def test_feature_flops_scale_with_blocks() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from pathlib import Path
@@ -119,3 +120,13 @@ def test_the_service_refuses_a_predictor_of_another_supernet(tmp_path) -> None:
     settings = Settings(data_dir=tmp_path / "data", supernet_weights=other, build_fronts=False, build_processes=0)
     with pytest.raises(PredictorMismatch, match="EASNET_ACCURACY_PREDICTOR"):
         load_services(settings)
+
+
+def test_the_loaded_heap_is_kept_out_of_garbage_collection(tmp_path: Path) -> None:
+    # a full collection of a real server's ~200k loaded objects stalled every request in flight for ~90 ms
+    app, _ = make_app(tmp_path)
+    assert gc.get_freeze_count() == 0
+    with TestClient(app) as client:
+        wait_ready(client)
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0  # unfrozen with the app: what it held can be collected

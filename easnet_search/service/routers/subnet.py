@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import weakref
 from collections.abc import Iterator
 from typing import IO, Annotated, Any
 
@@ -18,11 +19,9 @@ from easnet_search.service.cache import CHUNK, ArtifactCache
 from easnet_search.service.deps import (
     BuildsDep,
     CacheDep,
-    CatalogDep,
     OffloadDep,
-    SearchMemoDep,
-    ServicesDep,
     SettingsDep,
+    SubnetContextDep,
 )
 from easnet_search.service.offload import Offload
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
@@ -58,9 +57,27 @@ def _unknown_id(subnet_id: str) -> HTTPException:
 def _url(request: Request, settings: Settings, route: str, subnet_id: str) -> str:
     """The download link: under ``EASNET_PUBLIC_URL`` when set, else relative to the server (never built from
     the request's Host header, which a client chooses: an answer must not point a cache or a victim elsewhere)."""
-    path = request.scope.get("root_path", "") + request.app.url_path_for(route, subnet_id=subnet_id)
+    before, after = _route_template(request.app, route)
+    path = request.scope.get("root_path", "") + before + subnet_id + after
     public = settings.public_url
     return public.rstrip("/") + path if public else path
+
+
+#: per app, the path of each download route around its id (``url_path_for`` walks every route: a tenth of a
+#: cached answer's event-loop time when called per link)
+_TEMPLATES: weakref.WeakKeyDictionary[Any, dict[str, tuple[str, str]]] = weakref.WeakKeyDictionary()
+_ID_MARK = "0subnet0id0"
+
+
+def _route_template(app: Any, route: str) -> tuple[str, str]:
+    """``route``'s path before and after its ``subnet_id`` (ids are ``[0-9a-f-]``: nothing to escape)."""
+    templates = _TEMPLATES.setdefault(app, {})
+    if route not in templates:
+        before, mark, after = app.url_path_for(route, subnet_id=_ID_MARK).partition(_ID_MARK)
+        if not mark:
+            raise RuntimeError(f"route {route!r} has no subnet_id in its path")
+        templates[route] = (before, after)
+    return templates[route]
 
 
 def _response(request: Request, settings: Settings, record: dict[str, Any]) -> SubnetResponse:
@@ -128,25 +145,22 @@ def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -
 async def create_subnet(
     body: SubnetRequest,
     request: Request,
-    settings: SettingsDep,
-    services: ServicesDep,
-    catalog: CatalogDep,
-    cache: CacheDep,
-    memo: SearchMemoDep,
-    offload: OffloadDep,
-    builds: BuildsDep,
+    ctx: SubnetContextDep,
     wait: Annotated[
         bool, Query(description="answer only once the files are built (files: ready or failed), however long")
     ] = False,
 ) -> SubnetResponse:
     """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
     (the run resolution chosen with it); answer at once, its files built behind the answer (``files``)."""
+    settings = ctx.settings
     check_request_limit(body.latency_ms, settings)
     camera = _resolution(body.resolution)
     check_camera_limit(camera, settings)
-    family = catalog.resolve_family(body.device, camera, allow_paths=False)
+    family = ctx.catalog.resolve_family(body.device, camera, allow_paths=False)
     wait_s = math.inf if wait else settings.answer_wait_s
-    record = await subnet_record(services, cache, memo, offload, builds, family, body.latency_ms, wait_s)
+    record = await subnet_record(
+        ctx.services, ctx.cache, ctx.memo, ctx.offload, ctx.builds, family, body.latency_ms, wait_s
+    )
     return _response(request, settings, record)
 
 
