@@ -33,9 +33,6 @@ BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))
 from harness import RESULTS, parse_presets, write_report  # noqa: E402
 
-# bench/openvino.py would shadow the openvino package the IR conversion imports
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != BENCH]
-
 PHASES = ("extract", "recalibrate", "safetensors", "onnx", "ir", "sha256")
 
 

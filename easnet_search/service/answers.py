@@ -214,7 +214,8 @@ async def answer(
     stored = await offload.io(_stored_answer, cache, key, record)  # one trip to the I/O threads when cached
     if stored is not None:
         return stored
-    await offload.io(cache.put_pending, record["subnet_id"], record)
+    # one trip for the answer's file work: kept as pending, and the files a build in flight has published
+    early = await offload.io(_pending_answer, cache, key, record)
     task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
     if wait_s > 0:
         await asyncio.wait({task}, timeout=None if math.isinf(wait_s) else wait_s)
@@ -223,9 +224,11 @@ async def answer(
         if exc is None:
             return task.result()
         return {**record, "sha256": None, "files": "failed", "files_error": f"{type(exc).__name__}: {exc}"}
+    if wait_s > 0:  # what the build has published while this answer waited
+        early = await offload.io(cache.early_sha256, key)
     state, reason = builds.state(key)
     waiting = {**record, "sha256": None, "files": state, "files_error": reason}
-    return {**waiting, "artifacts": artifact_states(waiting, await offload.io(cache.early_sha256, key))}
+    return {**waiting, "artifacts": artifact_states(waiting, early)}
 
 
 async def _build_and_store(
@@ -238,7 +241,7 @@ async def _build_and_store(
 ) -> dict[str, Any]:
     """Build (or reuse) the cache entry ``key`` and store ``record`` with its files' sha256."""
     for attempt in (1, 2):
-        entry = await cache.ensure(key, build, meta, offload.builds)
+        entry = await cache.ensure(key, build, meta, offload.builds, looked_up=attempt == 1)
         try:
             return await offload.io(_store, cache, entry, record)
         except FileNotFoundError:  # evicted by a concurrent build before the record was written: once more
@@ -246,6 +249,13 @@ async def _build_and_store(
                 raise
             log.warning("cache entry %s evicted before its record was written; rebuilding", key)
     raise AssertionError("unreachable")
+
+
+def _pending_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, str]:
+    """Keep ``record`` as pending until entry ``key`` is built; the files of ``key`` a build has published early
+    (file name -> SHA-256)."""
+    cache.put_pending(record["subnet_id"], record)
+    return cache.early_sha256(key)
 
 
 def _stored_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, Any] | None:

@@ -176,16 +176,20 @@ class ArtifactCache(EarlyFiles):
         return entry, handle
 
     # building -------------------------------------------------------------------------------
-    async def ensure(self, key: str, build: BuildFn, meta: dict[str, Any], executor: Executor | None) -> Entry:
-        """The entry of ``key``, built with ``build(folder)`` in ``executor`` if absent (once per key)."""
+    async def ensure(
+        self, key: str, build: BuildFn, meta: dict[str, Any], executor: Executor | None, looked_up: bool = False
+    ) -> Entry:
+        """The entry of ``key``, built with ``build(folder)`` in ``executor`` if absent (once per key);
+        ``looked_up``: the caller has just found it absent (the build looks again under its lock anyway)."""
         if not KEY_RE.fullmatch(key):
             raise ValueError(f"cache key must be 24 hex digits, got {key!r}")
         loop = asyncio.get_running_loop()
-        # off the event loop: the lookup reads entry.json, stats the files and touches the entry, which can wait
-        # behind a build's fsync on a busy disk, and every request in flight would wait with it
-        entry = await loop.run_in_executor(None, self.lookup, key)
-        if entry is not None:
-            return entry
+        if not looked_up:
+            # off the event loop: the lookup reads entry.json, stats the files and touches the entry, which can
+            # wait behind a build's fsync on a busy disk, and every request in flight would wait with it
+            entry = await loop.run_in_executor(None, self.lookup, key)
+            if entry is not None:
+                return entry
 
         async def compute() -> Entry:
             # in the requester's context: the build's log lines carry the id of the request that started it

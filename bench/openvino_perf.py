@@ -1,8 +1,8 @@
 """OpenVINO profiling: where a compiled sub-network spends its time, and INT8 against f32.
 
-    python bench/openvino.py nodes --arch S --resolution 270x480 --dtype bfloat16 --rounds 10 \\
+    python bench/openvino_perf.py nodes --arch S --resolution 270x480 --dtype bfloat16 --rounds 10 \\
         --json bench/results/openvino/nodes_S_270x480.json
-    python bench/openvino.py int8 --resolution 270x480 --presets SML --rounds 3 --deform deformconv --keep Add \\
+    python bench/openvino_perf.py int8 --resolution 270x480 --presets SML --rounds 3 --deform deformconv --keep Add \\
         --json bench/results/openvino/int8_270x480.json
 
 ``nodes``: the graph ``easnet export`` writes, compiled with per-node performance counters (``PERF_COUNT``), run
