@@ -30,6 +30,7 @@ from easnet_search.latency.entry import (
     Table,
     TableEntry,
     UnknownDevice,
+    is_quantized,
     is_validated,
     table_family,
 )
@@ -152,8 +153,9 @@ class TableCatalog:
         """The table for ``device`` (default: this machine's CPU) at ``resolution`` (default: the device's).
 
         ``device`` is a table name, a table family, a ``meta.device`` value or (with ``allow_paths``) a table
-        file. Among several candidates, the one profiled on this machine's CPU/GPU model wins, then one at
-        540x960, then a validated one, then the fastest (its fastest sub-network); two equally suitable ones are
+        file. Among several candidates, a float one wins over an INT8 one, then the one profiled on this
+        machine's CPU/GPU model, then one at 540x960, then a validated one, then the fastest (its fastest
+        sub-network); two equally suitable ones are
         an error for a named device, and decided by name for the default (which must always answer). Raises ``UnknownDevice`` or ``ResolutionNotProfiled``
         (both ``TableError``).
         """
@@ -222,9 +224,10 @@ def _candidates(entries: Iterable[TableEntry], device: str, exact: TableEntry | 
 
 
 def _rank(entry: TableEntry) -> tuple[bool, ...]:
-    """Smaller is better: profiled on this machine's CPU/GPU model, at the default resolution, validated."""
+    """Smaller is better: not quantized (``is_quantized``), profiled on this machine's CPU/GPU model, at the
+    default resolution, validated."""
     here = machine.profiled_here(entry.table.meta)
-    return (not here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
+    return (is_quantized(entry.table), not here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
 
 
 def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:

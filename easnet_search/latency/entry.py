@@ -81,6 +81,16 @@ def is_validated(table: Table) -> bool:
     return isinstance(share, (int, float)) and share >= VALIDATED_SHARE
 
 
+#: precisions whose answers are not the accuracy model's: a table of them is the default for no device
+QUANTIZED_DTYPES = frozenset({"int8"})
+
+
+def is_quantized(table: Table) -> bool:
+    """Whether ``table`` times quantized (INT8) graphs: their EPE moves by up to 0.18 px (BENCHMARKS "INT8"),
+    which the accuracy model does not predict, so they are chosen by name only (no accuracy given away unasked)."""
+    return str((getattr(table, "meta", None) or {}).get("dtype")) in QUANTIZED_DTYPES
+
+
 @dataclass(frozen=True)
 class TableEntry:
     """A loaded latency table with what the catalog derives from it once."""

@@ -19,7 +19,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from easnet_search.latency import machine
-from easnet_search.latency.entry import DEFAULT_RESOLUTION, ResolutionNotProfiled, Table, TableEntry, is_validated
+from easnet_search.latency.entry import (
+    DEFAULT_RESOLUTION,
+    ResolutionNotProfiled,
+    Table,
+    TableEntry,
+    is_quantized,
+    is_validated,
+)
 from easnet_search.latency.resize import ResizeNotMeasured
 from easnet_search.stereo import format_resolution, parse_resolution
 
@@ -140,6 +147,7 @@ def _family_rank(family: TableFamily) -> tuple:
     top = family.top
     h, w = top.resolution
     return (
+        is_quantized(top.table),  # as the catalog's default: INT8 only when named
         not machine.profiled_here(top.table.meta),
         -(h * w),
         not is_validated(top.table),

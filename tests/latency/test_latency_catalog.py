@@ -94,6 +94,20 @@ def test_the_default_prefers_this_model_then_540x960_then_validated_then_fastest
         catalog.resolve("cuda")
 
 
+def test_an_int8_table_is_never_chosen_unless_named(tmp_path, here):
+    # INT8 changes the EPE, which the accuracy model does not predict: a faster INT8 table of this very machine
+    # loses to a float table of another, at the default resolution and at its own
+    write_fake_table(tmp_path, "other-ov-f32", device_model="Some Other CPU", backend="openvino", speed=3.0)
+    write_fake_table(tmp_path, "here-ov-int8", backend="openvino", dtype="int8", speed=0.1)
+    write_fake_table(tmp_path, "here-ov-int8-540x960", (540, 960), backend="openvino", dtype="int8", speed=0.1)
+    catalog = catalog_of(tmp_path)
+    assert catalog.resolve().name == "other-ov-f32" == catalog.resolve("cpu", (96, 192)).name
+    assert catalog.resolve("here-ov-int8").name == "here-ov-int8"
+    assert catalog.resolve("cpu", (540, 960)).name == "here-ov-int8-540x960"  # the only one there: still answers
+    assert catalog.resolve_family().top.name == "other-ov-f32"  # the CLI's and the service's default camera
+    assert catalog.resolve_family("cpu", (96, 192)).top.name == "other-ov-f32"
+
+
 def test_equally_good_tables_are_an_error_naming_them(tmp_path):
     write_fake_table(tmp_path, "board-a", device="board")
     write_fake_table(tmp_path, "board-b", (192, 384), device="board")
