@@ -18,6 +18,7 @@ import numpy as np
 
 from easnet_search.export import subnet_onnx
 from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.entry import QUANTIZED_DTYPES
 from easnet_search.quantize import QuantizeRecipe, QuantizeReport, calibration_inputs, quantize_model
 from easnet_search.stereo import check_resolution
 from easnet_search.subnet import EASNetSubnet
@@ -26,8 +27,8 @@ log = logging.getLogger(__name__)
 
 #: our dtype names -> OpenVINO's ``INFERENCE_PRECISION_HINT`` (for int8: what runs between the quantized operations)
 PRECISIONS = {"float32": "f32", "bfloat16": "bf16", "int8": "f32"}
-#: the precisions whose graph is quantized (``easnet_search.quantize``) before it is compiled
-QUANTIZED = frozenset({"int8"})
+#: the precisions whose graph is quantized (``easnet_search.quantize``) before it is compiled (the catalog's too)
+QUANTIZED = QUANTIZED_DTYPES
 
 
 class OpenVinoUnavailable(RuntimeError):

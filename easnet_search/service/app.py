@@ -215,8 +215,8 @@ async def _load(state: AppState, loader: ServicesLoader) -> None:
         state.load_error = f"{type(exc).__name__}: {exc}"
         return
     # The loaded heap (torch, the supernet, tables, predictor: ~200k objects) never becomes garbage; a full
-    # collection walked it in ~90 ms, stalling every request in flight (the p99 of cached answers at 20 in flight).
-    # Frozen, collections skip it.
+    # collection walked it in 90-120 ms, stalling every request in flight (rare, but 20 answers at once each
+    # time). Frozen, collections skip it.
     await loop.run_in_executor(state.executor, _freeze_heap)
     state.services = services
     log.info("service ready")

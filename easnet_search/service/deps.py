@@ -94,7 +94,7 @@ async def get_catalog(
 @dataclass(frozen=True)
 class SubnetContext:
     """Everything ``POST /subnet`` needs, resolved as one dependency: FastAPI pays per dependency and request
-    (about a fifth of a cached answer's event-loop time went to solving eight of them, py-spy)."""
+    (py-spy put a fifth of a cached answer's event-loop samples in solving the eight it had)."""
 
     settings: Settings
     services: Services
