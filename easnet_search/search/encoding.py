@@ -375,13 +375,9 @@ def _head_flops_per_cell(s: int, r: int) -> int:
     return HEAD_FLOPS_PER_CELL[(s, r)]
 
 
-def _head_params(s: int, r: int) -> int:
-    return HEAD_PARAMS[(s, r)]
-
-
 def arch_params(arch: Arch) -> int:
     """Exact parameter count of the sub-network ``arch`` (equals ``EASNet().extract(arch).num_params()``)."""
-    return int(feature_params_genes(genes(arch)[None, :])[0]) + _head_params(arch.s, arch.r)
+    return int(feature_params_genes(genes(arch)[None, :])[0]) + HEAD_PARAMS[(arch.s, arch.r)]
 
 
 def arch_flops(arch: Arch, resolution: tuple[int, int]) -> int:
