@@ -197,5 +197,7 @@ class StereoNet(nn.Module):
             right = F.pad(right, (0, pw, ph, 0))
         disp = self._trace(left, right, features, refine).disparity
         # with fewer than two refinements the answer is at 1/3 or 1/2 scale: upsampled, values rescaled
-        disp = upsample_disparity(disp.unsqueeze(1), (full_h, full_w)).squeeze(1)
+        # [:, 0], not squeeze(1): the exporter turns squeeze into an ONNX If on the run-time shape, which NNCF's
+        # INT8 quantization walks as extra graphs (a third of its time)
+        disp = upsample_disparity(disp.unsqueeze(1), (full_h, full_w))[:, 0]
         return disp[:, ph:, : disp.size(-1) - pw]

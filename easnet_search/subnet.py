@@ -55,7 +55,7 @@ class EASNetSubnet(StereoNet):
         check_pair(left, right)
         size = (int(left.size(-2)), int(left.size(-1)))
         disp = self._run(resize(as_input(left), run), resize(as_input(right), run), self.features, self.arch.r)
-        return upsample_disparity(disp.unsqueeze(1), size).squeeze(1)  # type: ignore[union-attr]
+        return upsample_disparity(disp.unsqueeze(1), size)[:, 0]  # type: ignore[union-attr]  # no ONNX If
 
     def running_at(self, resolution: tuple[int, int] | None) -> EASNetSubnet:
         """This sub-network (sharing its weights) taking any input size and running at ``resolution`` (None: at

@@ -49,7 +49,7 @@ class _Resized(nn.Module):
         if self.run is not None:
             left, right = resize(left, self.run), resize(right, self.run)
         disp = (left - right).mean(1, keepdim=True)
-        return upsample_disparity(disp, size).squeeze(1)
+        return upsample_disparity(disp, size)[:, 0]  # as the sub-network's graph: no ONNX If
 
 
 def _alternate(runs: Sequence[Any], repetitions: int) -> list[float]:

@@ -41,4 +41,4 @@ class Refinement(nn.Module):
         error = warp_right_to_left(right, disp) - left
         feats = torch.cat((self.image_conv(torch.cat((error, left), 1)), self.disp_conv(disp)), 1)
         residual = self.out(self.blocks(feats)).float()
-        return F.relu(disp + residual).squeeze(1)
+        return F.relu(disp + residual)[:, 0]  # not squeeze(1): that exports as an ONNX If (see stereo.py)
