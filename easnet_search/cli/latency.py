@@ -44,6 +44,13 @@ def _profile_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate", type=int, default=0, help="held-out sub-networks measured to validate")
     parser.add_argument("--e2e-repetitions", type=int, default=3, help="timed runs per whole sub-network")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--chunks",
+        type=int,
+        default=1,
+        help="prepare, time and free the work in N interleaved parts, holding one part's compiled graphs at a "
+        "time (default: 1; an INT8 540x960 profile needs about 23 GiB in one part)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     parser.add_argument("--no-progress", action="store_true")
 
@@ -75,6 +82,7 @@ def _profile(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=None if args.no_progress else tqdm_phases(),
         backend_options={"deform": args.deform} if args.deform else None,
+        chunks=args.chunks,
     )
     table.save(args.output)
     line = f"wrote {args.output} ({table.meta['profile_seconds']:.0f} s)"

@@ -211,10 +211,10 @@ def tqdm_phases() -> Callable[[str, float, float], None]:
 
     def progress(phase: str, done: float, total: float) -> None:
         bar = bars.get(phase)
-        if bar is None:
+        if bar is None or bar.disable:  # a phase may come back (a profile in chunks): its bar goes on from done
             for other in bars.values():
                 other.close()
-            bar = bars[phase] = tqdm(total=total, desc=phase, unit="job")
+            bar = bars[phase] = tqdm(total=total, initial=done, desc=phase, unit="job")
         bar.update(done - bar.n)
         if done >= total:
             bar.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import gc
 import importlib
 import logging
 import platform
@@ -51,6 +52,10 @@ def _distinct_archs(rng: np.random.Generator, n: int, exclude: set[str]) -> list
     return archs
 
 
+def _released() -> object:
+    raise RuntimeError("this job's compiled graph was released after its chunk was timed")
+
+
 @dataclass
 class _Job:
     """One thing to time: a table entry or a whole sub-network."""
@@ -60,6 +65,36 @@ class _Job:
     arch: Arch | None
     run: RunOnce
     times: list[float]
+
+
+def _prepare_chunk(
+    runner: Any,
+    net: EASNet,
+    resolution: tuple[int, int],
+    seed: int,
+    images: tuple[torch.Tensor, torch.Tensor],
+    e2e: list[tuple[str, Arch]],
+    chunk: int,
+    chunks: int,
+    warmup: int,
+    tick: Callable[[], None],
+) -> list[_Job]:
+    """Chunk ``chunk`` of ``chunks``, prepared and warmed: every ``chunks``-th piece and sub-network from it, so
+    that the machine's drift over a run touches operations and whole networks alike."""
+    batch: list[_Job] = []
+    for i, piece in enumerate(iter_pieces(net, resolution, seed)):
+        if i % chunks == chunk:
+            run = runner.prepare(piece.module, piece.inputs)
+            for _ in range(warmup):
+                run()
+            batch.append(_Job("entry", piece.key, None, run, []))
+            tick()
+    for role, arch in e2e[chunk::chunks]:
+        run = runner.prepare(net.extract(arch, recalibrate=None).fuse().eval(), images)
+        run()  # the first call of a new network pays one-off setup
+        batch.append(_Job(role, arch.id, arch, run, []))
+        tick()
+    return batch
 
 
 def profile_table(
@@ -76,6 +111,7 @@ def profile_table(
     seed: int = 0,
     progress: Progress | None = None,
     backend_options: dict[str, Any] | None = None,
+    chunks: int = 1,
 ) -> LatencyTable:
     """Time every operation at ``resolution`` on ``backend`` (``backend_options``: its other fields, e.g. the
     OpenVINO backend's ``deform``); fit the calibration on the presets plus random sub-networks (``calibrate`` in
@@ -84,9 +120,14 @@ def profile_table(
     Timing runs in ``e2e_repetitions`` rounds; each round times every operation ``repetitions / rounds`` times
     and every sub-network once. Interleaving spreads both kinds of measurement over the same stretch of time,
     so a machine whose speed drifts (a shared VM, a GPU changing clocks) biases neither against the other.
+    ``chunks`` > 1 prepares, times and frees the work in that many interleaved parts, each with its share of
+    operations and sub-networks, so only a part's compiled graphs are held at once (an INT8 540x960 profile
+    held 23 GiB in one part).
     """
     if calibrate < 0 or validate < 0:
         raise ValueError(f"calibrate and validate must be >= 0, got {calibrate} and {validate}")
+    if chunks < 1:
+        raise ValueError(f"chunks must be >= 1, got {chunks}")
     if repetitions < 1 or warmup < 0 or e2e_repetitions < 1:
         raise ValueError(
             f"need repetitions >= 1, warmup >= 0 and e2e_repetitions >= 1, got {repetitions}, {warmup}, {e2e_repetitions}"
@@ -102,34 +143,36 @@ def profile_table(
     val_archs = _distinct_archs(np.random.default_rng([seed, 1]), validate, seen)
     images = image_pair(resolution, seed)
 
-    jobs: list[_Job] = []
-    total = num_pieces() + len(cal_archs) + len(val_archs)
-    for piece in iter_pieces(net, resolution, seed):
-        run = runner.prepare(piece.module, piece.inputs)
-        for _ in range(warmup):
-            run()
-        jobs.append(_Job("entry", piece.key, None, run, []))
-        if progress:
-            progress("preparing", len(jobs), total)
-    for role, archs in (("calibration", cal_archs), ("validation", val_archs)):
-        for arch in archs:
-            run = runner.prepare(net.extract(arch, recalibrate=None).fuse().eval(), images)
-            run()  # the first call of a new network pays one-off setup
-            jobs.append(_Job(role, arch.id, arch, run, []))
-            if progress:
-                progress("preparing", len(jobs), total)
-
-    from easnet_search.latency.fingerprint import measure_fingerprint
-
-    fingerprint = measure_fingerprint(resolution, dtype) if device == "cpu" else None  # the machine, now
+    e2e = [("calibration", a) for a in cal_archs] + [("validation", a) for a in val_archs]
+    total = num_pieces() + len(e2e)
     per_round = -(-repetitions // e2e_repetitions)
-    done = 0
-    for _ in range(e2e_repetitions):
-        for job in jobs:
-            job.times += time_runs(job.run, per_round if job.role == "entry" else 1)
-            done += 1
-            if progress:
-                progress("timing", done, e2e_repetitions * len(jobs))
+    jobs: list[_Job] = []
+    fingerprint: dict[str, Any] | None = None
+    prepared = timed = 0
+
+    def tick() -> None:
+        nonlocal prepared
+        prepared += 1
+        if progress:
+            progress("preparing", prepared, total)
+
+    for chunk in range(chunks):
+        batch = _prepare_chunk(runner, net, resolution, seed, images, e2e, chunk, chunks, warmup, tick)
+        if fingerprint is None and device == "cpu":
+            from easnet_search.latency.fingerprint import measure_fingerprint
+
+            fingerprint = measure_fingerprint(resolution, dtype)  # the machine, now
+        for _ in range(e2e_repetitions):
+            for job in batch:
+                job.times += time_runs(job.run, per_round if job.role == "entry" else 1)
+                timed += 1
+                if progress:
+                    progress("timing", timed, e2e_repetitions * total)
+        for job in batch:
+            job.run = _released  # the compiled graph is freed before the next chunk is prepared
+        jobs += batch
+        del batch
+        gc.collect()
 
     entries = {j.key: summarize(j.times).to_json() for j in jobs if j.role == "entry"}
     meta = {
@@ -150,6 +193,7 @@ def profile_table(
         "repetitions": per_round * e2e_repetitions,
         "rounds": e2e_repetitions,
         "seed": seed,
+        **({"chunks": chunks} if chunks > 1 else {}),
         **({"fingerprint": fingerprint} if fingerprint is not None else {}),
     }
     table = LatencyTable(meta, entries)

@@ -148,3 +148,51 @@ def test_tiny_profile_gives_a_valid_calibrated_validated_table(net, tmp_path):
 def test_profile_rejects_bad_counts(net):
     with pytest.raises(ValueError, match="calibrate"):
         profile_table(net, TINY, calibrate=-1)
+
+
+class _Live:
+    """A prepared run that counts how many of its kind are alive (the stand-in for a compiled graph)."""
+
+    alive = 0
+    most = 0
+
+    def __init__(self, module, inputs) -> None:
+        self.module, self.inputs = module, inputs
+        _Live.alive += 1
+        _Live.most = max(_Live.most, _Live.alive)
+
+    def __call__(self) -> object:
+        with torch.no_grad():
+            return self.module(*self.inputs)
+
+    def __del__(self) -> None:
+        _Live.alive -= 1
+
+
+class _CountingBackend(TorchBackend):
+    def prepare(self, module, inputs):  # noqa: ANN001, ANN201
+        return _Live(module, inputs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chunks", [1, 3])
+def test_chunks_hold_only_their_share_of_prepared_graphs(net, monkeypatch, chunks):
+    from easnet_search.latency import backends
+
+    monkeypatch.setitem(backends.BACKENDS, "counting", _CountingBackend)
+    _Live.alive = _Live.most = 0
+    table = profile_table(
+        net, TINY, backend="counting", repetitions=2, warmup=0, calibrate=4, validate=2, e2e_repetitions=2, chunks=chunks
+    )
+    total = num_pieces() + 6
+    assert _Live.most <= -(-total // chunks) + 1  # one chunk at a time (the supernet's pieces are shared)
+    if chunks == 1:
+        assert _Live.most == total
+    assert set(table.entries) == set(all_keys()) and {e["count"] for e in table.entries.values()} == {2}
+    assert table.calibration.n == 4 and table.validation["n"] == 2
+    assert table.meta.get("chunks", 1) == chunks
+
+
+def test_profile_rejects_bad_chunks(net):
+    with pytest.raises(ValueError, match="chunks must be >= 1"):
+        profile_table(net, TINY, chunks=0)
