@@ -5,8 +5,8 @@
     python bench/inference.py resize --json bench/results/inference/resize_backends.json
 
 ``backends``: L/M/S of the shipped supernet, fused (BN folded), in PyTorch fp32/bf16 (channels_last, bf16 under
-autocast), onnxruntime and OpenVINO f32/bf16 (the graph ``easnet export`` writes, compiled once, as a deployment
-keeps it); with the machine's GEMM / conv throughput, FLOPs (2 x multiply-adds, ``easnet info``) and the bf16
+autocast), onnxruntime and OpenVINO f32/bf16/INT8 (the graph ``easnet export`` writes, compiled once, as a deployment
+keeps it; bf16 where the CPU has it; INT8 quantized with the shipped NNCF recipe); with the machine's GEMM / conv throughput, FLOPs (2 x multiply-adds, ``easnet info``) and the bf16
 error on the authors' reference weights. ``deform``: the deformable convolution's eager gather path against the
 grid_sample (export) path: one 64-channel DCN call at 1/3 of the padded input, and whole S and L, fp32 and bf16.
 ``resize``: where a camera-size graph's resize time goes per backend (a 540x960 camera, a 270x480 run; a stand-in
@@ -31,7 +31,7 @@ from easnet_search.ops import deform_conv
 from easnet_search.stereo import padded_size
 
 REFERENCE = harness.REPO.parent / "shared" / "reference"
-BACKEND_MODES = ("torch_fp32", "torch_bf16", "onnxruntime_fp32", "openvino_fp32", "openvino_bf16")
+BACKEND_MODES = ("torch_fp32", "torch_bf16", "onnxruntime_fp32", "openvino_fp32", "openvino_bf16", "openvino_int8")
 
 
 def torch_call(net: nn.Module, inputs: tuple[torch.Tensor, ...], bf16: bool) -> Callable[[], object]:
@@ -57,7 +57,8 @@ def throughput() -> dict[str, float]:
         out[f"matmul_{name}_gflops"] = _gflops(2 * n**3, lambda a=a, b=b: a @ b)
     conv = torch.nn.Conv2d(64, 64, 3, padding=1, bias=False).eval().to(memory_format=torch.channels_last)
     x = torch.randn(1, 64, 180, 320).contiguous(memory_format=torch.channels_last)
-    out["conv3x3_bf16_gflops"] = _gflops(2 * 64 * 64 * 9 * 180 * 320, torch_call(conv, (x,), True))
+    for name, bf16 in (("fp32", False), ("bf16", True)):
+        out[f"conv3x3_{name}_gflops"] = _gflops(2 * 64 * 64 * 9 * 180 * 320, torch_call(conv, (x,), bf16))
     return out
 
 
@@ -82,9 +83,10 @@ def bf16_reference_error() -> dict[str, float] | None:
 def backend_modes(sub: nn.Module, resolution: tuple[int, int]) -> dict[str, Callable[[], object]]:
     """One ready-to-run callable per backend mode for one extracted sub-network (fused; graphs compiled once)."""
     import onnxruntime as ort
+    import openvino as ov
 
     from easnet_search.export import subnet_onnx
-    from easnet_search.openvino_ir import compile_model, read_onnx
+    from easnet_search.openvino_ir import compile_model, quantize_subnet, read_onnx
 
     fused = sub.fuse().to(memory_format=torch.channels_last)
     g = torch.Generator().manual_seed(0)
@@ -96,15 +98,20 @@ def backend_modes(sub: nn.Module, resolution: tuple[int, int]) -> dict[str, Call
     sess = ort.InferenceSession(graph, opts, providers=["CPUExecutionProvider"])
     feed = {"left": left.numpy(), "right": right.numpy()}
     model = read_onnx(graph)
-    requests = {d: compile_model(model, d).create_infer_request() for d in ("float32", "bfloat16")}
+    # OpenVINO bf16 only where the CPU has it (an AVX2-only one lacks it); INT8 is the shipped NNCF recipe
+    bf16 = "BF16" in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    requests = {d: compile_model(model, d).create_infer_request() for d in ("float32", "bfloat16")[: 1 + bf16]}
+    requests["int8"] = compile_model(quantize_subnet(sub, resolution).model, "int8").create_infer_request()
     arrays = [left.numpy(), right.numpy()]
-    return {
+    modes: dict[str, Callable[[], object]] = {
         "torch_fp32": torch_call(fused, cl, False),
         "torch_bf16": torch_call(fused, cl, True),
         "onnxruntime_fp32": lambda: sess.run(None, feed),
-        "openvino_fp32": lambda: requests["float32"].infer(arrays),
-        "openvino_bf16": lambda: requests["bfloat16"].infer(arrays),
     }
+    names = {"float32": "openvino_fp32", "bfloat16": "openvino_bf16", "int8": "openvino_int8"}
+    for dtype, request in requests.items():
+        modes[names[dtype]] = lambda r=request: r.infer(arrays)
+    return modes
 
 
 def _backends(args: argparse.Namespace) -> None:
@@ -119,14 +126,15 @@ def _backends(args: argparse.Namespace) -> None:
         row.update({f"{m}_s": v for m, v in med.items()})
         presets[name] = row
     info["bf16_vs_fp32_reference"] = bf16_reference_error()
-    rate = info["conv3x3_bf16_gflops"]
-    print(f"floor = FLOPs / bf16 3x3-conv rate ({rate:.0f} GFLOP/s)")
+    # the floor is the faster float 3x3-conv rate: bf16 where the CPU has it (AMX), else fp32
+    rate = max(info["conv3x3_bf16_gflops"], info["conv3x3_fp32_gflops"])
+    print(f"floor = FLOPs / the best float 3x3-conv rate ({rate:.0f} GFLOP/s)")
     print("| preset | GFLOPs | " + " | ".join(BACKEND_MODES) + " | floor | best / floor |")
     print("|---|---|" + "---|" * len(BACKEND_MODES) + "---|---|")
     for name, r in presets.items():
         floor = r["flops"] / rate / 1e9
-        best = min(r[f"{m}_s"] for m in BACKEND_MODES)
-        cells = " | ".join(f"{1000 * r[f'{m}_s']:.0f} ms" for m in BACKEND_MODES)
+        best = min(r[f"{m}_s"] for m in BACKEND_MODES if f"{m}_s" in r)
+        cells = " | ".join(f"{1000 * r[f'{m}_s']:.0f} ms" if f"{m}_s" in r else "-" for m in BACKEND_MODES)
         print(f"| {name} | {r['flops'] / 1e9:.1f} | {cells} | {1000 * floor:.0f} ms | {best / floor:.1f}x |")
     if args.json:
         harness.write_report(args.json, {"resolution": list(res), "throughput": info, "presets": presets})

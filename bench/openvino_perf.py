@@ -26,7 +26,7 @@ import harness
 
 from easnet_search import Arch, EASNet
 from easnet_search.export import subnet_onnx
-from easnet_search.openvino_ir import PRECISIONS, read_onnx
+from easnet_search.openvino_ir import PRECISIONS, read_onnx, subnet_model
 
 
 def node_part(name: str, node_type: str) -> str:
@@ -48,7 +48,7 @@ def _nodes(args: argparse.Namespace) -> None:
     resolution = args.resolution[0]
     arch = Arch.parse(args.arch)
     sub = EASNet.from_pretrained().extract(arch, recalibrate=None).eval()
-    model = read_onnx(subnet_onnx(sub, resolution))
+    model = subnet_model(sub, resolution, args.dtype)  # quantized with the shipped recipe for int8
     config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": PRECISIONS[args.dtype], "PERF_COUNT": True}
     request = ov.Core().compile_model(model, "CPU", config).create_infer_request()
     x = torch.randn(1, 3, *resolution).numpy()

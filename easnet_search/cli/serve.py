@@ -22,7 +22,7 @@ def _serve(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from easnet_search.service import Settings
-    from easnet_search.service.protocol import PROTOCOL_PATH
+    from easnet_search.service.protocol import PROTOCOL_PATHS
     from easnet_search.service.settings import derived_trusted_hosts
 
     if not 1 <= args.port <= 65535:
@@ -50,9 +50,10 @@ def _serve(args: argparse.Namespace) -> int:
         # forwarded headers only from the proxies named (uvicorn would believe any from 127.0.0.1)
         proxy_headers=settings.forwarded_allow_ips is not None,
         forwarded_allow_ips=settings.forwarded_allow_ips or "",
-        # uvicorn's h11 protocol with a deadline on request heads (EASNET_HEADER_TIMEOUT_S: uvicorn has none) and
-        # its connection-limit refusals counted; the service times out slow bodies itself (EASNET_BODY_TIMEOUT_S)
-        http=PROTOCOL_PATH,
+        # uvicorn's httptools (or h11) protocol with a deadline on request heads (EASNET_HEADER_TIMEOUT_S: uvicorn
+        # has none), their size bounded and its connection-limit refusals counted; the service times out slow
+        # bodies itself (EASNET_BODY_TIMEOUT_S)
+        http=PROTOCOL_PATHS[settings.http_parser],
         timeout_keep_alive=settings.keep_alive_s,
         limit_concurrency=settings.max_connections,
         h11_max_incomplete_event_size=settings.max_header_bytes,

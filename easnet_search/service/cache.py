@@ -21,11 +21,9 @@ import contextlib
 import contextvars
 import fcntl
 import functools
-import hashlib
 import json
 import logging
 import os
-import re
 import shutil
 import tempfile
 import threading
@@ -47,11 +45,11 @@ from easnet_search.service.cache_entry import (
     current_umask,
     file_signature,
     parse_entry,
-    read_record,
     repair_records,
     tree_bytes,
 )
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
+from easnet_search.service.cache_records import PENDING_DIR, Records
 from easnet_search.service.single_flight import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
@@ -60,17 +58,17 @@ __all__ = ["ArtifactCache", "CacheUnavailable", "Entry", "MemoLRU", "SingleFligh
 STAGING_PREFIX = ".staging-"
 TRASH_PREFIX = ".trash-"
 LOCKS_DIR = ".locks"
-#: answers whose files are not built yet (``<root>/.pending/<id>.json``), so every worker process can give them
-PENDING_DIR = ".pending"
-RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
 CHUNK = 1024 * 1024
+#: a lookup marks its entry used (``entry.json``'s mtime, the eviction order) when the mark is older than this:
+#: eviction is least recently used to within a second, and a stream of answers does not write once per request
+TOUCH_EVERY_S = 1.0
 
 #: ``build(folder, publish)`` writes an entry's files into ``folder``; ``publish()`` serves those written so far
 #: before the build ends (``cache_early``)
 BuildFn = Callable[[Path, Callable[[], None]], None]
 
 
-class ArtifactCache(EarlyFiles):
+class ArtifactCache(EarlyFiles, Records):
     """The on-disk cache of built sub-networks under ``root``, bounded to ``max_bytes``."""
 
     def __init__(self, root: Path, max_bytes: int) -> None:
@@ -82,6 +80,9 @@ class ArtifactCache(EarlyFiles):
         self.quarantined = 0  # damaged entries this process moved aside
         # key -> file name -> (file signature, SHA-256) this process hashed and found equal
         self._verified: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {}
+        # key -> (entry.json's signature, the entry parsed from it): a lookup reads entry.json only after it changed
+        self._parsed: dict[str, tuple[tuple[int, ...], Entry]] = {}
+        self._records_seen = {}
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -112,8 +113,15 @@ class ArtifactCache(EarlyFiles):
             return None
         path = self.root / key
         try:
-            entry = parse_entry(key, (path / ENTRY_FILE).read_bytes(), path)
+            st = os.stat(path / ENTRY_FILE)
+            parsed = self._parsed.get(key)
+            if parsed is not None and parsed[0] == file_signature(st):
+                entry = parsed[1]
+            else:  # stat first: a file replaced between the two is read again next time
+                entry = parse_entry(key, (path / ENTRY_FILE).read_bytes(), path)
+                self._parsed[key] = (file_signature(st), entry)
         except (FileNotFoundError, NotADirectoryError):
+            self._parsed.pop(key, None)
             return None
         except (OSError, ValueError) as exc:
             self._quarantine(key, f"unreadable {ENTRY_FILE}: {exc}")
@@ -122,9 +130,9 @@ class ArtifactCache(EarlyFiles):
         if problem is not None:
             self._quarantine(key, problem)
             return None
-        if touch:
+        if touch and time.time() - st.st_mtime >= TOUCH_EVERY_S:
             with contextlib.suppress(FileNotFoundError):
-                os.utime(path / ENTRY_FILE)
+                os.utime(path / ENTRY_FILE)  # changes its signature: the next lookup parses it again
         return entry
 
     def _check_files(self, entry: Entry) -> str | None:
@@ -147,6 +155,7 @@ class ArtifactCache(EarlyFiles):
     def _quarantine(self, key: str, reason: str) -> None:
         """Move the damaged entry ``key`` aside (it is rebuilt on the next request) and delete it."""
         self._verified.pop(key, None)
+        self._parsed.pop(key, None)
         trash = self.root / f"{TRASH_PREFIX}{key}-{os.getpid()}-{threading.get_ident()}"
         try:
             os.rename(self.root / key, trash)
@@ -261,82 +270,6 @@ class ArtifactCache(EarlyFiles):
         if entry is None:
             raise RuntimeError(f"cache entry {key} vanished right after it was built")
         return entry
-
-    # records --------------------------------------------------------------------------------
-    @staticmethod
-    def record_id(key: str, variant: dict[str, Any]) -> str:
-        """The id of a record of entry ``key``: the key and a hash of what distinguishes the record."""
-        digest = hashlib.sha256(json.dumps(variant, sort_keys=True).encode()).hexdigest()[:12]
-        return f"{key}-{digest}"
-
-    def put_record(self, record_id: str, record: dict[str, Any]) -> None:
-        """Store ``record`` (JSON) under ``record_id`` inside its entry, atomically."""
-        key = self._record_key(record_id)
-        if key is None:
-            raise ValueError(f"malformed record id {record_id!r}")
-        records = self.root / key / RECORDS_DIR
-        if not records.is_dir():
-            if self.lookup(key, touch=False) is None:
-                raise FileNotFoundError(f"cache entry {key} is gone")
-            log.warning("cache entry %s had lost its %s folder; made it again", key, RECORDS_DIR)
-            records.mkdir(exist_ok=True)
-        path = records / f"{record_id}.json"
-        data = json.dumps(record, indent=2).encode()
-        try:
-            if path.read_bytes() == data:  # a repeated request: nothing to write (and no fsync)
-                return
-        except FileNotFoundError:
-            pass
-        try:
-            atomic_write_bytes(path, data)
-        except OSError as exc:
-            _raise_storage_error(exc)
-            raise
-
-    def get_record(self, record_id: str) -> dict[str, Any] | None:
-        """The record stored under ``record_id`` (its entry marked used), or None."""
-        key = self._record_key(record_id)
-        if key is None or self.lookup(key) is None:
-            return None
-        path = self.root / key / RECORDS_DIR / f"{record_id}.json"
-        record = read_record(path)
-        if record is None and path.exists():
-            log.warning("removing damaged record %s (the next POST for it writes it again)", path)
-            with contextlib.suppress(OSError):
-                path.unlink()
-        return record
-
-    # answers before their files -------------------------------------------------------------------
-    def put_pending(self, record_id: str, record: dict[str, Any]) -> None:
-        """Keep ``record`` under ``record_id`` until its entry is built (``get_pending``)."""
-        if self._record_key(record_id) is None:
-            raise ValueError(f"malformed record id {record_id!r}")
-        path = self.root / PENDING_DIR / f"{record_id}.json"
-        data = json.dumps(record, indent=2).encode()
-        if path.is_file() and path.read_bytes() == data:
-            return
-        try:
-            path.parent.mkdir(exist_ok=True)
-            atomic_write_bytes(path, data)
-        except OSError as exc:
-            _raise_storage_error(exc)
-            raise
-
-    def get_pending(self, record_id: str) -> dict[str, Any] | None:
-        """The answer kept under ``record_id`` while its files are not built, or None."""
-        if self._record_key(record_id) is None:
-            return None
-        return read_record(self.root / PENDING_DIR / f"{record_id}.json")
-
-    def drop_pending(self, record_id: str) -> None:
-        """Forget the pending answer ``record_id`` (its record is stored with its entry now)."""
-        if self._record_key(record_id) is not None:
-            (self.root / PENDING_DIR / f"{record_id}.json").unlink(missing_ok=True)
-
-    @staticmethod
-    def _record_key(record_id: str) -> str | None:
-        m = RECORD_ID_RE.fullmatch(record_id)
-        return m.group(1) if m else None
 
     # eviction -------------------------------------------------------------------------------
     def entries(self) -> list[tuple[float, int, str]]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -122,7 +122,10 @@ class Settings(BaseSettings):
         "the previous response; else the connection is closed (408 when part of a head had come)",
     )
     max_connections: int = Field(256, ge=1, description="concurrent connections and tasks per process (503 above)")
-    max_header_bytes: int = Field(16 * 1024, ge=1024, description="largest request line plus headers (400 above)")
+    max_header_bytes: int = Field(16 * 1024, ge=1024, description="largest request line plus headers (431 above)")
+    http_parser: Literal["httptools", "h11"] = Field(
+        "httptools", description="HTTP/1.1 parser of easnet serve: httptools (C, default) or h11 (pure Python)"
+    )
     forwarded_allow_ips: str | None = Field(
         None,
         description="proxies whose X-Forwarded-For/-Proto headers are believed (comma-separated IPs, uvicorn's "

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import json
+import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -165,3 +167,49 @@ def test_an_early_marker_naming_another_folder_is_ignored(tmp_path: Path) -> Non
     doc = {"key": KEY, "files": {"secret": {"bytes": 1, "sha256": sha}}, "meta": {"folder": "."}}
     (tmp_path / ".early" / f"{KEY}.json").write_text(json.dumps(doc))
     assert cache.open_early(KEY, "secret") is None and cache.early_sha256(KEY) == {}
+
+
+def test_a_lookup_marks_its_entry_used_at_most_once_per_interval(tmp_path: Path, monkeypatch) -> None:
+    from easnet_search.service import cache as cache_module
+
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    marker = tmp_path / KEY / "entry.json"
+    old = marker.stat().st_mtime_ns - 10**9 * 3600  # used an hour ago
+    os.utime(marker, ns=(old, old))
+    assert cache.lookup(KEY) is not None and marker.stat().st_mtime_ns > old  # an old mark is renewed
+    renewed = marker.stat().st_mtime_ns
+    monkeypatch.setattr(cache_module, "TOUCH_EVERY_S", 3600.0)
+    assert cache.lookup(KEY) is not None and marker.stat().st_mtime_ns == renewed  # a fresh one is left
+
+
+def test_an_edited_entry_json_is_read_again_and_a_forged_hash_caught(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    assert cache.lookup(KEY) is not None
+    marker = tmp_path / KEY / "entry.json"
+    st = marker.stat()
+    forged = json.loads(marker.read_bytes())
+    forged["files"]["a.bin"]["sha256"] = "0" * 64
+    marker.write_text(json.dumps(forged))
+    os.utime(marker, ns=(st.st_atime_ns, st.st_mtime_ns))  # the mtime put back: ctime and size still differ
+    assert cache.lookup(KEY) is None and not (tmp_path / KEY).exists()  # moved aside, rebuilt on request
+
+
+def test_a_repeated_record_is_not_rewritten_and_a_damaged_one_is(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    rid = cache.record_id(KEY, {"device": "d"})
+    cache.put_record(rid, {"hello": 1})
+    path = tmp_path / KEY / "records" / f"{rid}.json"
+    first = path.stat().st_ino
+    cache.put_record(rid, {"hello": 1})
+    assert path.stat().st_ino == first  # the same file: nothing written
+    path.write_bytes(b"{damaged")
+    cache.put_record(rid, {"hello": 1})
+    assert cache.get_record(rid) == {"hello": 1}
+    cache.put_record(rid, {"hello": 2})  # another answer under the id replaces it
+    assert cache.get_record(rid) == {"hello": 2}

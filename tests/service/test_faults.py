@@ -18,7 +18,7 @@ from serve_process import TABLE, ServeProcess, slower_table_json, start_server
 from service_fakes import FakeBuild, leftovers, make_app, real_table_json, wait_ready
 
 from easnet_search.latency import LatencyTable
-from easnet_search.service import cache as cache_module
+from easnet_search.service import cache_records as records_module
 from easnet_search.service.builder import ONNX_FILE, WEIGHTS_FILE
 
 
@@ -67,22 +67,22 @@ def test_a_full_disk_during_a_build_fails_the_files_and_nothing_is_kept(tmp_path
 def test_a_full_disk_when_the_answer_is_stored(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, where: str) -> None:
     """The answer cannot be kept: 503 with Retry-After; its files' record cannot be: the files failed."""
     app, _ = make_app(tmp_path)
-    real = cache_module.atomic_write_bytes
+    real = records_module.atomic_write_bytes
 
-    def full_there(path, data):  # type: ignore[no-untyped-def]
+    def full_there(path, data, durable=True):  # type: ignore[no-untyped-def]
         if where in str(path):
             raise OSError(errno.ENOSPC, "No space left on device")
-        return real(path, data)
+        return real(path, data, durable)
 
     with TestClient(app, raise_server_exceptions=False) as client:
         wait_ready(client)
-        monkeypatch.setattr(cache_module, "atomic_write_bytes", full_there)
+        monkeypatch.setattr(records_module, "atomic_write_bytes", full_there)
         r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         if where == ".pending":
             assert r.status_code == 503 and r.headers["retry-after"]
         else:
             assert r.status_code == 200 and r.json()["files"] == "failed" and "cannot be written" in r.text
-        monkeypatch.setattr(cache_module, "atomic_write_bytes", real)
+        monkeypatch.setattr(records_module, "atomic_write_bytes", real)
         out = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100})
         assert out.status_code == 200
         _check_downloads(client, out.json())

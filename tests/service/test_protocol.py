@@ -17,7 +17,7 @@ from serve_process import free_port, start_server
 
 from easnet_search.service import connection_stats
 from easnet_search.service.connection_stats import RateLimitedCounter
-from easnet_search.service.protocol import GuardedH11Protocol
+from easnet_search.service.protocol import GuardedH11Protocol, GuardedHttpToolsProtocol
 
 #: generous bounds on waiting for the server: the tests assert what happens, not how soon
 WAIT_S = 20.0
@@ -41,12 +41,18 @@ async def _app(scope, receive, send):  # type: ignore[no-untyped-def]
     await send({"type": "http.response.body", "body": b"ok"})
 
 
+@pytest.fixture(params=[GuardedHttpToolsProtocol, GuardedH11Protocol], ids=["httptools", "h11"])
+def protocol(request: pytest.FixtureRequest) -> type:
+    """Each protocol ``easnet serve`` can run (``EASNET_HTTP_PARSER``)."""
+    return request.param
+
+
 @pytest.fixture
-def server(request: pytest.FixtureRequest) -> Iterator[str]:
-    """uvicorn in a thread with ``GuardedH11Protocol`` (head deadline and connection limit from an indirect
-    parameter: ``head_timeout_s``, ``limit``); its address."""
+def server(request: pytest.FixtureRequest, protocol: type) -> Iterator[str]:
+    """uvicorn in a thread with ``protocol`` (head deadline and connection limit from an indirect parameter:
+    ``head_timeout_s``, ``limit``); its address."""
     options = getattr(request, "param", {})
-    protocol = type("TestProtocol", (GuardedH11Protocol,), {"head_timeout_s": options.get("head_timeout_s", 0.3)})
+    protocol = type("TestProtocol", (protocol,), {"head_timeout_s": options.get("head_timeout_s", 0.3)})
     port = free_port()
     config = uvicorn.Config(
         _app,
@@ -100,6 +106,21 @@ def test_a_head_sent_byte_by_byte_does_not_extend_the_deadline(server: str) -> N
             threading.Event().wait(0.02)
         got = b"" if closed else _read_until_closed(sock)
     assert closed or got.startswith(b"HTTP/1.1 408 ")
+
+
+@pytest.mark.parametrize("server", [{"head_timeout_s": 30.0}], indirect=True)
+def test_an_unfinished_head_over_the_size_limit_is_refused(server: str) -> None:
+    # sent in pieces, so no piece holds a complete head: uvicorn's httptools protocol kept all of it
+    with _connect(server) as sock:
+        try:
+            sock.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n")
+            for _ in range(40):
+                sock.sendall(b"X-Big: " + b"a" * 1000 + b"\r\n")
+                threading.Event().wait(0.005)
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # refused while still sending
+        got = _read_until_closed(sock)
+    assert got.startswith((b"HTTP/1.1 431 ", b"HTTP/1.1 400 ")), got[:80]  # h11 answers its own 400
 
 
 def test_a_connection_that_sends_nothing_is_closed_silently(server: str) -> None:

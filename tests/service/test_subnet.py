@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from service_fakes import FakeBuild, Fakes, FakeSearch, FakeTable, leftovers, make_app, wait_ready
 
 from easnet_search.arch import Arch
+from easnet_search.service import cache as cache_module
 
 Served = tuple[TestClient, Fakes, Path]
 
@@ -261,8 +262,9 @@ def test_health_and_cached_answers_are_served_while_builds_fill_the_pool(tmp_pat
         assert len(build.counter) == 3
 
 
-def test_least_recently_used_entries_are_evicted(tmp_path: Path) -> None:
+def test_least_recently_used_entries_are_evicted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # each entry is ~2 x 20 kB of files + entry.json + records: two fit in 100 kB, three do not
+    monkeypatch.setattr(cache_module, "TOUCH_EVERY_S", 0.0)  # every use marks its entry (1 s apart otherwise)
     app, fakes = make_app(tmp_path, build=FakeBuild(size=20_000), cache_max_bytes=100_000)
     with TestClient(app) as client:
         wait_ready(client)

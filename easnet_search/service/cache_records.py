@@ -1,0 +1,130 @@
+"""The answers a cache entry stores: one JSON record per answer id inside the entry (``records/<id>.json``), and
+the answers whose files are not built yet (``<root>/.pending/<id>.json``), which every server process can give.
+
+A repeated cached answer writes nothing: the record is compared with what is on disk, and what this process last
+found there (the file's signature and bytes) is remembered, so while the file is unchanged the comparison costs
+one ``stat`` instead of a read (a tenth of a cached answer's file work). A pending record is written without
+``fsync``: it lives until its build ends, a damaged one reads as absent (``read_record``) and the next POST writes
+it again, and an fsync behind a build's writes made new answers wait tens of milliseconds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from easnet_search.io import atomic_write_bytes
+from easnet_search.service.cache_entry import RECORDS_DIR, Entry, file_signature, read_record
+from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
+
+log = logging.getLogger("easnet_search.service.cache")
+
+#: answers whose files are not built yet (``<root>/.pending/<id>.json``), so every worker process can give them
+PENDING_DIR = ".pending"
+RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
+#: record files whose last-seen state a process keeps (about 1 KB each)
+RECORDS_REMEMBERED = 4096
+
+
+class Records:
+    """``ArtifactCache``'s answer records (a mixin: it uses the cache's root and lookup, declared here)."""
+
+    root: Path
+    #: record path -> (file signature, bytes) this process last wrote or read there
+    _records_seen: dict[Path, tuple[tuple[int, ...], bytes]]
+
+    def lookup(self, key: str, touch: bool = True) -> Entry | None:  # pragma: no cover - ArtifactCache's
+        raise NotImplementedError
+
+    @staticmethod
+    def record_id(key: str, variant: dict[str, Any]) -> str:
+        """The id of a record of entry ``key``: the key and a hash of what distinguishes the record."""
+        digest = hashlib.sha256(json.dumps(variant, sort_keys=True).encode()).hexdigest()[:12]
+        return f"{key}-{digest}"
+
+    def put_record(self, record_id: str, record: dict[str, Any]) -> None:
+        """Store ``record`` (JSON) under ``record_id`` inside its entry, atomically."""
+        key = self._record_key(record_id)
+        if key is None:
+            raise ValueError(f"malformed record id {record_id!r}")
+        records = self.root / key / RECORDS_DIR
+        if not records.is_dir():
+            if self.lookup(key, touch=False) is None:
+                raise FileNotFoundError(f"cache entry {key} is gone")
+            log.warning("cache entry %s had lost its %s folder; made it again", key, RECORDS_DIR)
+            records.mkdir(exist_ok=True)
+        self._write_once(records / f"{record_id}.json", json.dumps(record, indent=2).encode(), durable=True)
+
+    def _write_once(self, path: Path, data: bytes, durable: bool) -> None:
+        """``data`` at ``path`` unless it is there already (a repeated request: nothing written, no fsync)."""
+        try:
+            sig = file_signature(os.stat(path))
+        except FileNotFoundError:
+            sig = None
+        if sig is not None:
+            seen = self._records_seen.get(path)
+            if seen == (sig, data):
+                return
+            with contextlib.suppress(FileNotFoundError):
+                if path.read_bytes() == data:
+                    self._remember(path, (sig, data))
+                    return
+        try:
+            atomic_write_bytes(path, data, durable=durable)
+            self._remember(path, (file_signature(os.stat(path)), data))
+        except FileNotFoundError:
+            self._records_seen.pop(path, None)  # removed meanwhile (evicted): the caller decides
+            raise
+        except OSError as exc:
+            _raise_storage_error(exc)
+            raise
+
+    def _remember(self, path: Path, seen: tuple[tuple[int, ...], bytes]) -> None:
+        self._records_seen.pop(path, None)
+        self._records_seen[path] = seen  # newest last: the oldest go first beyond the bound
+        while len(self._records_seen) > RECORDS_REMEMBERED:
+            self._records_seen.pop(next(iter(self._records_seen)))
+
+    def get_record(self, record_id: str) -> dict[str, Any] | None:
+        """The record stored under ``record_id`` (its entry marked used), or None."""
+        key = self._record_key(record_id)
+        if key is None or self.lookup(key) is None:
+            return None
+        path = self.root / key / RECORDS_DIR / f"{record_id}.json"
+        record = read_record(path)
+        if record is None and path.exists():
+            log.warning("removing damaged record %s (the next POST for it writes it again)", path)
+            with contextlib.suppress(OSError):
+                path.unlink()
+        return record
+
+    # answers before their files -------------------------------------------------------------------
+    def put_pending(self, record_id: str, record: dict[str, Any]) -> None:
+        """Keep ``record`` under ``record_id`` until its entry is built (``get_pending``)."""
+        if self._record_key(record_id) is None:
+            raise ValueError(f"malformed record id {record_id!r}")
+        self._write_once(self.root / PENDING_DIR / f"{record_id}.json", json.dumps(record, indent=2).encode(), False)
+
+    def get_pending(self, record_id: str) -> dict[str, Any] | None:
+        """The answer kept under ``record_id`` while its files are not built, or None."""
+        if self._record_key(record_id) is None:
+            return None
+        return read_record(self.root / PENDING_DIR / f"{record_id}.json")
+
+    def drop_pending(self, record_id: str) -> None:
+        """Forget the pending answer ``record_id`` (its record is stored with its entry now)."""
+        if self._record_key(record_id) is not None:
+            path = self.root / PENDING_DIR / f"{record_id}.json"
+            self._records_seen.pop(path, None)
+            path.unlink(missing_ok=True)
+
+    @staticmethod
+    def _record_key(record_id: str) -> str | None:
+        m = RECORD_ID_RE.fullmatch(record_id)
+        return m.group(1) if m else None
