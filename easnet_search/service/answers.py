@@ -20,6 +20,7 @@ from easnet_search.service.builder import ARTIFACT_FORMAT, DEFAULT_IR, IR_BIN_FI
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.cache_entry import Entry
+from easnet_search.service.cache_records import record_bytes
 from easnet_search.service.services import Services
 from easnet_search.stereo import format_resolution
 
@@ -211,7 +212,11 @@ async def answer(
 ) -> dict[str, Any]:
     """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
     is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
-    stored = await offload.io(_stored_answer, cache, key, record)  # one trip to the I/O threads when cached
+    # a repeated cached answer from what this process has seen (stats only, on the loop: a trip to the I/O threads
+    # and back cost about a quarter of its CPU); else one trip to the I/O threads
+    stored = _known_answer(cache, key, record)
+    if stored is None:
+        stored = await offload.io(_stored_answer, cache, key, record)
     if stored is not None:
         return stored
     # one trip for the answer's file work: kept as pending, and the files a build in flight has published
@@ -271,12 +276,29 @@ def _stored_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> di
         return None
 
 
-def _store(cache: ArtifactCache, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
-    """``record`` with ``entry``'s sha256, stored with the entry (and no longer pending)."""
+def _stored_form(entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` as stored with ``entry``: with its files' sha256, without the state of its files."""
     sha = {"weights": entry.sha256(WEIGHTS_FILE), "onnx": entry.sha256(ONNX_FILE)}
     if IR_XML_FILE in entry.files and IR_BIN_FILE in entry.files:
         sha |= {"openvino_xml": entry.sha256(IR_XML_FILE), "openvino_bin": entry.sha256(IR_BIN_FILE)}
-    stored = {k: v for k, v in record.items() if k not in ("files", "files_error")} | {"sha256": sha}
+    return {k: v for k, v in record.items() if k not in ("files", "files_error")} | {"sha256": sha}
+
+
+def _store(cache: ArtifactCache, entry: Entry, record: dict[str, Any]) -> dict[str, Any]:
+    """``record`` with ``entry``'s sha256, stored with the entry (and no longer pending)."""
+    stored = _stored_form(entry, record)
     cache.put_record(stored["subnet_id"], stored)
     cache.drop_pending(stored["subnet_id"])
+    return {**stored, "files": "ready", "files_error": None}
+
+
+def _known_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, Any] | None:
+    """``_stored_answer``'s result when this process has stored exactly it and nothing changed since (stats only:
+    ``known_entry``, ``record_known``); None: ask ``_stored_answer``."""
+    entry = cache.known_entry(key)
+    if entry is None:
+        return None
+    stored = _stored_form(entry, record)
+    if not cache.record_known(stored["subnet_id"], record_bytes(stored)):
+        return None
     return {**stored, "files": "ready", "files_error": None}

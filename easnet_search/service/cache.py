@@ -83,6 +83,7 @@ class ArtifactCache(EarlyFiles, Records):
         # key -> (entry.json's signature, the entry parsed from it): a lookup reads entry.json only after it changed
         self._parsed: dict[str, tuple[tuple[int, ...], Entry]] = {}
         self._records_seen = {}
+        self._pending_gone = set()
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -134,6 +135,24 @@ class ArtifactCache(EarlyFiles, Records):
             with contextlib.suppress(FileNotFoundError):
                 os.utime(path / ENTRY_FILE)  # changes its signature: the next lookup parses it again
         return entry
+
+    def known_entry(self, key: str) -> Entry | None:
+        """The entry of ``key`` when this process has read and verified it and nothing changed since: stats only,
+        no read or write (none waits behind a build's writes), so it may run on the event loop; None: ``lookup``."""
+        parsed = self._parsed.get(key)
+        if parsed is None:
+            return None
+        try:
+            st = os.stat(self.root / key / ENTRY_FILE)
+            if file_signature(st) != parsed[0] or time.time() - st.st_mtime >= TOUCH_EVERY_S:
+                return None  # changed, or due to be marked used: lookup does both
+            checked = self._verified.get(key, {})
+            for name, info in parsed[1].files.items():
+                if checked.get(name) != (file_signature(os.stat(parsed[1].file(name))), info["sha256"]):
+                    return None
+        except OSError:
+            return None
+        return parsed[1]
 
     def _check_files(self, entry: Entry) -> str | None:
         """Why ``entry``'s files are not what ``entry.json`` says (None: they are)."""

@@ -32,12 +32,19 @@ RECORD_ID_RE = re.compile(r"([0-9a-f]{24})-([0-9a-f]{12})")
 RECORDS_REMEMBERED = 4096
 
 
+def record_bytes(record: dict[str, Any]) -> bytes:
+    """A record as it is stored."""
+    return json.dumps(record, indent=2).encode()
+
+
 class Records:
     """``ArtifactCache``'s answer records (a mixin: it uses the cache's root and lookup, declared here)."""
 
     root: Path
     #: record path -> (file signature, bytes) this process last wrote or read there
     _records_seen: dict[Path, tuple[tuple[int, ...], bytes]]
+    #: ids whose pending answer this process removed (and has not written since)
+    _pending_gone: set[str]
 
     def lookup(self, key: str, touch: bool = True) -> Entry | None:  # pragma: no cover - ArtifactCache's
         raise NotImplementedError
@@ -59,7 +66,22 @@ class Records:
                 raise FileNotFoundError(f"cache entry {key} is gone")
             log.warning("cache entry %s had lost its %s folder; made it again", key, RECORDS_DIR)
             records.mkdir(exist_ok=True)
-        self._write_once(records / f"{record_id}.json", json.dumps(record, indent=2).encode(), durable=True)
+        self._write_once(records / f"{record_id}.json", record_bytes(record), durable=True)
+
+    def record_known(self, record_id: str, data: bytes) -> bool:
+        """Whether ``data`` is the record of ``record_id`` by what this process last saw there, the file unchanged
+        since, and no pending answer of it left by this process (a stat, no read)."""
+        key = self._record_key(record_id)
+        if key is None or record_id not in self._pending_gone:
+            return False
+        path = self.root / key / RECORDS_DIR / f"{record_id}.json"
+        seen = self._records_seen.get(path)
+        if seen is None or seen[1] != data:
+            return False
+        try:
+            return file_signature(os.stat(path)) == seen[0]
+        except OSError:
+            return False
 
     def _write_once(self, path: Path, data: bytes, durable: bool) -> None:
         """``data`` at ``path`` unless it is there already (a repeated request: nothing written, no fsync)."""
@@ -109,7 +131,8 @@ class Records:
         """Keep ``record`` under ``record_id`` until its entry is built (``get_pending``)."""
         if self._record_key(record_id) is None:
             raise ValueError(f"malformed record id {record_id!r}")
-        self._write_once(self.root / PENDING_DIR / f"{record_id}.json", json.dumps(record, indent=2).encode(), False)
+        self._pending_gone.discard(record_id)
+        self._write_once(self.root / PENDING_DIR / f"{record_id}.json", record_bytes(record), False)
 
     def get_pending(self, record_id: str) -> dict[str, Any] | None:
         """The answer kept under ``record_id`` while its files are not built, or None."""
@@ -123,6 +146,7 @@ class Records:
             path = self.root / PENDING_DIR / f"{record_id}.json"
             self._records_seen.pop(path, None)
             path.unlink(missing_ok=True)
+            self._pending_gone.add(record_id)
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:

@@ -213,3 +213,36 @@ def test_a_repeated_record_is_not_rewritten_and_a_damaged_one_is(tmp_path: Path)
     assert cache.get_record(rid) == {"hello": 1}
     cache.put_record(rid, {"hello": 2})  # another answer under the id replaces it
     assert cache.get_record(rid) == {"hello": 2}
+
+
+def test_known_entry_answers_from_memory_only_while_nothing_changed(tmp_path: Path) -> None:
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    fresh = ArtifactCache(tmp_path, 10**6)
+    assert fresh.known_entry(KEY) is None  # nothing read by this process yet: lookup first
+    assert fresh.lookup(KEY) is not None and fresh.known_entry(KEY) == fresh.lookup(KEY)
+    data = tmp_path / KEY / "a.bin"
+    st = data.stat()
+    flipped = bytearray(data.read_bytes())
+    flipped[0] ^= 1
+    data.write_bytes(bytes(flipped))
+    os.utime(data, ns=(st.st_atime_ns, st.st_mtime_ns))  # same size and mtime: the ctime tells
+    assert fresh.known_entry(KEY) is None and fresh.lookup(KEY) is None  # re-hashed, found forged, moved aside
+
+
+def test_a_record_is_known_only_as_last_stored_with_no_pending_left(tmp_path: Path) -> None:
+    from easnet_search.service.cache_records import record_bytes
+
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    rid = cache.record_id(KEY, {"device": "d"})
+    cache.put_pending(rid, {"hello": 0})
+    cache.put_record(rid, {"hello": 1})
+    assert not cache.record_known(rid, record_bytes({"hello": 1}))  # its pending answer is still there
+    cache.drop_pending(rid)
+    assert cache.record_known(rid, record_bytes({"hello": 1}))
+    assert not cache.record_known(rid, record_bytes({"hello": 2}))
+    (tmp_path / KEY / "records" / f"{rid}.json").write_bytes(record_bytes({"hello": 1}))  # rewritten by another
+    assert not cache.record_known(rid, record_bytes({"hello": 1}))
