@@ -213,14 +213,14 @@ async def answer(
     """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
     is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
     # a repeated cached answer from what this process has seen (stats only, on the loop: a trip to the I/O threads
-    # and back cost about a quarter of its CPU); else one trip to the I/O threads
+    # and back cost about a third of its CPU); else one trip for all of the answer's file work. Each trip puts the
+    # request at the back of the event loop's queue: with 20 in flight, a round of the others' work each time.
     stored = _known_answer(cache, key, record)
-    if stored is None:
-        stored = await offload.io(_stored_answer, cache, key, record)
     if stored is not None:
         return stored
-    # one trip for the answer's file work: kept as pending, and the files a build in flight has published
-    early = await offload.io(_pending_answer, cache, key, record)
+    stored, early = await offload.io(_stored_or_pending, cache, key, record)
+    if stored is not None:
+        return stored
     task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
     if wait_s > 0:
         await asyncio.wait({task}, timeout=None if math.isinf(wait_s) else wait_s)
@@ -254,6 +254,17 @@ async def _build_and_store(
                 raise
             log.warning("cache entry %s evicted before its record was written; rebuilding", key)
     raise AssertionError("unreachable")
+
+
+def _stored_or_pending(
+    cache: ArtifactCache, key: str, record: dict[str, Any]
+) -> tuple[dict[str, Any] | None, dict[str, str]]:
+    """The stored answer (``_stored_answer``), or, when entry ``key`` is not built, ``record`` kept as pending and
+    the files a build in flight has published (``_pending_answer``)."""
+    stored = _stored_answer(cache, key, record)
+    if stored is not None:
+        return stored, {}
+    return None, _pending_answer(cache, key, record)
 
 
 def _pending_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, str]:
