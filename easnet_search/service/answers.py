@@ -103,6 +103,10 @@ def _search_family(services: Services, family: TableFamily, budget_ms: float) ->
 LOWERED_FIELDS = ("run_resolution", "resize_ms")
 
 
+#: ``_stored_or_pending``'s result: the stored answer (None: not built), the files a build has published early
+FileWork = tuple[dict[str, Any] | None, dict[str, str]]
+
+
 @dataclass(frozen=True)
 class Plan:
     """What the answer for one (tables, camera, budget) is, worked out once and memoised: the chosen
@@ -160,11 +164,26 @@ async def subnet_record(
     The plan is memoised per (tables, contents, camera, budget); it raises ``NoFeasibleArch`` when nothing fits.
     """
     tables = tuple((e.name, e.fingerprint) for e in family.entries)
-    plan = await memo.get(
-        (tables, family.camera, budget_ms), partial(offload.cpu, plan_answer, services, family, budget_ms)
-    )
+    files: list[FileWork] = []
+
+    async def compute() -> Plan:
+        # a new budget's file work rides along with its search: one trip to the threads instead of two
+        plan, work = await offload.cpu(_plan_with_files, services, family, budget_ms, cache)
+        files.append(work)
+        return plan
+
+    plan = await memo.get((tables, family.camera, budget_ms), compute)
     build = partial(_build_publishing_weights, services.build, plan.arch, plan.camera, plan.options)
-    return await answer(cache, builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s)
+    done = files[0] if files else None  # only for the request that searched (others sharing it look themselves)
+    return await answer(cache, builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s, done)
+
+
+def _plan_with_files(
+    services: Services, family: TableFamily, budget_ms: float, cache: ArtifactCache
+) -> tuple[Plan, FileWork]:
+    """``plan_answer`` and the file work of its answer (``_stored_or_pending``), in one call."""
+    plan = plan_answer(services, family, budget_ms)
+    return plan, _stored_or_pending(cache, plan.key, dict(plan.record))
 
 
 def _build_publishing_weights(
@@ -209,16 +228,20 @@ async def answer(
     meta: dict[str, Any],
     record: dict[str, Any],
     wait_s: float,
+    files: FileWork | None = None,
 ) -> dict[str, Any]:
     """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
-    is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done)."""
+    is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done).
+    ``files``: ``_stored_or_pending``'s result when the caller has done the file work already."""
     # a repeated cached answer from what this process has seen (stats only, on the loop: a trip to the I/O threads
     # and back cost about a third of its CPU); else one trip for all of the answer's file work. Each trip puts the
     # request at the back of the event loop's queue: with 20 in flight, a round of the others' work each time.
-    stored = _known_answer(cache, key, record)
-    if stored is not None:
-        return stored
-    stored, early = await offload.io(_stored_or_pending, cache, key, record)
+    if files is None:
+        stored = _known_answer(cache, key, record)
+        if stored is not None:
+            return stored
+        files = await offload.io(_stored_or_pending, cache, key, record)
+    stored, early = files
     if stored is not None:
         return stored
     task = builds.start(key, partial(_build_and_store, cache, offload, key, build, meta, record))
