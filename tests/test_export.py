@@ -100,13 +100,13 @@ def test_onnx_model_is_valid(exported: dict) -> None:
     assert not any(node.op_type == "BatchNormalization" for node in model.graph.node)
 
 
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_the_graph_has_no_control_flow(exported: dict, case: str) -> None:
     # a fixed-size graph needs no If on run-time shapes; NNCF quantizes each If body as a graph of its own
     # (squeeze(1) exported as one cost a third of EASNet-S's INT8 quantization time)
     _, path = exported[case]
     assert [n.name for n in onnx.load(str(path)).graph.node if n.op_type in ("If", "Loop")] == []
+
 
 @pytest.mark.slow
 def test_export_leaves_module_unchanged(exported: dict) -> None:

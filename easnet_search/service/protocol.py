@@ -101,6 +101,21 @@ class _Guards:
     def _client(self) -> str:
         return f"{self.client[0]}:{self.client[1]}" if self.client else "unknown client"
 
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        """Open the connection and give its first request head ``head_timeout_s`` to arrive."""
+        super().connection_made(transport)  # type: ignore[misc]
+        self._watch_head()
+
+    def on_response_complete(self) -> None:
+        """After a response the connection waits for the next head: a fresh deadline for it."""
+        super().on_response_complete()  # type: ignore[misc]
+        self._watch_head()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        """Close as uvicorn does, and stop the timer."""
+        self._stop_head_timer()
+        super().connection_lost(exc)  # type: ignore[misc]
+
     def _waiting_for_head(self) -> bool:
         raise NotImplementedError
 
@@ -147,25 +162,10 @@ class GuardedH11Protocol(_Guards, H11Protocol):
         super().__init__(config, server_state, app_state, _loop)
         self._init_guards()
 
-    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
-        """Open the connection and give its first request head ``head_timeout_s`` to arrive."""
-        super().connection_made(transport)
-        self._watch_head()
-
     def data_received(self, data: bytes) -> None:
         """Parse as uvicorn does; a complete head stops the timer (a partial one leaves it running)."""
         super().data_received(data)
         self._watch_head()
-
-    def on_response_complete(self) -> None:
-        """After a response the connection waits for the next head: a fresh deadline for it."""
-        super().on_response_complete()
-        self._watch_head()
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        """Close as uvicorn does, and stop the timer."""
-        self._stop_head_timer()
-        super().connection_lost(exc)
 
     def _waiting_for_head(self) -> bool:
         return self.conn.their_state is h11.IDLE and self.conn.our_state is h11.IDLE
@@ -189,11 +189,6 @@ class GuardedHttpToolsProtocol(_Guards, HttpToolsProtocol):
         self._init_guards()
         self._partial = 0  #: bytes received since the last complete head while a head is awaited
 
-    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
-        """Open the connection and give its first request head ``head_timeout_s`` to arrive."""
-        super().connection_made(transport)
-        self._watch_head()
-
     def data_received(self, data: bytes) -> None:
         """Parse as uvicorn does; count what arrives of an unfinished head (431 over the limit); a complete head
         stops the timer."""
@@ -215,16 +210,6 @@ class GuardedHttpToolsProtocol(_Guards, HttpToolsProtocol):
         """A head is in: its bytes no longer count against the next one."""
         self._partial = 0
         super().on_headers_complete()
-
-    def on_response_complete(self) -> None:
-        """After a response the connection waits for the next head: a fresh deadline for it."""
-        super().on_response_complete()
-        self._watch_head()
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        """Close as uvicorn does, and stop the timer."""
-        self._stop_head_timer()
-        super().connection_lost(exc)
 
     def _waiting_for_head(self) -> bool:
         # uvicorn's own test in ``shutdown``: no request yet, or the latest one answered (a pipelined head that

@@ -182,7 +182,15 @@ def test_chunks_hold_only_their_share_of_prepared_graphs(net, monkeypatch, chunk
     monkeypatch.setitem(backends.BACKENDS, "counting", _CountingBackend)
     _Live.alive = _Live.most = 0
     table = profile_table(
-        net, TINY, backend="counting", repetitions=2, warmup=0, calibrate=4, validate=2, e2e_repetitions=2, chunks=chunks
+        net,
+        TINY,
+        backend="counting",
+        repetitions=2,
+        warmup=0,
+        calibrate=4,
+        validate=2,
+        e2e_repetitions=2,
+        chunks=chunks,
     )
     total = num_pieces() + 6
     assert _Live.most <= -(-total // chunks) + 1  # one chunk at a time (the supernet's pieces are shared)
