@@ -279,9 +279,7 @@ async def _build_and_store(
     raise AssertionError("unreachable")
 
 
-def _stored_or_pending(
-    cache: ArtifactCache, key: str, record: dict[str, Any]
-) -> tuple[dict[str, Any] | None, dict[str, str]]:
+def _stored_or_pending(cache: ArtifactCache, key: str, record: dict[str, Any]) -> FileWork:
     """The stored answer (``_stored_answer``), or, when entry ``key`` is not built, ``record`` kept as pending and
     the files a build in flight has published (``_pending_answer``)."""
     stored = _stored_answer(cache, key, record)

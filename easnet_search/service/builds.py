@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+import weakref
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -35,6 +36,7 @@ class BuildTracker:
     def __init__(self) -> None:
         self._tasks: dict[str, asyncio.Task[Any]] = {}
         self._failures: dict[str, Failure] = {}
+        self._settled: weakref.WeakSet[asyncio.Task[Any]] = weakref.WeakSet()
 
     def start(self, key: str, build: Callable[[], Awaitable[Any]]) -> asyncio.Task[Any]:
         """The task building ``key``: the one in flight, or a new one running ``build()`` (a retry after a failure)."""
@@ -48,6 +50,9 @@ class BuildTracker:
         return task
 
     def _finished(self, key: str, task: asyncio.Task[Any]) -> None:
+        if task in self._settled:  # settled early by ``failure``: its done callback has nothing left to do
+            return
+        self._settled.add(task)
         if self._tasks.get(key) is task:
             del self._tasks[key]
         if task.cancelled():
@@ -65,6 +70,11 @@ class BuildTracker:
 
     def failure(self, key: str) -> Failure | None:
         """The last failure of ``key`` in this process, unless a build was started since."""
+        task = self._tasks.get(key)
+        if task is not None and task.done():
+            # ended, and its done callback not run yet (it runs on a later turn of the loop): settle it now, so a
+            # failure is never reported as "not_built" in between
+            self._finished(key, task)
         return self._failures.get(key)
 
     def state(self, key: str) -> tuple[FilesState, str | None]:

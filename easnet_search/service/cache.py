@@ -83,7 +83,7 @@ class ArtifactCache(EarlyFiles, Records):
         # key -> (entry.json's signature, the entry parsed from it): a lookup reads entry.json only after it changed
         self._parsed: dict[str, tuple[tuple[int, ...], Entry]] = {}
         self._records_seen = {}
-        self._pending_gone = set()
+        self._pending_gone = {}
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:

@@ -43,8 +43,8 @@ class Records:
     root: Path
     #: record path -> (file signature, bytes) this process last wrote or read there
     _records_seen: dict[Path, tuple[tuple[int, ...], bytes]]
-    #: ids whose pending answer this process removed (and has not written since)
-    _pending_gone: set[str]
+    #: ids whose pending answer this process removed (and has not written since), oldest first, bounded
+    _pending_gone: dict[str, None]
 
     def lookup(self, key: str, touch: bool = True) -> Entry | None:  # pragma: no cover - ArtifactCache's
         raise NotImplementedError
@@ -131,7 +131,7 @@ class Records:
         """Keep ``record`` under ``record_id`` until its entry is built (``get_pending``)."""
         if self._record_key(record_id) is None:
             raise ValueError(f"malformed record id {record_id!r}")
-        self._pending_gone.discard(record_id)
+        self._pending_gone.pop(record_id, None)
         self._write_once(self.root / PENDING_DIR / f"{record_id}.json", record_bytes(record), False)
 
     def get_pending(self, record_id: str) -> dict[str, Any] | None:
@@ -146,7 +146,9 @@ class Records:
             path = self.root / PENDING_DIR / f"{record_id}.json"
             self._records_seen.pop(path, None)
             path.unlink(missing_ok=True)
-            self._pending_gone.add(record_id)
+            self._pending_gone[record_id] = None
+            while len(self._pending_gone) > RECORDS_REMEMBERED:
+                self._pending_gone.pop(next(iter(self._pending_gone)))
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:
