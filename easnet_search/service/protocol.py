@@ -78,6 +78,16 @@ class _Guards:
     tasks: set[Any]
     limit_concurrency: int | None
 
+    def __init__(
+        self,
+        config: Config,
+        server_state: ServerState,
+        app_state: dict[str, Any],
+        _loop: asyncio.AbstractEventLoop | None = None,
+    ) -> None:
+        super().__init__(config, server_state, app_state, _loop)  # type: ignore[call-arg]
+        self._init_guards()
+
     def _init_guards(self) -> None:
         timeout_s, self._max_head_bytes = configured_head_limits()
         self._head_timeout = self.head_timeout_s if self.head_timeout_s is not None else timeout_s
@@ -152,16 +162,6 @@ class GuardedH11Protocol(_Guards, H11Protocol):
     """uvicorn's ``H11Protocol`` with a request-head deadline and counted connection-limit refusals (h11 bounds
     an unfinished head's size itself: ``h11_max_incomplete_event_size``)."""
 
-    def __init__(
-        self,
-        config: Config,
-        server_state: ServerState,
-        app_state: dict[str, Any],
-        _loop: asyncio.AbstractEventLoop | None = None,
-    ) -> None:
-        super().__init__(config, server_state, app_state, _loop)
-        self._init_guards()
-
     def data_received(self, data: bytes) -> None:
         """Parse as uvicorn does; a complete head stops the timer (a partial one leaves it running)."""
         super().data_received(data)
@@ -178,16 +178,8 @@ class GuardedHttpToolsProtocol(_Guards, HttpToolsProtocol):
     """uvicorn's ``HttpToolsProtocol`` with a request-head deadline, a bound on an unfinished head's size
     (``EASNET_MAX_HEADER_BYTES``: 431) and counted connection-limit refusals."""
 
-    def __init__(
-        self,
-        config: Config,
-        server_state: ServerState,
-        app_state: dict[str, Any],
-        _loop: asyncio.AbstractEventLoop | None = None,
-    ) -> None:
-        super().__init__(config, server_state, app_state, _loop)
-        self._init_guards()
-        self._partial = 0  #: bytes received since the last complete head while a head is awaited
+    #: bytes received since the last complete head while a head is awaited
+    _partial = 0
 
     def data_received(self, data: bytes) -> None:
         """Parse as uvicorn does; count what arrives of an unfinished head (431 over the limit); a complete head
