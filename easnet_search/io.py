@@ -32,6 +32,17 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes, durable: bool 
         raise
 
 
+def fsync_file(path: str | os.PathLike[str]) -> None:
+    """Flush ``path``'s bytes and its folder's entry of it to the disk (what ``atomic_write_bytes(durable=True)``
+    would have, for a file written without)."""
+    for target, flags in ((path, os.O_RDONLY), (Path(path).parent, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))):
+        fd = os.open(target, flags)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

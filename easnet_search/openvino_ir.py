@@ -160,12 +160,20 @@ class OpenVinoSubnet:
         return torch.from_numpy(np.array(out[self.compiled.output(0)]))
 
 
-def subnet_model(sub: Any, resolution: tuple[int, int], dtype: str = "float32", deform: str = "deformconv") -> Any:
-    """The ``openvino.Model`` of ``sub`` at ``resolution``: the exported graph, quantized for an int8 ``dtype``."""
+def subnet_model(
+    sub: Any,
+    resolution: tuple[int, int],
+    dtype: str = "float32",
+    deform: str = "deformconv",
+    keep: tuple[str, ...] | None = None,
+) -> Any:
+    """The ``openvino.Model`` of ``sub`` at ``resolution``: the exported graph, quantized for an int8 ``dtype``
+    (``keep``: the operation types left in floating point; None: the shipped recipe's)."""
     if dtype not in PRECISIONS:
         raise ValueError(f"unknown dtype {dtype!r} for OpenVINO; accepted: {sorted(PRECISIONS)}")
     if dtype in QUANTIZED:
-        return quantize_subnet(sub, resolution, deform=deform).model
+        recipe = QuantizeRecipe() if keep is None else QuantizeRecipe(keep_types=tuple(keep))
+        return quantize_subnet(sub, resolution, recipe, deform=deform).model
     return read_onnx(subnet_onnx(sub, resolution, deform))
 
 

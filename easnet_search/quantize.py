@@ -24,10 +24,11 @@ log = logging.getLogger(__name__)
 
 #: calibration scenes per quantization (NNCF's statistics and its bias correction both pass over them)
 CALIBRATION_SAMPLES = 16
-#: operation types kept in floating point: the residual and branch additions (measured on EASNet-S at 270x480 on
-#: the real pair, BENCHMARKS.md "INT8": with them quantized too EPE moved by -0.15 px instead of -0.18 px and the
-#: graph ran 5 % slower here)
-KEEP: tuple[str, ...] = ("Add",)
+#: operation types kept in floating point (BENCHMARKS.md "INT8", measured on the real pair): the residual and branch
+#: additions (quantized too, EASNet-S at 270x480 ran 5 % slower) and the depthwise convolutions, which OpenVINO's
+#: CPU plugin ran 3.4x slower quantized than in f32 on a CPU without 8-bit dot products (S: 0.67-0.72x the f32
+#: time with them kept, 0.80-0.85x without). Latency tables record the set they were profiled with.
+KEEP: tuple[str, ...] = ("Add", "GroupConvolution")
 
 
 class QuantizationUnavailable(RuntimeError):

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from safetensors.torch import load
 
-from easnet_search.io import safetensors_bytes
+from easnet_search.io import atomic_write_bytes, fsync_file, safetensors_bytes
 
 TENSORS = {
     "b.weight": torch.randn(3, 4),
@@ -29,3 +31,12 @@ def test_the_bytes_depend_on_the_content_only_and_read_back() -> None:
 def test_an_unsupported_dtype_is_named() -> None:
     with pytest.raises(ValueError, match="complex"):
         safetensors_bytes({"x": torch.zeros(2, dtype=torch.complex64)})
+
+
+def test_a_file_written_without_fsync_is_flushed_later_and_a_missing_one_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "record.json"
+    atomic_write_bytes(path, b"{}", durable=False)
+    fsync_file(path)
+    assert path.read_bytes() == b"{}"
+    with pytest.raises(FileNotFoundError):
+        fsync_file(tmp_path / "gone.json")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -175,6 +176,13 @@ def test_a_table_brings_back_the_graph_options_it_was_profiled_with() -> None:
     assert backend.dtype == "int8" and backend.deform == "columns" and backend.threads_hint == 0
     assert table_backend(meta, "float32").deform == "deformconv" and table_backend(meta, "float32").dtype == "float32"
     assert table_backend({"backend": "torch", "device": "cpu", "dtype": "float32", "backend_options": options})
+    # an int8 table says which operation types it kept in float; one that does not gets the shipped recipe's
+    from easnet_search.quantize import KEEP
+
+    assert backend.keep == KEEP and "GroupConvolution" in KEEP
+    kept = table_backend({**meta, "backend_options": {**options, "keep": ["Add"]}})
+    assert kept.keep == ("Add",) and dataclasses.asdict(kept)["keep"] == ("Add",)
+    assert table_backend(meta, "float32").keep is None  # nothing is quantized
 
 
 def test_compiling_an_unquantized_graph_as_int8_is_refused() -> None:

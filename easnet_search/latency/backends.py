@@ -177,11 +177,14 @@ class OpenVinoBackend:
     dtype: str = "float32"
     threads_hint: int = 0  # 0: OpenVINO's choice for the latency hint (the physical cores)
     deform: str = "deformconv"
+    #: int8: the operation types kept in floating point (None: ``quantize.KEEP``, written out so the table says)
+    keep: tuple[str, ...] | None = None
     name: str = "openvino"
 
     def __post_init__(self) -> None:
         from easnet_search import openvino_ir
         from easnet_search.ops.deform_conv import EXPORT_FORMS
+        from easnet_search.quantize import KEEP
 
         if self.device != "cpu":
             raise ValueError(f"the openvino backend profiles the CPU only, got device {self.device!r}; accepted: cpu")
@@ -189,6 +192,8 @@ class OpenVinoBackend:
             raise ValueError(f"unknown dtype {self.dtype!r} for openvino; accepted: {sorted(openvino_ir.PRECISIONS)}")
         if self.deform not in EXPORT_FORMS:
             raise ValueError(f"unknown deformable-conv form {self.deform!r}; accepted: {list(EXPORT_FORMS)}")
+        if self.dtype in openvino_ir.QUANTIZED:  # a table's JSON gives a list
+            object.__setattr__(self, "keep", tuple(str(t) for t in (KEEP if self.keep is None else self.keep)))
 
     def prepare(self, module: nn.Module, inputs: tuple[torch.Tensor, ...]) -> RunOnce:
         """Export ``module`` at ``inputs``' shapes (quantized for int8), compile it, return one synchronous inference."""
@@ -201,7 +206,8 @@ class OpenVinoBackend:
             from easnet_search.quantize import QuantizeRecipe, quantize_model
 
             example = [x.numpy() for x in inputs]
-            model = quantize_model(model, [example, example], QuantizeRecipe(samples=2)).model
+            recipe = QuantizeRecipe(samples=2, keep_types=self.keep or ())
+            model = quantize_model(model, [example, example], recipe).model
         compiled = openvino_ir.compile_model(model, self.dtype, self.threads_hint)
         request = compiled.create_infer_request()
         feeds = [x.numpy() for x in inputs]
@@ -227,7 +233,7 @@ def make_backend(name: str, device: str = "cpu", dtype: str = "float32", **optio
 
 
 #: backend options that change the graph a table was measured on (and so must be reproduced when it is used)
-GRAPH_OPTIONS = ("deform",)
+GRAPH_OPTIONS = ("deform", "keep")
 
 
 def table_backend(meta: dict, dtype: str | None = None) -> Backend:

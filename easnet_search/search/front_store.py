@@ -81,6 +81,10 @@ class FrontIndex:
                 return front
         return None
 
+    def loaded(self, table: LatencyTable) -> bool:
+        """Whether ``table``'s front is in memory (``get`` reads no file for it)."""
+        return self._fronts.get((table.name, entries_id(table))) is not None
+
     def add(self, front: Front) -> None:
         """Use ``front`` from now on (after building and saving it)."""
         self._fronts[(front.table_name, front.entries_id)] = front

@@ -56,15 +56,21 @@ def artifact_key(
 
 
 def wants_openvino_ir(entry: TableEntry) -> str | None:
-    """The OpenVINO IR variant (``"<precision>:<deform form>"``) answers for ``entry``'s table ship, None for none:
-    the graph the table was profiled on, for tables profiled with OpenVINO (bf16 is chosen at compile time, so a
-    bf16 table's IR is float32)."""
+    """The OpenVINO IR variant (``"<precision>:<deform form>"``, for int8 ``":<kept types>"`` too) answers for
+    ``entry``'s table ship, None for none: the graph the table was profiled on, for tables profiled with OpenVINO
+    (bf16 is chosen at compile time, so a bf16 table's IR is float32; an int8 table is quantized as it was
+    profiled, its ``backend_options.keep``, else the shipped recipe's)."""
     meta = getattr(entry.table, "meta", None) or {}
     if str(meta.get("backend", "")).lower() != "openvino":
         return None
-    precision = "int8" if meta.get("dtype") == "int8" else "float32"
-    deform = str((meta.get("backend_options") or {}).get("deform", "deformconv"))
-    return f"{precision}:{deform}"
+    options = meta.get("backend_options") or {}
+    deform = str(options.get("deform", "deformconv"))
+    if meta.get("dtype") != "int8":
+        return f"float32:{deform}"
+    from easnet_search.quantize import KEEP
+
+    keep = options.get("keep")
+    return f"int8:{deform}:{'+'.join(str(t) for t in (KEEP if keep is None else keep))}"
 
 
 #: ``_table_variant`` per (table fingerprint, lowered): hashing a table's JSON was a third of a new budget's search
@@ -167,15 +173,38 @@ async def subnet_record(
     files: list[FileWork] = []
 
     async def compute() -> Plan:
+        if (tables, family.camera) in _PLANNED and _looks_up(services, family):
+            # a lookup on fronts in memory (a few tenths of a millisecond) is answered here: a trip to the pool
+            # would send the request behind a round of the other requests' work, once out and once back
+            return plan_answer(services, family, budget_ms)
         # a new budget's file work rides along with its search: one trip to the threads instead of two
         plan, work = await offload.cpu(_plan_with_files, services, family, budget_ms, cache)
         files.append(work)
+        _remember_planned((tables, family.camera))
         return plan
 
     plan = await memo.get((tables, family.camera, budget_ms), compute)
     build = partial(_build_publishing_weights, services.build, plan.arch, plan.camera, plan.options)
     done = files[0] if files else None  # only for the request that searched (others sharing it look themselves)
     return await answer(cache, builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s, done)
+
+
+#: (tables, camera) planned once in the pool: the memos a plan fills the first time (the table's variant hash, its
+#: front read from disk) are filled, so while their fronts stay loaded later budgets are planned on the loop
+_PLANNED: dict[tuple[Any, ...], None] = {}
+
+
+def _remember_planned(family_key: tuple[Any, ...]) -> None:
+    if len(_PLANNED) >= 256:  # families are few; uploads replaced many times must not grow it for ever
+        _PLANNED.clear()
+    _PLANNED[family_key] = None
+
+
+def _looks_up(services: Services, family: TableFamily) -> bool:
+    """Whether every answer of ``family`` is a lookup on a front in memory (``SearchAdapter.looks_up``; a search
+    without that method, e.g. a test's, is never run on the loop)."""
+    looks_up = getattr(services.search, "looks_up", None)
+    return callable(looks_up) and bool(looks_up([e.table for e in family.entries]))
 
 
 def _plan_with_files(
@@ -233,14 +262,13 @@ async def answer(
     """``record`` with the state of its files: ready (with their sha256) when the entry is built; else its build
     is started (or joined) in the background and waited for at most ``wait_s`` seconds (``inf``: until done).
     ``files``: ``_stored_or_pending``'s result when the caller has done the file work already."""
-    # a repeated cached answer from what this process has seen (stats only, on the loop: a trip to the I/O threads
-    # and back cost about a third of its CPU); else one trip for all of the answer's file work. Each trip puts the
-    # request at the back of the event loop's queue: with 20 in flight, a round of the others' work each time.
+    # on the loop when it is stats and a small write (a trip to the I/O threads and back cost a cached answer about
+    # a third of its CPU); else one trip for all of the answer's file work. Each trip puts the request at the back
+    # of the event loop's queue: with 20 in flight, a round of the others' work each time.
     if files is None:
-        stored = _known_answer(cache, key, record)
-        if stored is not None:
-            return stored
-        files = await offload.io(_stored_or_pending, cache, key, record)
+        files = _quick_file_work(cache, offload, key, record)
+        if files is None:
+            files = await offload.io(_stored_or_pending, cache, key, record)
     stored, early = files
     if stored is not None:
         return stored
@@ -288,6 +316,32 @@ def _stored_or_pending(cache: ArtifactCache, key: str, record: dict[str, Any]) -
     return None, _pending_answer(cache, key, record)
 
 
+def _quick_file_work(cache: ArtifactCache, offload: Offload, key: str, record: dict[str, Any]) -> FileWork | None:
+    """``_stored_or_pending``'s result where it needs only stats and at most one small write, on the event loop:
+    ``record`` stored with an entry this process has verified (nothing written when this process stored exactly it
+    and nothing changed since: ``known_entry``, ``record_known``), or kept as pending for an entry not built of
+    which nothing is published yet; None: anything to read or hash (the file threads do it). A new record is
+    written without ``fsync``, which follows in the file threads (``sync_records``) without holding the answer."""
+    entry = cache.known_entry(key)
+    try:
+        if entry is not None:
+            stored = _stored_form(entry, record)
+            if not cache.record_known(stored["subnet_id"], record_bytes(stored)):
+                cache.put_record(stored["subnet_id"], stored, durable=False)
+                offload.soon(cache.sync_records)
+                cache.drop_pending(stored["subnet_id"])
+            return {**stored, "files": "ready", "files_error": None}, {}
+        if not cache.absent(key):
+            return None  # built, but not verified by this process: ``lookup`` hashes its files
+        early = cache.known_early_sha256(key)
+        if early is None:
+            return None
+        cache.put_pending(record["subnet_id"], record)
+        return None, early
+    except FileNotFoundError:  # evicted meanwhile: the file threads look again
+        return None
+
+
 def _pending_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, str]:
     """Keep ``record`` as pending until entry ``key`` is built; the files of ``key`` a build has published early
     (file name -> SHA-256)."""
@@ -321,16 +375,4 @@ def _store(cache: ArtifactCache, entry: Entry, record: dict[str, Any]) -> dict[s
     stored = _stored_form(entry, record)
     cache.put_record(stored["subnet_id"], stored)
     cache.drop_pending(stored["subnet_id"])
-    return {**stored, "files": "ready", "files_error": None}
-
-
-def _known_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, Any] | None:
-    """``_stored_answer``'s result when this process has stored exactly it and nothing changed since (stats only:
-    ``known_entry``, ``record_known``); None: ask ``_stored_answer``."""
-    entry = cache.known_entry(key)
-    if entry is None:
-        return None
-    stored = _stored_form(entry, record)
-    if not cache.record_known(stored["subnet_id"], record_bytes(stored)):
-        return None
     return {**stored, "files": "ready", "files_error": None}

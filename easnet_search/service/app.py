@@ -260,6 +260,8 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             loading.cancel()
             gc.unfreeze()  # what this app froze can be collected once it is gone (tests start many apps)
             await state.builds.close()
+            await state.offload.drain()
+            cache.sync_records()  # what the answers wrote without fsync
             services = state.services
             if services is not None and services.close is not None:
                 services.close()

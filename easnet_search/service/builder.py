@@ -26,7 +26,8 @@ WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "model.onnx"
 #: the OpenVINO IR of an answer for an OpenVINO table (the graph its latencies were measured with)
 IR_XML_FILE = "model.xml"
-#: the OpenVINO IR variant ("<precision>:<deformable-conv form>") read from the served ONNX file itself
+#: the OpenVINO IR variant ("<precision>:<deformable-conv form>", for int8 ":<types kept in float, +-joined>")
+#: read from the served ONNX file itself
 DEFAULT_IR = "float32:deformconv"
 IR_BIN_FILE = "model.bin"
 #: /2: BN recalibration runs channels-last, so weights differ from /1's in their last bits
@@ -92,10 +93,11 @@ class SubnetBuilder:
         if openvino == DEFAULT_IR:  # read from the very ONNX file served beside it
             openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
             return
-        precision, _, deform = openvino.partition(":")
+        precision, deform, *kept = openvino.split(":")
+        keep = tuple(t for t in kept[0].split("+") if t) if kept else None
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model = openvino_ir.subnet_model(sub, resolution, precision, deform)
+            model = openvino_ir.subnet_model(sub, resolution, precision, deform, keep)
         openvino_ir.save_ir(model, folder / IR_XML_FILE)
 
 

@@ -84,6 +84,7 @@ class ArtifactCache(EarlyFiles, Records):
         self._parsed: dict[str, tuple[tuple[int, ...], Entry]] = {}
         self._records_seen = {}
         self._pending_gone = {}
+        self._unsynced = set()
 
     # setup ----------------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -153,6 +154,16 @@ class ArtifactCache(EarlyFiles, Records):
         except OSError:
             return None
         return parsed[1]
+
+    def absent(self, key: str) -> bool:
+        """Whether entry ``key`` is not built (one ``stat``: it may run on the event loop)."""
+        try:
+            os.stat(self.root / key / ENTRY_FILE)
+        except (FileNotFoundError, NotADirectoryError):
+            return KEY_RE.fullmatch(key) is not None
+        except OSError:
+            return False  # unreadable: ``lookup`` decides
+        return False
 
     def _check_files(self, entry: Entry) -> str | None:
         """Why ``entry``'s files are not what ``entry.json`` says (None: they are)."""

@@ -86,6 +86,17 @@ class EarlyFiles:
             return None
         return entry
 
+    def known_early_sha256(self, key: str) -> dict[str, str] | None:
+        """``early_sha256`` when nothing of ``key`` is published (one ``stat``: it may run on the event loop), else
+        None: ask ``early_sha256``, which reads and checks what was."""
+        try:
+            os.stat(self._early_marker(key))
+        except FileNotFoundError:
+            return {}
+        except OSError:
+            return None
+        return None
+
     def early_sha256(self, key: str) -> dict[str, str]:
         """File name -> SHA-256 of what ``key``'s build in flight has published (empty: nothing)."""
         entry = self.early_entry(key)

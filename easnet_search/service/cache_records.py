@@ -19,7 +19,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from easnet_search.io import atomic_write_bytes
+from easnet_search.io import atomic_write_bytes, fsync_file
 from easnet_search.service.cache_entry import RECORDS_DIR, Entry, file_signature, read_record
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
 
@@ -45,6 +45,8 @@ class Records:
     _records_seen: dict[Path, tuple[tuple[int, ...], bytes]]
     #: ids whose pending answer this process removed (and has not written since), oldest first, bounded
     _pending_gone: dict[str, None]
+    #: records written without fsync, for ``sync_records``
+    _unsynced: set[Path]
 
     def lookup(self, key: str, touch: bool = True) -> Entry | None:  # pragma: no cover - ArtifactCache's
         raise NotImplementedError
@@ -55,8 +57,9 @@ class Records:
         digest = hashlib.sha256(json.dumps(variant, sort_keys=True).encode()).hexdigest()[:12]
         return f"{key}-{digest}"
 
-    def put_record(self, record_id: str, record: dict[str, Any]) -> None:
-        """Store ``record`` (JSON) under ``record_id`` inside its entry, atomically."""
+    def put_record(self, record_id: str, record: dict[str, Any], durable: bool = True) -> None:
+        """Store ``record`` (JSON) under ``record_id`` inside its entry, atomically; ``durable=False`` writes it
+        without ``fsync`` (it is visible at once, to every process) and leaves that to ``sync_records``."""
         key = self._record_key(record_id)
         if key is None:
             raise ValueError(f"malformed record id {record_id!r}")
@@ -66,7 +69,27 @@ class Records:
                 raise FileNotFoundError(f"cache entry {key} is gone")
             log.warning("cache entry %s had lost its %s folder; made it again", key, RECORDS_DIR)
             records.mkdir(exist_ok=True)
-        self._write_once(records / f"{record_id}.json", record_bytes(record), durable=True)
+        path = records / f"{record_id}.json"
+        if self._write_once(path, record_bytes(record), durable=durable) and not durable:
+            self._unsynced.add(path)
+
+    def sync_records(self) -> int:
+        """Make the records written with ``durable=False`` durable (``fsync`` of each and its folder); how many.
+        Until then a crash may lose one, which reads as absent: the next POST of its budget writes it again."""
+        synced = 0
+        while True:
+            try:
+                path = self._unsynced.pop()  # atomic: the event loop adds while a thread drains
+            except KeyError:
+                return synced
+            try:
+                fsync_file(path)
+            except FileNotFoundError:  # evicted meanwhile
+                continue
+            except OSError as exc:
+                log.warning("could not make record %s durable: %s", path, exc)
+                continue
+            synced += 1
 
     def record_known(self, record_id: str, data: bytes) -> bool:
         """Whether ``data`` is the record of ``record_id`` by what this process last saw there, the file unchanged
@@ -83,8 +106,9 @@ class Records:
         except OSError:
             return False
 
-    def _write_once(self, path: Path, data: bytes, durable: bool) -> None:
-        """``data`` at ``path`` unless it is there already (a repeated request: nothing written, no fsync)."""
+    def _write_once(self, path: Path, data: bytes, durable: bool) -> bool:
+        """``data`` at ``path`` unless it is there already (a repeated request: nothing written, no fsync); whether
+        it wrote."""
         try:
             sig = file_signature(os.stat(path))
         except FileNotFoundError:
@@ -92,14 +116,15 @@ class Records:
         if sig is not None:
             seen = self._records_seen.get(path)
             if seen == (sig, data):
-                return
+                return False
             with contextlib.suppress(FileNotFoundError):
                 if path.read_bytes() == data:
                     self._remember(path, (sig, data))
-                    return
+                    return False
         try:
             atomic_write_bytes(path, data, durable=durable)
             self._remember(path, (file_signature(os.stat(path)), data))
+            return True
         except FileNotFoundError:
             self._records_seen.pop(path, None)  # removed meanwhile (evicted): the caller decides
             raise

@@ -5,11 +5,14 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import functools
+import logging
 from collections.abc import Callable
 from concurrent.futures import Executor
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+log = logging.getLogger(__name__)
 
 
 class Offload:
@@ -22,6 +25,9 @@ class Offload:
         self.executor = executor
         #: the threads that wait on builds: apart, so that searches never queue behind builds
         self.builds = builds if builds is not None else executor
+        #: ``soon``'s work in flight -> whether it was asked for again meanwhile
+        self._soon: dict[Callable[[], object], bool] = {}
+        self._tasks: set[asyncio.Task[None]] = set()
 
     async def cpu(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` in the pool for search, extraction and export (``EASNET_WORKER_THREADS``)."""
@@ -32,3 +38,32 @@ class Offload:
     async def io(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)`` (quick file work) in asyncio's default thread pool."""
         return await asyncio.to_thread(fn, *args)
+
+    def soon(self, fn: Callable[[], object]) -> None:
+        """``fn()`` in the I/O threads without waiting for it, one run at a time: asked while it runs, it runs once
+        more after (so work queued during a run is not left behind). Failures are logged."""
+        if fn in self._soon:
+            self._soon[fn] = True
+            return
+        self._soon[fn] = False
+        task = asyncio.get_running_loop().create_task(self._run_soon(fn))
+        self._tasks.add(task)  # held until done: the loop keeps only weak references to tasks
+        task.add_done_callback(self._tasks.discard)
+
+    async def _run_soon(self, fn: Callable[[], object]) -> None:
+        try:
+            while True:
+                try:
+                    await self.io(fn)
+                except Exception:  # noqa: BLE001 - background upkeep: say so, never break a request
+                    log.exception("background work %r failed", fn)
+                if not self._soon.get(fn):
+                    return
+                self._soon[fn] = False
+        finally:
+            self._soon.pop(fn, None)
+
+    async def drain(self) -> None:
+        """Wait for ``soon``'s work in flight (at shutdown)."""
+        while self._tasks:
+            await asyncio.gather(*list(self._tasks), return_exceptions=True)

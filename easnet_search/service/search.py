@@ -40,6 +40,11 @@ class SearchAdapter:
 
         return best_subnet(table, budget_ms, self.predictor, seed=self.seed, fronts=self.fronts)[0]
 
+    def looks_up(self, tables: list[Table]) -> bool:
+        """Whether the answers for ``tables`` are lookups on fronts already in memory (well under a millisecond:
+        the service runs them on its event loop), not a search or a file read."""
+        return self.seed == 0 and all(self.fronts.loaded(t) for t in tables)
+
     def build_missing_fronts(self, tables: list[Table]) -> int:
         """Build and store the front of every table that has none (one at a time); how many were built."""
         from easnet_search.search.front import build_front

@@ -89,6 +89,19 @@ def test_a_damaged_front_file_is_ignored(front: Front, table: LatencyTable, pred
     assert FrontIndex(predictor, [tmp_path]).get(table) is None
 
 
+def test_the_index_says_which_fronts_are_in_memory(
+    front: Front, table: LatencyTable, predictor, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    save_front(front, tmp_path)
+    index = FrontIndex(predictor, [tmp_path])
+    assert not index.loaded(table)  # stored, not read yet: a get would read the file
+    assert index.get(table) == front and index.loaded(table)
+    entries = {k: dict(v) for k, v in table.entries.items()}
+    entries[next(iter(entries))]["median_ms"] *= 2
+    changed = LatencyTable(table.meta, entries, table.calibration, table.validation, table.name)
+    assert not index.loaded(changed)  # another content is another front
+
+
 def test_a_front_file_round_trips(front: Front, tmp_path: Path) -> None:
     path = save_front(front, tmp_path)
     assert Front.from_json(json.loads(path.read_text())) == front

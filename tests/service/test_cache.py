@@ -246,3 +246,20 @@ def test_a_record_is_known_only_as_last_stored_with_no_pending_left(tmp_path: Pa
     assert not cache.record_known(rid, record_bytes({"hello": 2}))
     (tmp_path / KEY / "records" / f"{rid}.json").write_bytes(record_bytes({"hello": 1}))  # rewritten by another
     assert not cache.record_known(rid, record_bytes({"hello": 1}))
+
+
+def test_records_written_without_fsync_are_synced_once(tmp_path: Path, monkeypatch) -> None:
+    from easnet_search.service import cache_records
+
+    synced: list[Path] = []
+    monkeypatch.setattr(cache_records, "fsync_file", synced.append)
+    cache = ArtifactCache(tmp_path, 10**6)
+    cache.prepare()
+    cache._build_sync(KEY, slow_writer([], 0), {})
+    fast, durable = cache.record_id(KEY, {"device": "d"}), cache.record_id(KEY, {"device": "e"})
+    cache.put_record(fast, {"hello": 1}, durable=False)
+    assert cache.get_record(fast) == {"hello": 1}  # visible before it is synced
+    cache.put_record(fast, {"hello": 1}, durable=False)  # the same bytes: nothing written, nothing more to sync
+    cache.put_record(durable, {"hello": 2})  # fsynced as it was written
+    assert cache.sync_records() == 1 and [p.name for p in synced] == [f"{fast}.json"]
+    assert cache.sync_records() == 0

@@ -141,7 +141,10 @@ def test_the_search_adapter_answers_from_a_built_front_without_scoring(
     table = LatencyTable.from_json(real_table_json(), name="tiny")
     predictor = linear_predictor()
     adapter = SearchAdapter(predictor, seed=0, fronts_dir=tmp_path / "fronts")
+    assert not adapter.looks_up([table])  # no front yet: a budget would be searched
     assert adapter.build_missing_fronts([table]) == 1 and adapter.build_missing_fronts([table]) == 0
+    assert adapter.looks_up([table])  # the front in memory: the service may answer on its event loop
+    assert not SearchAdapter(predictor, seed=1, fronts_dir=tmp_path / "fronts").looks_up([table])  # seeds search
     assert list((tmp_path / "fronts").glob("tiny-*.json"))
     scored: list[int] = []
     real_predict = type(predictor).predict
@@ -188,7 +191,9 @@ def test_an_int8_or_columns_table_gets_its_own_ir_variant_and_key() -> None:
     bf16 = {"backend": "openvino", "dtype": "bfloat16", "backend_options": {"threads_hint": 0}}
     assert wants_openvino_ir(entry(bf16)) == "float32:deformconv"  # bf16 is chosen when the IR is compiled
     int8 = {"backend": "openvino", "dtype": "int8", "backend_options": {"deform": "columns"}}
-    assert wants_openvino_ir(entry(int8)) == "int8:columns"
+    assert wants_openvino_ir(entry(int8)) == "int8:columns:Add+GroupConvolution"  # no keep said: the shipped set
+    int8["backend_options"]["keep"] = ["Add"]  # quantized as the table was profiled
+    assert wants_openvino_ir(entry(int8)) == "int8:columns:Add"
     assert wants_openvino_ir(entry({"backend": "torch", "dtype": "float32"})) is None
     args = (Arch.preset("S"), "sha", (96, 192), 8)
     plain, default, quantized = (artifact_key(*args, None, v) for v in (None, "float32:deformconv", "int8:columns"))
@@ -198,3 +203,23 @@ def test_an_int8_or_columns_table_gets_its_own_ir_variant_and_key() -> None:
     assert default == hashlib.sha256(old.encode()).hexdigest()[:24]
     # the builds' thread count decides the weights' last bits, so it is in the key when the service knows it
     assert artifact_key(*args, threads=2) != artifact_key(*args, threads=1) != artifact_key(*args)
+
+
+@pytest.mark.parametrize(
+    ("variant", "expected"),
+    [
+        ("int8:columns:Add+GroupConvolution", ("int8", "columns", ("Add", "GroupConvolution"))),
+        ("int8:deformconv:", ("int8", "deformconv", ())),  # everything quantized
+        ("int8:deformconv", ("int8", "deformconv", None)),  # a variant from before kept types: the shipped set
+    ],
+)
+def test_the_builder_quantizes_an_int8_variant_as_it_names(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, variant: str, expected: tuple
+) -> None:
+    from easnet_search import openvino_ir
+
+    made: list[tuple] = []
+    monkeypatch.setattr(openvino_ir, "subnet_model", lambda sub, res, *args: made.append(args) or "model")
+    monkeypatch.setattr(openvino_ir, "save_ir", lambda model, path: made.append((model, Path(path).name)))
+    SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino=variant)
+    assert made == [expected, ("model", IR_XML_FILE)]
