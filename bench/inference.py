@@ -122,7 +122,8 @@ def _backends(args: argparse.Namespace) -> None:
     for name in args.presets:
         sub = net.extract(Arch.preset(name), recalibrate=None).eval()
         row: dict[str, float] = {"params": sub.num_params(), "flops": count_flops(sub, res)}
-        med = harness.medians(harness.alternate(backend_modes(sub, res), args.rounds, args.warmup))
+        modes = {k: v for k, v in backend_modes(sub, res).items() if k not in args.skip}
+        med = harness.medians(harness.alternate(modes, args.rounds, args.warmup))
         row.update({f"{m}_s": v for m, v in med.items()})
         presets[name] = row
     info["bf16_vs_fp32_reference"] = bf16_reference_error()
@@ -237,6 +238,13 @@ def _add_backends(p: argparse.ArgumentParser) -> None:
     harness.add_presets(p)
     harness.add_rounds(p, 5, 1)
     harness.add_json(p)
+    p.add_argument(
+        "--skip",
+        action="append",
+        default=[],
+        choices=BACKEND_MODES,
+        help="leave a mode out (repeatable; e.g. torch_bf16 where the CPU emulates bf16, ~10x slower)",
+    )
 
 
 def _add_deform(p: argparse.ArgumentParser) -> None:
