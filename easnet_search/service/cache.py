@@ -160,9 +160,9 @@ class ArtifactCache(EarlyFiles, Records):
         try:
             os.stat(self.root / key / ENTRY_FILE)
         except (FileNotFoundError, NotADirectoryError):
-            return KEY_RE.fullmatch(key) is not None
+            return True
         except OSError:
-            return False  # unreadable: ``lookup`` decides
+            pass  # unreadable: ``lookup`` decides
         return False
 
     def _check_files(self, entry: Entry) -> str | None:

@@ -94,7 +94,7 @@ class EarlyFiles:
         except FileNotFoundError:
             return {}
         except OSError:
-            return None
+            pass  # unreadable: ``early_sha256`` decides
         return None
 
     def early_sha256(self, key: str) -> dict[str, str]:

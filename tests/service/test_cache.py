@@ -138,7 +138,9 @@ def test_files_published_before_the_build_ends_are_served_only_while_intact(tmp_
     def build(folder: Path, publish) -> None:  # type: ignore[no-untyped-def]
         (folder / "weights.safetensors").write_bytes(b"w" * 100)
         assert cache.open_early(KEY, "weights.safetensors") is None  # not published yet
+        assert cache.known_early_sha256(KEY) == {} and cache.absent(KEY)  # said by stats alone
         publish()
+        assert cache.known_early_sha256(KEY) is None  # published: to be read and checked (early_sha256)
         entry, handle = cache.open_early(KEY, "weights.safetensors")  # type: ignore[misc]
         with handle:
             seen["early"] = (handle.read(), entry.sha256("weights.safetensors"))
@@ -155,6 +157,7 @@ def test_files_published_before_the_build_ends_are_served_only_while_intact(tmp_
     assert seen["sha"] == {"weights.safetensors": sha} and seen["altered"] is None
     # once the entry is complete nothing is early any more
     assert cache.open_early(KEY, "weights.safetensors") is None and cache.early_sha256(KEY) == {}
+    assert not cache.absent(KEY) and cache.known_early_sha256(KEY) == {}
 
 
 def test_an_early_marker_naming_another_folder_is_ignored(tmp_path: Path) -> None:
