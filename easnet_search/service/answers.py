@@ -16,7 +16,15 @@ from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
 from easnet_search.latency.catalog import TableEntry
-from easnet_search.service.builder import ARTIFACT_FORMAT, DEFAULT_IR, IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
+from easnet_search.service.builder import (
+    ARTIFACT_FORMAT,
+    DEFAULT_IR,
+    IR_BIN_FILE,
+    IR_XML_FILE,
+    ONNX_FILE,
+    WEIGHTS_FILE,
+    ir_variant,
+)
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.cache_entry import Entry
@@ -70,7 +78,7 @@ def wants_openvino_ir(entry: TableEntry) -> str | None:
     from easnet_search.quantize import KEEP
 
     keep = options.get("keep")
-    return f"int8:{deform}:{'+'.join(str(t) for t in (KEEP if keep is None else keep))}"
+    return ir_variant("int8", deform, KEEP if keep is None else keep)
 
 
 #: ``_table_variant`` per (table fingerprint, lowered): hashing a table's JSON was a third of a new budget's search

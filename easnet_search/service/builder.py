@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,6 +32,17 @@ DEFAULT_IR = "float32:deformconv"
 IR_BIN_FILE = "model.bin"
 #: /2: BN recalibration runs channels-last, so weights differ from /1's in their last bits
 ARTIFACT_FORMAT = "easnet-service-artifact/2"
+
+
+def ir_variant(precision: str, deform: str, keep: Sequence[str] | None = None) -> str:
+    """The IR variant string of ``precision`` and ``deform`` (with ``keep``, the types an int8 graph keeps in float)."""
+    return f"{precision}:{deform}" if keep is None else f"{precision}:{deform}:{'+'.join(str(t) for t in keep)}"
+
+
+def parse_ir_variant(variant: str) -> tuple[str, str, tuple[str, ...] | None]:
+    """``ir_variant``'s arguments back from its string (``keep`` None when the variant names none)."""
+    precision, deform, *kept = variant.split(":")
+    return precision, deform, tuple(t for t in kept[0].split("+") if t) if kept else None
 
 
 def state_dict_sha256(net: nn.Module) -> str:
@@ -93,8 +104,7 @@ class SubnetBuilder:
         if openvino == DEFAULT_IR:  # read from the very ONNX file served beside it
             openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
             return
-        precision, deform, *kept = openvino.split(":")
-        keep = tuple(t for t in kept[0].split("+") if t) if kept else None
+        precision, deform, keep = parse_ir_variant(openvino)
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")
             model = openvino_ir.subnet_model(sub, resolution, precision, deform, keep)
