@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
 
 import torch
 
+from easnet_search.modules.aggregation import MAX_DISP
 from easnet_search.train.loss import valid_mask
+
+#: the metrics ``StereoMetrics.summary`` gives as rates or errors (not counts), the ones a mean over pairs averages
+METRICS = ("epe", "bad1", "bad2", "bad3", "d1")
 
 
 @dataclass
@@ -21,11 +26,18 @@ class StereoMetrics:
     pixels: int = 0
     pairs: int = 0
 
-    def update(self, pred: torch.Tensor, gt: torch.Tensor) -> None:
-        """Add one batch: ``pred`` and ``gt`` are ``[B, H, W]`` in pixels; gt 0 marks invalid."""
+    def update(
+        self, pred: torch.Tensor, gt: torch.Tensor, mask: torch.Tensor | None = None, max_disp: float = MAX_DISP
+    ) -> None:
+        """Add one batch: ``pred`` and ``gt`` are ``[B, H, W]`` in pixels; gt 0 marks invalid, as does gt at or
+        beyond ``max_disp`` (the network's range; ``inf`` scores every ground-truth pixel, as the benchmarks do);
+        ``mask`` (bool, same shape) keeps only the pixels where it is True (e.g. the non-occluded ones)."""
         if pred.shape != gt.shape:
             raise ValueError(f"prediction {list(pred.shape)} and ground truth {list(gt.shape)} differ in shape")
-        mask = valid_mask(gt)
+        if mask is not None and mask.shape != gt.shape:
+            raise ValueError(f"mask {list(mask.shape)} and ground truth {list(gt.shape)} differ in shape")
+        valid = valid_mask(gt, max_disp)
+        mask = valid if mask is None else valid & mask.bool()
         err = (pred.float() - gt.float()).abs()[mask]
         g = gt.float()[mask]
         self.abs_err_sum += float(err.sum())
@@ -52,3 +64,12 @@ class StereoMetrics:
     def to_json(self) -> dict[str, float]:
         """The raw counters (for merging across processes)."""
         return asdict(self)
+
+
+def mean_over_pairs(summaries: Iterable[Mapping[str, float]]) -> dict[str, float]:
+    """Each of ``METRICS`` averaged over pairs (each pair weighs the same, as the benchmarks' tables do), with the
+    number of pairs; an empty input gives ``{"pairs": 0}``."""
+    rows = list(summaries)
+    if not rows:
+        return {"pairs": 0}
+    return {**{k: sum(float(r[k]) for r in rows) / len(rows) for k in METRICS}, "pairs": len(rows)}

@@ -20,6 +20,15 @@ from easnet_search.data.readers import (
     read_sintel_disparity,
     write_pfm,
 )
+from easnet_search.data.real_pairs import (
+    RealPair,
+    RealPairDamaged,
+    RealPairs,
+    RealPairsError,
+    RealPairsMissing,
+    default_real_pairs_path,
+    load_real_pairs,
+)
 from easnet_search.data.specs import DATASETS, make_dataset
 from easnet_search.data.synthetic import MIN_DISP, SyntheticSample, SyntheticStereo, load_photo_textures
 
@@ -29,6 +38,11 @@ __all__ = [
     "Interleaved",
     "KITTI2015",
     "MIN_DISP",
+    "RealPair",
+    "RealPairDamaged",
+    "RealPairs",
+    "RealPairsError",
+    "RealPairsMissing",
     "EvalTransform",
     "SceneFlow",
     "SceneFlowSample",
@@ -38,9 +52,11 @@ __all__ = [
     "SyntheticSample",
     "SyntheticStereo",
     "TrainAugment",
+    "default_real_pairs_path",
     "default_sample_path",
     "denormalize",
     "load_photo_textures",
+    "load_real_pairs",
     "make_dataset",
     "normalize",
     "read_disparity",

@@ -1,4 +1,5 @@
-"""Dataset specs (``sceneflow-sample[:<path>]``, ``synthetic[:<length>]``, ``<name>:<root>``) and their registry."""
+"""Dataset specs (``sceneflow-sample[:<path>]``, ``real-pairs[:<path>]``, ``synthetic[:<length>]``,
+``<name>:<root>``) and their registry."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from collections.abc import Callable
 from torch.utils.data import Dataset
 
 from easnet_search.data.datasets import KITTI2012, KITTI2015, SceneFlow, SceneFlowSample, Sintel, StereoFolder
+from easnet_search.data.real_pairs import RealPairs
 from easnet_search.data.synthetic import SyntheticStereo
 
 __all__ = ["DATASETS", "make_dataset"]
@@ -38,6 +40,7 @@ def _rooted(name: str, cls: Callable[[str], Dataset]) -> Callable[[str | None], 
 #: spec name -> factory taking the part after the first ':' (None when absent)
 DATASETS: dict[str, Callable[[str | None], Dataset]] = {
     "sceneflow-sample": lambda arg: SceneFlowSample(arg or None),
+    "real-pairs": lambda arg: RealPairs(arg or None),
     "synthetic": _synthetic,
     "sceneflow": _rooted("sceneflow", SceneFlow),
     "kitti2012": _rooted("kitti2012", KITTI2012),
@@ -48,8 +51,8 @@ DATASETS: dict[str, Callable[[str | None], Dataset]] = {
 
 
 def make_dataset(spec: str) -> Dataset:
-    """A dataset from a spec: ``sceneflow-sample[:<path>]``, ``synthetic[:<length>]`` or ``<name>:<root>``
-    with name in sceneflow, kitti2012, kitti2015, sintel, folder (defaults for the other options)."""
+    """A dataset from a spec: ``sceneflow-sample[:<path>]``, ``real-pairs[:<path>]``, ``synthetic[:<length>]`` or
+    ``<name>:<root>`` with name in sceneflow, kitti2012, kitti2015, sintel, folder (defaults for the other options)."""
     name, sep, arg = spec.partition(":")
     factory = DATASETS.get(name.strip().lower())
     if factory is None:

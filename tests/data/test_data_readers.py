@@ -56,6 +56,30 @@ def test_pfm_big_endian_bottom_up(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
+    ("scale", "order"),
+    [(-1.0, "<"), (-0.5, "<"), (1.0, ">"), (2.5, ">")],
+    ids=["little-1", "little-half", "big-1", "big-2.5"],
+)
+def test_pfm_scale_sign_is_the_byte_order(tmp_path: Path, scale: float, order: str) -> None:
+    # rows stored bottom-up; the scale's sign picks the byte order and its magnitude is ignored; inf survives
+    path = tmp_path / "e.pfm"
+    stored = [7.0, np.inf, 9.5, 1.25, -2.0, 3.0]  # bottom row, then top row
+    path.write_bytes(f"Pf\n3 2\n{scale}\n".encode() + struct.pack(f"{order}6f", *stored))
+    expected = np.array([[1.25, -2.0, 3.0], [7.0, np.inf, 9.5]], np.float32)
+    np.testing.assert_array_equal(read_pfm(path), expected)
+
+
+def test_kitti_16_bit_png_values(tmp_path: Path) -> None:
+    # the full 16-bit range: 0 (invalid), 1/256, 255 and 255 + 255/256 (the largest KITTI disparity)
+    raw = np.array([[0, 1, 256 * 255, 65535]], np.uint16)
+    Image.fromarray(raw).save(tmp_path / "k16.png")
+    assert Image.open(tmp_path / "k16.png").mode.startswith("I")
+    np.testing.assert_array_equal(
+        read_kitti_disparity(tmp_path / "k16.png"), np.array([[0.0, 1 / 256, 255.0, 65535 / 256]], np.float32)
+    )
+
+
+@pytest.mark.parametrize(
     "content",
     [
         b"P6\n2 2\n255\n" + bytes(12),
