@@ -8,7 +8,6 @@ from dataclasses import asdict, dataclass
 import torch
 
 from easnet_search.modules.aggregation import MAX_DISP
-from easnet_search.train.loss import valid_mask
 
 #: the metrics ``StereoMetrics.summary`` gives as rates or errors (not counts), the ones a mean over pairs averages
 METRICS = ("epe", "bad1", "bad2", "bad3", "d1")
@@ -36,7 +35,9 @@ class StereoMetrics:
             raise ValueError(f"prediction {list(pred.shape)} and ground truth {list(gt.shape)} differ in shape")
         if mask is not None and mask.shape != gt.shape:
             raise ValueError(f"mask {list(mask.shape)} and ground truth {list(gt.shape)} differ in shape")
-        valid = valid_mask(gt, max_disp)
+        # train.loss.valid_mask's rule, written here: importing easnet_search.train would import the trainer, whose
+        # checkpoint evaluation imports easnet_search.evaluate, which imports this module (a cycle)
+        valid = (gt > 0) & (gt < max_disp)
         mask = valid if mask is None else valid & mask.bool()
         err = (pred.float() - gt.float()).abs()[mask]
         g = gt.float()[mask]

@@ -50,7 +50,11 @@ def test_unbounded_range_scores_every_ground_truth_pixel():
     s = m.summary()
     # the 250 px pixel joins with a 10 px error: > 3 px and 4 % of 250, so bad-k but not D1
     assert s["pixels"] == 7
-    assert s["epe"] == pytest.approx(23.5 / 7) and s["bad3"] == pytest.approx(300 / 7) and s["d1"] == pytest.approx(100 / 7)
+    assert (
+        s["epe"] == pytest.approx(23.5 / 7)
+        and s["bad3"] == pytest.approx(300 / 7)
+        and s["d1"] == pytest.approx(100 / 7)
+    )
 
 
 def test_mask_keeps_only_its_pixels():

@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from easnet_search import __version__
+from easnet_search.extras import MissingExtra
 
 log = logging.getLogger(__name__)
 
@@ -117,8 +118,9 @@ def parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argpar
 def run_command(prog: str, run: RunFn, args: argparse.Namespace) -> int:
     """Call ``run``; every failure becomes one line on stderr and a non-zero exit code, never a traceback.
 
-    ``ValueError`` (bad input, a budget nothing meets) exits 2; a missing or unreadable file, a supernet that
-    cannot be loaded and any other error exit 1. ``-vv`` logs the traceback too.
+    ``ValueError`` (bad input, a budget nothing meets) exits 2; a missing or unreadable file (``OSError``, the
+    real pairs' ``RealPairsError`` among them), a supernet that cannot be loaded, an optional extra that is not
+    installed (``MissingExtra``) and any other error exit 1. ``-vv`` logs the traceback too.
     """
     try:
         return int(run(args))
@@ -129,7 +131,7 @@ def run_command(prog: str, run: RunFn, args: argparse.Namespace) -> int:
         log.debug("%s failed", prog, exc_info=True)
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except (OSError, CommandError) as exc:
+    except (OSError, CommandError, MissingExtra) as exc:
         log.debug("%s failed", prog, exc_info=True)
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from easnet_search.cli.core import EXIT_OK, register
@@ -114,7 +115,9 @@ def _eval_arguments(parser: argparse.ArgumentParser) -> None:
         default=EVAL_DATA,
         help="synthetic (the fixed synthetic validation set; default), synthetic-detail (its Scene Flow-like "
         "twin: thin structures, textureless layers), sceneflow-sample[:<folder>] (the real "
-        "Scene Flow pair, found through EASNET_SAMPLE_DIR or ../shared) or <name>:<root> (sceneflow, kitti2012, "
+        "Scene Flow pair, found through EASNET_SAMPLE_DIR or ../shared), real-pairs[:<folder>] (the real pairs with "
+        "ground truth, found through EASNET_REAL_PAIRS or ../shared/data/real-pairs: per pair and per dataset, and "
+        "--arch may also be a .onnx, OpenVINO .xml or .safetensors file) or <name>:<root> (sceneflow, kitti2012, "
         "kitti2015, sintel, folder)",
     )
     add_resolution_option(
@@ -122,6 +125,20 @@ def _eval_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--limit", type=int, default=None, help="evaluate at most N pairs")
     parser.add_argument("--synthetic-pairs", type=int, default=16, help="size of the synthetic validation set")
+    parser.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="with --data real-pairs: also run a classical matcher on each pair: sgbm (OpenCV StereoSGBM with the "
+        "real-pairs README's settings; needs the optional extra: pip install 'easnet-search[sgbm]')",
+    )
+    parser.add_argument(
+        "--save-vis",
+        default=None,
+        metavar="DIR",
+        help="with --data real-pairs: write DIR/<pair>.png (left image, ground truth, prediction, error map)",
+    )
     add_recalibrate_option(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -133,10 +150,48 @@ def _eval_dataset(spec: str, synthetic_pairs: int) -> Any:
     return VALIDATION_SETS[spec](synthetic_pairs) if spec in VALIDATION_SETS else make_dataset(spec)
 
 
+def _eval_real_pairs(args: argparse.Namespace, folder: str | None) -> int:
+    """``easnet eval --data real-pairs[:DIR]``: per pair and per dataset, beside ``--baseline``s."""
+    from easnet_search.real_eval import evaluate_real_pairs
+    from easnet_search.real_report import format_report
+
+    resolution = parse_resolution_option(args.resolution) if args.resolution else None
+    recalibrate = non_negative("--recalibrate", args.recalibrate)
+    if args.limit is not None and args.limit < 1:
+        raise ValueError(f"--limit must be >= 1, got {args.limit}")
+    report = evaluate_real_pairs(
+        args.arch,
+        folder or None,
+        resolution,
+        baselines=args.baseline,
+        supernet=lambda: load_supernet(args.supernet),
+        recalibrate=recalibrate,
+        limit=args.limit,
+        vis_dir=args.save_vis,
+    )
+    if args.json:
+        print(json.dumps({**report.to_json(), "data": args.data}))
+    else:
+        print(format_report(report))
+    if args.save_vis:
+        print(f"wrote {len({r.pair for r in report.pairs})} pictures to {args.save_vis}", file=sys.stderr)
+    return EXIT_OK
+
+
+#: dataset spec name -> its own evaluation (the others: one pixel-weighted row, ``evaluate``)
+EVALUATIONS = {"real-pairs": _eval_real_pairs}
+
+
 @register("eval", "EPE, D1 and bad-1/2/3 of a sub-network on a dataset", _eval_arguments)
 def _eval(args: argparse.Namespace) -> int:
     from easnet_search.evaluate import evaluate
 
+    name, _, rest = args.data.partition(":")
+    special = EVALUATIONS.get(name.strip().lower())
+    if special is not None:
+        return special(args, rest)
+    if args.baseline or args.save_vis:
+        raise ValueError(f"--baseline and --save-vis are for --data real-pairs, not {args.data!r}")
     arch = parse_arch(args.arch)
     resolution = parse_resolution_option(args.resolution) if args.resolution else None
     recalibrate = non_negative("--recalibrate", args.recalibrate)

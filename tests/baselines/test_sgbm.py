@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import sys
 
 import numpy as np
 import pytest
 import torch
 from real_pairs_fakes import textured_pair
+from shared_data import SHARED, needs
 
 from easnet_search.baselines import BASELINES, baseline
 from easnet_search.baselines.sgbm import fill_holes, num_disparities, sgbm_disparity, sgbm_predict
@@ -83,3 +85,57 @@ def test_without_opencv_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatc
     left = np.zeros((16, 32, 3), np.uint8)
     with pytest.raises(MissingExtra, match=r"easnet-search\[sgbm\]"):
         sgbm_disparity(left, left)
+
+
+def test_the_readmes_settings_reach_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
+    cv2 = pytest.importorskip("cv2")
+    seen: dict = {}
+    real = cv2.StereoSGBM_create
+
+    def record(**kwargs: object) -> object:
+        seen.update(kwargs)
+        return real(**kwargs)
+
+    monkeypatch.setattr(cv2, "StereoSGBM_create", record)
+    left, right = textured_pair((48, 200), 4)
+    sgbm_disparity(left, right)
+    assert seen == {
+        "minDisparity": 0,
+        "numDisparities": 48,  # 192 * 200 / 960 = 40, rounded up to 48
+        "blockSize": 5,
+        "P1": 8 * 25,
+        "P2": 32 * 25,
+        "uniquenessRatio": 10,
+        "speckleWindowSize": 100,
+        "speckleRange": 2,
+        "mode": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    }
+
+
+def test_the_baseline_matches_grey_images() -> None:
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(5)
+    left, right = textured_pair((48, 96), 5)
+    # colour the texture differently per channel: matching RGB would differ from matching its grey
+    tint = rng.uniform(0.3, 1.0, 3).astype(np.float32)
+    left, right = ((x * tint).astype(np.uint8) for x in (left, right))
+    grey = [cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in (left, right)]
+    as_tensor = [torch.from_numpy(x.transpose(2, 0, 1).astype(np.float32) / 255.0) for x in (left, right)]
+    np.testing.assert_array_equal(sgbm_predict(*as_tensor)[0].numpy(), sgbm_disparity(*grey))
+
+
+REAL_PAIRS = SHARED / "data" / "real-pairs"
+
+
+@needs(REAL_PAIRS / "sgbm-baseline.txt", "the real pairs and their SGBM baseline")
+@pytest.mark.parametrize("pair", ["eth3d-playground_1l", "middlebury2014Q-Piano"])
+def test_the_shared_baseline_file_is_reproduced(pair: str) -> None:
+    pytest.importorskip("cv2")
+    from easnet_search.data.real_pairs import load_real_pair
+
+    line = next(x for x in (REAL_PAIRS / "sgbm-baseline.txt").read_text().splitlines() if x.startswith(pair + ":"))
+    expected = float(re.search(r"EPE ([0-9.]+) px", line).group(1))
+    real = load_real_pair(REAL_PAIRS / pair)
+    disp, _ = sgbm_predict(real.left, real.right)
+    valid = real.disp > 0
+    assert float((disp - real.disp).abs()[valid].mean()) == pytest.approx(expected, abs=0.01)
