@@ -1,4 +1,5 @@
-"""The test suite's root: its folder holds helpers every test folder imports (``shared_data``, ``net_helpers``).
+"""The test suite's root: its folder holds helpers every test folder imports (``shared_data``, ``net_helpers``,
+``machine_keys``).
 
 Under pytest-xdist (the README's command runs ``-n auto``) every worker gets its share of the cores: torch's
 default of one thread per core in each of N workers would put N times the threads on the cores, and an
@@ -10,6 +11,12 @@ from __future__ import annotations
 import os
 
 import pytest
+
+from machine_keys import AMX_XEON, as_env
+
+# the suite answers as the machine the shipped Xeon tables were profiled on, whatever machine runs it (tests of
+# another machine set their own key); servers and CLIs the tests start inherit it
+os.environ.setdefault("EASNET_MACHINE_KEY", as_env(AMX_XEON))
 
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1 and "OMP_NUM_THREADS" not in os.environ:

@@ -136,62 +136,6 @@ def _latency(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _calibrate_arguments(parser: argparse.ArgumentParser) -> None:
-    add_device_option(parser, required=True)
-    add_resolution_option(parser, None, "with --device a family or device: its table at HxW")
-    parser.add_argument(
-        "-o",
-        "--output",
-        default=None,
-        help="where to write the recalibrated table (default: over the table's own file; for a table shipped "
-        "with the package, <first folder of EASNET_TABLES_DIR>/<name>.json, which shadows the shipped one)",
-    )
-    parser.add_argument("--repetitions", type=int, default=3, help="timed runs per sub-network (default: 3)")
-    add_supernet_option(parser)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-@register(
-    "calibrate", "refit a latency table's calibration on this machine, now (about a minute)", _calibrate_arguments
-)
-def _calibrate(args: argparse.Namespace) -> int:
-    from easnet_search.latency import TableCatalog
-    from easnet_search.latency.calibrate import calibrate_table
-    from easnet_search.latency.folders import calibrate_hint, shipped_dir, user_tables_dir
-
-    resolution = parse_resolution_option(args.resolution) if args.resolution else None
-    entry = TableCatalog().resolve(args.device, resolution)
-    packaged = entry.path is None or entry.path.resolve().is_relative_to(shipped_dir().resolve())
-    if args.output is not None:
-        output = Path(args.output)
-    elif not packaged:
-        assert entry.path is not None
-        output = entry.path
-    elif (own := user_tables_dir()) is not None:  # a shipped table: its copy shadows it from the user's folder
-        output = own / f"{entry.name}.json"
-    else:
-        raise ValueError(
-            f"{entry.name} is shipped with easnet and is not rewritten; give -o PATH.json, or write the copy "
-            f"where it shadows the shipped one: {calibrate_hint(entry.name)}"
-        )
-    if output.suffix != ".json":
-        raise ValueError(f"--output {str(output)!r} must be a .json file (the table's name is its stem)")
-    report = calibrate_table(entry.table, load_supernet(args.supernet), repetitions=args.repetitions)
-    report.table.save(output)
-    figures = report.figures()
-    if args.json:
-        print(json.dumps({"table": entry.name, "output": str(output), **figures}))
-        return EXIT_OK
-    before, after = figures["before"], figures["after"]
-    print(
-        f"calibrated {entry.name} on {len(report.archs)} sub-networks in {figures['seconds']:.0f} s -> {output}\n"
-        f"  before: {100 * before['within_10pct']:.0f} % within +/-10 %, MAPE {before['mape']:.1f} %\n"
-        f"  after:  {100 * after['within_10pct']:.0f} % within +/-10 %, MAPE {after['mape']:.1f} % (on the same "
-        "measurements)"
-    )
-    return EXIT_OK
-
-
 def _profile_resize_arguments(parser: argparse.ArgumentParser) -> None:
     add_device_option(parser, required=True)
     parser.add_argument(

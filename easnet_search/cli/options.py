@@ -88,9 +88,11 @@ def export_subnet(
     resolution: tuple[int, int],
     show_warnings: bool = False,
     precision: str = "float32",
+    ir_variant: str | None = None,
 ) -> list[Path]:
     """Write ``sub`` as ONNX or OpenVINO IR at ``resolution``, or as safetensors (+ .json sidecar); the paths written.
-    ``precision`` int8 quantizes an OpenVINO IR (the other formats are float32)."""
+    ``precision`` int8 quantizes an OpenVINO IR (the other formats are float32); ``ir_variant`` (an
+    ``artifacts.table_ir_variant``: the graph a table was profiled on) decides the IR in its place."""
     if fmt not in WRITERS:
         raise ValueError(f"unknown export format {fmt!r}; accepted formats: {sorted(WRITERS)}")
     if precision not in PRECISIONS:
@@ -100,6 +102,10 @@ def export_subnet(
     with warnings.catch_warnings():
         if not show_warnings:  # the tracer's constant-shape warnings are expected for a fixed-size export
             warnings.simplefilter("ignore")
+        if fmt == "openvino" and ir_variant is not None:
+            from easnet_search.artifacts import write_ir
+
+            return write_ir(sub, resolution, Path(output), ir_variant)
         return WRITERS[fmt](sub, Path(output), resolution, precision)
 
 

@@ -242,6 +242,11 @@ def _search(args: argparse.Namespace) -> int:
     else:
         how = f"{result.evaluations} sub-networks scored, {len(result.pareto)} on the Pareto front"
     note = sys.stderr if args.json else sys.stdout  # with --json, stdout holds the JSON object only
+    from easnet_search.latency.machine import mismatch_warning
+
+    elsewhere = mismatch_warning(table.name, table.meta)  # whose latency it is, said before anything else
+    if elsewhere is not None:
+        print(elsewhere, file=sys.stderr)
     machine = level if level is not None else None if args.no_machine_check else _machine_check(table)
     if level is None and machine is not None and machine.off:
         print(f"warning: {machine.message()}", file=sys.stderr)
@@ -261,6 +266,7 @@ def _search(args: argparse.Namespace) -> int:
                 ("predicted EPE", f"{choice.predicted_epe:.3f} px"),
                 ("EPE scale", choice.epe_unit),
                 ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
+                ("latency source", choice.latency_source),
                 ("params", f"{choice.params / 1e6:.3f} M"),
                 ("FLOPs", f"{choice.flops / 1e9:.3f} GFLOPs"),
                 ("searched", how),
@@ -269,11 +275,16 @@ def _search(args: argparse.Namespace) -> int:
             ]
         )
     if net is not None and any(path for path, _ in writes):
+        from easnet_search.artifacts import table_ir_variant
+
+        variant = table_ir_variant(table.meta)  # the graph the latency was promised for (an int8 table's: int8)
         sub = net.extract(choice.arch, args.recalibrate).eval()
         sub = sub.running_at(choice.run if choice.run != choice.resolution else None)  # camera in, camera out
         for path, fmt in writes:
             if path:
-                written = export_subnet(sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0)
+                written = export_subnet(
+                    sub, path, fmt, choice.resolution, show_warnings=args.verbose > 0, ir_variant=variant
+                )
                 fixed = "" if fmt == "safetensors" else " (fixed input 1x3x{}x{} per image)".format(*choice.resolution)
                 print(f"wrote {' and '.join(str(p) for p in written)}{fixed}", file=note)
     if args.plot:

@@ -153,8 +153,8 @@ class TableCatalog:
         """The table for ``device`` (default: this machine's CPU) at ``resolution`` (default: the device's).
 
         ``device`` is a table name, a table family, a ``meta.device`` value or (with ``allow_paths``) a table
-        file. Among several candidates, a float one wins over an INT8 one, then the one profiled on this
-        machine's CPU/GPU model, then one at 540x960, then a validated one, then the fastest (its fastest
+        file. Among several candidates, a float one wins over an INT8 one, then the one measured on a machine
+        with this machine's key (else the closest key, ``latency.machine``), then one at 540x960, then a validated one, then the fastest (its fastest
         sub-network); two equally suitable ones are
         an error for a named device, and decided by name for the default (which must always answer). Raises ``UnknownDevice`` or ``ResolutionNotProfiled``
         (both ``TableError``).
@@ -223,11 +223,15 @@ def _candidates(entries: Iterable[TableEntry], device: str, exact: TableEntry | 
     return [e for e in entries if machine.device_kind(e.table.meta.get("device")) == machine.device_kind(device)]
 
 
-def _rank(entry: TableEntry) -> tuple[bool, ...]:
-    """Smaller is better: not quantized (``is_quantized``), profiled on this machine's CPU/GPU model, at the
-    default resolution, validated."""
-    here = machine.profiled_here(entry.table.meta)
-    return (is_quantized(entry.table), not here, entry.resolution != DEFAULT_RESOLUTION, not is_validated(entry.table))
+def _rank(entry: TableEntry) -> tuple[float | bool, ...]:
+    """Smaller is better: not quantized (``is_quantized``: INT8 changes the EPE the accuracy model predicts),
+    measured on a machine with this machine's key (else the closest key), at the default resolution, validated."""
+    return (
+        is_quantized(entry.table),
+        machine.key_distance(entry.table.meta),
+        entry.resolution != DEFAULT_RESOLUTION,
+        not is_validated(entry.table),
+    )
 
 
 def _pick(device: str, candidates: list[TableEntry], res: tuple[int, int] | None, strict: bool) -> TableEntry:

@@ -8,7 +8,7 @@ one way from a device name and a camera resolution to a ``TableFamily``:
 - a table name (or file) fixes the run resolution to that table's; the camera defaults to it;
 - a family, or a device (``cpu``, ``cuda``), offers every table of the family at or below the camera, which
   defaults to 540x960 (a family with no table at 540x960: its largest table's resolution); among several
-  families of a device, the one profiled on this machine's model wins, then the one reaching the largest run
+  families of a device, a float one wins, then the one measured under this machine's key (else the closest key), then the one reaching the largest run
   resolution, then a validated one, then the fastest there, then the name.
 """
 
@@ -148,7 +148,7 @@ def _family_rank(family: TableFamily) -> tuple:
     h, w = top.resolution
     return (
         is_quantized(top.table),  # as the catalog's default: INT8 only when named
-        not machine.profiled_here(top.table.meta),
+        machine.key_distance(top.table.meta),  # this machine's key, else the closest
         -(h * w),
         not is_validated(top.table),
         round(top.fastest_ms, 3),

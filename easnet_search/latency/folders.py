@@ -1,5 +1,5 @@
 """Where latency tables live: the shipped folder, the folders of ``EASNET_TABLES_DIR`` (the first of them is the
-user's own, searched before the shipped one), and the command that puts a calibrated copy there."""
+user's own, searched before the shipped one), and the command that puts a recalibrated copy there."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def env_dirs() -> list[Path]:
 
 
 def user_tables_dir() -> Path | None:
-    """Where a copy of a shipped table goes (``easnet calibrate``): the first folder of ``EASNET_TABLES_DIR``."""
+    """Where a copy of a shipped table goes (``easnet onboard --quick``): the first folder of ``EASNET_TABLES_DIR``."""
     dirs = env_dirs()
     return dirs[0] if dirs else None
 
@@ -28,8 +28,8 @@ def user_tables_dir() -> Path | None:
 def calibrate_hint(name: str) -> str:
     """The command that writes a calibrated copy of table ``name`` where the catalog finds it first."""
     if user_tables_dir() is not None:
-        return f"`easnet calibrate --device {name}`"
+        return f"`easnet onboard --quick --device {name}`"
     return (
         f"`export {TABLES_ENV}=$HOME/.easnet/tables` (a folder of your own, searched before the shipped one), "
-        f"then `easnet calibrate --device {name}`"
+        f"then `easnet onboard --quick --device {name}`"
     )

@@ -20,7 +20,7 @@ import torch
 from easnet_search.arch import Arch
 from easnet_search.latency.backends import RunOnce, make_backend
 from easnet_search.latency.calibrate import fit_calibration, validation_figures
-from easnet_search.latency.machine import device_model
+from easnet_search.latency.machine import device_kind, device_model, this_machine
 from easnet_search.latency.pieces import iter_pieces, num_pieces
 from easnet_search.latency.table import LatencyTable
 from easnet_search.latency.timing import image_pair, summarize, time_runs
@@ -178,6 +178,7 @@ def profile_table(
     meta = {
         "device": device,
         "device_model": device_model(device),
+        "machine_key": this_machine(backend, device_kind(device)).to_json(),
         "backend": backend,
         "dtype": dtype,
         "resolution": list(resolution),

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from easnet_search.arch import REFINE_CHOICES, Arch
+from easnet_search.latency import machine
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.encoding import arch_flops, arch_params
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
@@ -41,6 +42,10 @@ class SubnetChoice:
     run_resolution: tuple[int, int] | None = None
     #: of ``predicted_latency_ms``, what the in-graph resizes add (0 when run at the camera's resolution)
     resize_ms: float = 0.0
+    #: whose latency it is (``latency.machine.LATENCY_SOURCES``): measured-here, onboarded or other-machine
+    latency_source: str = "other-machine"
+    #: the machine key the table was measured under (``meta.machine_key``), None when it records none
+    profiled_on: dict[str, Any] | None = None
 
     @property
     def run(self) -> tuple[int, int]:
@@ -59,7 +64,8 @@ class SubnetChoice:
 
     def to_json(self) -> dict[str, Any]:
         """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops" (at the run
-        resolution), "device", "resolution": camera "HxW", "run_resolution": "HxW", "resize_ms"}``."""
+        resolution), "device", "resolution": camera "HxW", "run_resolution": "HxW", "resize_ms", "latency_source",
+        "profiled_on"}``."""
         return {
             "arch": self.arch.to_json(),
             "predicted_epe": self.predicted_epe,
@@ -71,6 +77,8 @@ class SubnetChoice:
             "resolution": format_resolution(self.resolution),
             "run_resolution": format_resolution(self.run),
             "resize_ms": self.resize_ms,
+            "latency_source": self.latency_source,
+            "profiled_on": self.profiled_on,
         }
 
 
@@ -119,6 +127,7 @@ def choice_of(
     """The ``SubnetChoice`` of ``arch`` on ``table`` (exact parameters and FLOPs at its resolution)."""
     resolution = tuple(int(v) for v in table.resolution)
     params, flops = subnet_cost(arch, resolution)  # type: ignore[arg-type]
+    source = machine.source_json(getattr(table, "meta", None) or {})
     return SubnetChoice(
         arch=arch,
         predicted_epe=float(predicted_epe),
@@ -128,6 +137,8 @@ def choice_of(
         table_name=table.name,
         resolution=(resolution[0], resolution[1]),
         epe_unit=unit,
+        latency_source=source["latency_source"],
+        profiled_on=source["profiled_on"],
     )
 
 

@@ -32,6 +32,14 @@ def user_fronts_dir() -> Path:
     return Path(base) / "easnet" / "fronts"
 
 
+def default_front_dirs() -> list[Path]:
+    """Where fronts are looked for: the shipped ones, the ``fronts/`` beside each ``EASNET_TABLES_DIR`` folder's
+    tables (``easnet onboard -o DIR`` writes them there), and the user's front cache."""
+    from easnet_search.latency.folders import env_dirs
+
+    return [shipped_fronts_dir(), *(d / "fronts" for d in env_dirs()), user_fronts_dir()]
+
+
 #: the default folders' index of each predictor object, so that repeated lookups from Python hash nothing
 _INDEXES: weakref.WeakKeyDictionary[AccuracyModel, FrontIndex] = weakref.WeakKeyDictionary()
 
@@ -44,7 +52,7 @@ def stored_front(table: LatencyTable, predictor: AccuracyModel, dirs: Sequence[P
         index = _INDEXES.get(predictor)
     except TypeError:  # not weakly referenceable
         return FrontIndex(predictor).get(table)
-    if index is None or index.dirs != [shipped_fronts_dir(), user_fronts_dir()]:  # $EASNET_FRONTS_DIR changed
+    if index is None or index.dirs != default_front_dirs():  # $EASNET_FRONTS_DIR or $EASNET_TABLES_DIR changed
         index = _INDEXES[predictor] = FrontIndex(predictor)
     return index.get(table)
 
@@ -56,7 +64,7 @@ class FrontIndex:
     def __init__(self, predictor: AccuracyModel, dirs: Sequence[Path] | None = None) -> None:
         self.predictor = predictor
         self.predictor_id = predictor_id(predictor)
-        self.dirs = list(dirs) if dirs is not None else [shipped_fronts_dir(), user_fronts_dir()]
+        self.dirs = list(dirs) if dirs is not None else default_front_dirs()
         self._fronts: dict[tuple[str, str], Front | None] = {}
 
     def get(self, table: LatencyTable) -> Front | None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
+from easnet_search.artifacts import table_ir_variant
 from easnet_search.latency.catalog import TableEntry
 from easnet_search.service.builder import (
     ARTIFACT_FORMAT,
@@ -23,7 +24,6 @@ from easnet_search.service.builder import (
     IR_XML_FILE,
     ONNX_FILE,
     WEIGHTS_FILE,
-    ir_variant,
 )
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
@@ -64,21 +64,9 @@ def artifact_key(
 
 
 def wants_openvino_ir(entry: TableEntry) -> str | None:
-    """The OpenVINO IR variant (``"<precision>:<deform form>"``, for int8 ``":<kept types>"`` too) answers for
-    ``entry``'s table ship, None for none: the graph the table was profiled on, for tables profiled with OpenVINO
-    (bf16 is chosen at compile time, so a bf16 table's IR is float32; an int8 table is quantized as it was
-    profiled, its ``backend_options.keep``, else the shipped recipe's)."""
-    meta = getattr(entry.table, "meta", None) or {}
-    if str(meta.get("backend", "")).lower() != "openvino":
-        return None
-    options = meta.get("backend_options") or {}
-    deform = str(options.get("deform", "deformconv"))
-    if meta.get("dtype") != "int8":
-        return f"float32:{deform}"
-    from easnet_search.quantize import KEEP
-
-    keep = options.get("keep")
-    return ir_variant("int8", deform, KEEP if keep is None else keep)
+    """The OpenVINO IR variant answers for ``entry``'s table ship (``artifacts.table_ir_variant``: the graph the
+    table was profiled on), None for none."""
+    return table_ir_variant(getattr(entry.table, "meta", None) or {})
 
 
 #: ``_table_variant`` per (table fingerprint, lowered): hashing a table's JSON was a third of a new budget's search
@@ -115,6 +103,8 @@ def _search_family(services: Services, family: TableFamily, budget_ms: float) ->
 
 #: the fields of ``SubnetChoice.to_json`` an answer run at its camera's resolution leaves out of its id
 LOWERED_FIELDS = ("run_resolution", "resize_ms")
+#: the fields an id never depends on: they follow from the table (in the id as its variant) and this server's machine
+SOURCE_FIELDS = ("latency_source", "profiled_on")
 
 
 #: ``_stored_or_pending``'s result: the stored answer (None: not built), the files a build has published early
@@ -147,7 +137,9 @@ def plan_answer(services: Services, family: TableFamily, budget_ms: float) -> Pl
     )
     record: dict[str, Any] = choice.to_json()
     # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
-    variant_fields = {k: v for k, v in record.items() if lowered or k not in LOWERED_FIELDS} | {"table": variant}
+    variant_fields = {
+        k: v for k, v in record.items() if (lowered or k not in LOWERED_FIELDS) and k not in SOURCE_FIELDS
+    } | {"table": variant}
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
     if openvino:
         record["openvino_ir"] = True  # the answer links the IR (its key already tells which the entry holds)

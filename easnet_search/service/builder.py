@@ -9,10 +9,11 @@ from __future__ import annotations
 import hashlib
 import threading
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from easnet_search import artifacts
 from easnet_search.arch import Arch
 
 if TYPE_CHECKING:
@@ -26,23 +27,11 @@ WEIGHTS_FILE = "weights.safetensors"
 ONNX_FILE = "model.onnx"
 #: the OpenVINO IR of an answer for an OpenVINO table (the graph its latencies were measured with)
 IR_XML_FILE = "model.xml"
-#: the OpenVINO IR variant ("<precision>:<deformable-conv form>", for int8 ":<types kept in float, +-joined>")
-#: read from the served ONNX file itself
-DEFAULT_IR = "float32:deformconv"
+#: the OpenVINO IR variant (``artifacts.ir_variant``) read from the served ONNX file itself
+DEFAULT_IR = artifacts.DEFAULT_IR
 IR_BIN_FILE = "model.bin"
 #: /2: BN recalibration runs channels-last, so weights differ from /1's in their last bits
 ARTIFACT_FORMAT = "easnet-service-artifact/2"
-
-
-def ir_variant(precision: str, deform: str, keep: Sequence[str] | None = None) -> str:
-    """The IR variant string of ``precision`` and ``deform`` (with ``keep``, the types an int8 graph keeps in float)."""
-    return f"{precision}:{deform}" if keep is None else f"{precision}:{deform}:{'+'.join(str(t) for t in keep)}"
-
-
-def parse_ir_variant(variant: str) -> tuple[str, str, tuple[str, ...] | None]:
-    """``ir_variant``'s arguments back from its string (``keep`` None when the variant names none)."""
-    precision, deform, *kept = variant.split(":")
-    return precision, deform, tuple(t for t in kept[0].split("+") if t) if kept else None
 
 
 def state_dict_sha256(net: nn.Module) -> str:
@@ -104,11 +93,9 @@ class SubnetBuilder:
         if openvino == DEFAULT_IR:  # read from the very ONNX file served beside it
             openvino_ir.save_ir(openvino_ir.read_onnx((folder / ONNX_FILE).read_bytes()), folder / IR_XML_FILE)
             return
-        precision, deform, keep = parse_ir_variant(openvino)
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model = openvino_ir.subnet_model(sub, resolution, precision, deform, keep)
-        openvino_ir.save_ir(model, folder / IR_XML_FILE)
+            artifacts.write_ir(sub, resolution, folder / IR_XML_FILE, openvino)
 
 
 class InProcessCalibrator:

@@ -80,6 +80,14 @@ class SubnetRecord(BaseModel):
         None, description="resolution HxW the network runs at inside (resizing in and out); absent: the camera's"
     )
     resize_ms: float = Field(0.0, description="of predicted_latency_ms, what the in-graph resizes cost")
+    latency_source: Literal["measured-here", "onboarded", "other-machine"] = Field(
+        "other-machine",
+        description="whose latency predicted_latency_ms is: measured-here (the table was profiled on a machine "
+        "with this server's machine key), onboarded (made by `easnet onboard` on one) or other-machine",
+    )
+    profiled_on: dict[str, Any] | None = Field(
+        None, description="the machine key the table was measured under (vendor, model, features, cores, backend)"
+    )
     sha256: Sha256 | None = Field(None, description="of the files, once they are built (files: ready)")
     files: Literal["ready", "building", "failed", "not_built"] = Field(
         "ready",
@@ -134,6 +142,15 @@ class DeviceInfo(BaseModel):
         None,
         description="for tables of this server's CPU: ratio (this machine now / when the table was measured, from "
         "the fingerprint micro-benchmark; > 1 slower), off (more than 20 % either way: recalibrate), checked_at",
+    )
+    latency_source: Literal["measured-here", "onboarded", "other-machine"] = Field(
+        "other-machine",
+        description="measured-here or onboarded: the table was made on a machine with this server's machine key "
+        "(its latencies hold here); other-machine: measured elsewhere (`easnet onboard` makes this machine's)",
+    )
+    matches_this_machine: bool = Field(False, description="whether the table's machine key is this server's")
+    machine_key: dict[str, Any] | None = Field(
+        None, description="the machine key the table was measured under; None for a table that records none"
     )
     meta: dict[str, Any] = Field(default_factory=dict, description="all of the table's metadata")
 

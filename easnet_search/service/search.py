@@ -25,12 +25,13 @@ class SearchAdapter:
     with the service's predictor and seed (both raise ``NoFeasibleArch`` for infeasible budgets)."""
 
     def __init__(self, predictor: Any, seed: int, fronts_dir: Path | None = None) -> None:
-        from easnet_search.search.front_store import FrontIndex, shipped_fronts_dir, user_fronts_dir
+        from easnet_search.search.front_store import FrontIndex, default_front_dirs
 
         self.predictor = predictor
         self.seed = seed
         self.fronts_dir = fronts_dir
-        dirs = [shipped_fronts_dir(), *([fronts_dir] if fronts_dir is not None else []), user_fronts_dir()]
+        shipped, *rest = default_front_dirs()
+        dirs = [shipped, *([fronts_dir] if fronts_dir is not None else []), *rest]
         self.fronts = FrontIndex(predictor, dirs)
         self._building = threading.Lock()
 

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
-from easnet_search.latency import LatencyTable
+from easnet_search.latency import LatencyTable, machine
 from easnet_search.latency.keys import all_keys
 
 
@@ -20,6 +21,25 @@ def fake_ms(key: str) -> float:
     if parts[0] == "aggregation":
         return 10.0 * int(parts[1][1:])
     return 7.0  # refinement
+
+
+def fake_key(model: str = "Test CPU", backend: str = "torch") -> dict[str, Any]:
+    """The machine key of a fake table measured on a ``model`` CPU with this machine's ``backend`` release."""
+    return {
+        "vendor": "TestVendor",
+        "model": model,
+        "features": ["avx2"],
+        "cores": 1,
+        "backend": backend,
+        "backend_version": machine.backend_version(backend),
+    }
+
+
+def pin_machine(monkeypatch: Any, model: str = "Test CPU") -> None:
+    """Act as the machine of ``fake_key(model)`` (its CPU model string too)."""
+    key = {k: v for k, v in fake_key(model).items() if k not in ("backend", "backend_version")}
+    monkeypatch.setenv(machine.KEY_ENV, json.dumps(key))
+    monkeypatch.setattr(machine, "machine_model", lambda kind: model)
 
 
 def fake_table_json(
@@ -44,6 +64,7 @@ def fake_table_json(
         "repetitions": 5,
     }
     base.update(meta)
+    base.setdefault("machine_key", fake_key(str(base["device_model"]), str(base["backend"])))
     return {
         "schema": "easnet-latency-table",
         "version": 1,

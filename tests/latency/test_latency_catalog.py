@@ -3,7 +3,7 @@
 import os
 
 import pytest
-from table_fakes import write_fake_table
+from table_fakes import pin_machine, write_fake_table
 
 from easnet_search import Arch
 from easnet_search.latency import (
@@ -21,7 +21,7 @@ from easnet_search.latency.folders import TABLES_ENV, shipped_dir
 @pytest.fixture
 def here(monkeypatch):
     """This machine's CPU model is "Test CPU" (the fake tables' default)."""
-    monkeypatch.setattr("easnet_search.latency.machine.machine_model", lambda kind: "Test CPU")
+    pin_machine(monkeypatch)
 
 
 def catalog_of(*folders, **kwargs):

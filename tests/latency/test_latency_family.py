@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from table_fakes import fake_table_json
+from table_fakes import fake_table_json, pin_machine
 
 from easnet_search.arch import Arch
 from easnet_search.latency import LatencyTable, ResolutionNotProfiled, TableCatalog, TableError
@@ -21,7 +21,7 @@ SMALL, LARGE = (96, 192), (192, 384)
 
 @pytest.fixture
 def here(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("easnet_search.latency.machine.machine_model", lambda kind: "Test CPU")
+    pin_machine(monkeypatch)
 
 
 def write(folder: Path, name: str, resolution: tuple[int, int], speed: float, resize: dict | None = None) -> None:

@@ -31,8 +31,9 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
     assert set(out) == {
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
         "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256", "files",
-        "files_error", "artifacts", "openvino_xml_url", "openvino_bin_url",
+        "files_error", "artifacts", "openvino_xml_url", "openvino_bin_url", "latency_source", "profiled_on",
     }  # fmt: skip
+    assert out["latency_source"] == "other-machine" and out["profiled_on"] is None  # a fake table records no key
     assert out["openvino_xml_url"] is None  # an onnxruntime table: no OpenVINO IR
     assert out["files"] == "ready" and out["files_error"] is None
     assert out["sha256"]["weights"] and out["sha256"]["onnx"] and out["sha256"]["openvino_xml"] is None

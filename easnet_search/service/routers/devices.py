@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 
+from easnet_search.latency import machine as latency_machine
 from easnet_search.latency.catalog import TableEntry
 from easnet_search.latency.family import camera_offers
 from easnet_search.service import device_tables
@@ -41,6 +42,7 @@ UPLOAD_BODY = {
 def device_info(entry: TableEntry, machine: dict[str, Any] | None = None) -> DeviceInfo:
     """The public description of a loaded table."""
     meta = dict(entry.table.meta or {})
+    source = latency_machine.source_json(meta)
 
     def text(key: str) -> str | None:
         value = meta.get(key)
@@ -57,6 +59,9 @@ def device_info(entry: TableEntry, machine: dict[str, Any] | None = None) -> Dev
         validation=entry.table.validation,
         source=entry.source,
         machine=machine,
+        latency_source=source["latency_source"],
+        matches_this_machine=source["latency_source"] != latency_machine.OTHER_MACHINE,
+        machine_key=source["profiled_on"],
         meta=json.loads(json.dumps(meta, default=str)),
     )
 

@@ -1,0 +1,438 @@
+"""``easnet onboard``: this machine's latency tables in minutes, by few-shot transfer from the shipped ones.
+
+A designed sample of sub-networks is exported as a user gets them (``artifacts.write_ir``), compiled with
+OpenVINO's default options and timed end to end at every run resolution; ``transfer.fit_transfer`` adapts the
+closest shipped tables' per-operation times to them; held-out sub-networks, measured the same way, validate
+the result. Every measurement is written to a state file at once (atomically), so an interrupted run resumes
+where it stopped. Only a validated family is written: tables (this machine's key in their meta, the transfer
+and validation recorded), their resize costs and their Pareto fronts, into one folder that
+``EASNET_TABLES_DIR`` makes this machine's default.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import gc
+import json
+import logging
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from easnet_search.arch import REFINE_CHOICES, SCALE_CHOICES, Arch
+from easnet_search.io import atomic_write_bytes
+from easnet_search.latency import machine
+from easnet_search.latency.calibrate import validation_figures
+from easnet_search.latency.entry import TableEntry, is_quantized
+from easnet_search.latency.table import LatencyTable
+from easnet_search.latency.transfer import Sample, TransferModel, fit_transfer
+from easnet_search.stereo import format_resolution
+
+if TYPE_CHECKING:
+    from easnet_search.supernet import EASNet
+
+log = logging.getLogger(__name__)
+
+STATE_FILE = ".onboard-state.json"
+STATE_FORMAT = "easnet-onboard-state/1"
+#: the run resolutions onboarded: every size the run-resolution search and the service offer
+RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (360, 640), (540, 960))
+#: the validation bar: the share of held-out sub-networks within +/-10 %
+BAR = 0.9
+#: ``(progress phase, done, total)``
+Progress = Callable[[str, int, int], None]
+
+
+class OnboardingFailed(RuntimeError):
+    """The measured tables do not hold on this machine (validation under the bar): nothing was written."""
+
+    def __init__(self, result: OnboardResult) -> None:
+        v = result.validation
+        super().__init__(
+            f"{100 * v['within_10pct']:.0f} % of {v['n']} held-out sub-networks within +/-10 % (bar "
+            f"{100 * BAR:.0f} %); runs spread {result.spread_pct:.0f} %"
+        )
+        self.result = result
+
+
+def precisions_for(key: machine.MachineKey) -> tuple[str, ...]:
+    """What OpenVINO runs fastest here: bf16 only where the CPU has bf16 hardware (else float32), and INT8 too
+    where VNNI or AMX makes it pay."""
+    features = set(key.features)
+    first = "bfloat16" if features & {"avx512_bf16", "amx_bf16"} else "float32"
+    return (first, "int8") if features & {"avx512_vnni", "amx_int8"} else (first,)
+
+
+@dataclass(frozen=True)
+class OnboardPlan:
+    """What one onboarding measures: per run resolution, the sub-networks fitted on and held out."""
+
+    backend: str = "openvino"
+    dtypes: tuple[str, ...] = ("float32",)
+    resolutions: tuple[tuple[int, int], ...] = RESOLUTIONS
+    #: per resolution "HxW": sub-networks the transfer is fitted on
+    fit: dict[str, int] = field(default_factory=lambda: {"270x480": 8, "360x640": 3, "540x960": 3})
+    #: per resolution "HxW": held-out sub-networks that validate it
+    validate: dict[str, int] = field(default_factory=lambda: {"270x480": 4, "360x640": 3, "540x960": 3})
+    warmup: int = 2
+    #: timed runs per sub-network at 270x480; fewer at larger resolutions (their runs vary less)
+    repetitions: int = 5
+    seed: int = 0
+
+    def runs(self, resolution: tuple[int, int]) -> int:
+        """Timed runs per sub-network at ``resolution``."""
+        scale = resolution[0] * resolution[1] / (270 * 480)
+        return max(3, round(self.repetitions / max(scale, 1.0) ** 0.5))
+
+    def to_json(self) -> dict[str, Any]:
+        """The plan as the state file and the tables record it."""
+        return {
+            "backend": self.backend,
+            "dtypes": list(self.dtypes),
+            "resolutions": [format_resolution(r) for r in self.resolutions],
+            "fit": self.fit,
+            "validate": self.validate,
+            "warmup": self.warmup,
+            "repetitions": self.repetitions,
+            "seed": self.seed,
+        }
+
+
+def design_archs(n: int, seed: int, presets: Sequence[str] = ("L", "S")) -> list[Arch]:
+    """``n`` sub-networks spread over the space: the ``presets``, then random ones whose scale count and
+    refinement depth cycle through every combination (so each group of operations varies)."""
+    archs = [Arch.preset(p) for p in presets][:n]
+    rng = np.random.default_rng(seed)
+    combos = [(s, r) for r in REFINE_CHOICES for s in SCALE_CHOICES]
+    rng.shuffle(combos)
+    i = 0
+    while len(archs) < n:
+        s, r = combos[i % len(combos)]
+        drawn = Arch.sample(rng)
+        archs.append(Arch(ks=drawn.ks, e=drawn.e, d=drawn.d, s=int(s), r=int(r)).canonical())
+        i += 1
+    return archs
+
+
+def sample_plan(plan: OnboardPlan) -> list[tuple[str, tuple[int, int], Arch, str]]:
+    """Every measurement of ``plan`` as ``(dtype, resolution, arch, role)``, interleaved over resolutions so that
+    a drifting machine weighs on none alone; role ``fit`` or ``validate`` (held out: never fitted on)."""
+    jobs: list[tuple[str, tuple[int, int], Arch, str]] = []
+    for dtype in plan.dtypes:
+        per_res = []
+        for k, res in enumerate(plan.resolutions):
+            name = format_resolution(res)
+            fit = design_archs(plan.fit.get(name, 0), plan.seed + 17 * k)
+            held = design_archs(plan.validate.get(name, 0), plan.seed + 1000 + 17 * k, presets=("M",))
+            per_res.append([(dtype, res, a, "fit") for a in fit] + [(dtype, res, a, "validate") for a in held])
+        for i in range(max(len(p) for p in per_res)):
+            jobs += [p[i] for p in per_res if i < len(p)]
+    return jobs
+
+
+def _job_id(dtype: str, resolution: tuple[int, int], arch: Arch, role: str) -> str:
+    return f"{dtype}|{format_resolution(resolution)}|{role}|{arch.id}"
+
+
+def measure_exported(
+    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int, runs: int
+) -> list[float]:
+    """Milliseconds of ``runs`` timed inferences of ``arch``'s exported IR (``variant``) at ``resolution``, as a
+    user runs it: written to a file, read back, compiled with OpenVINO's default options, ``warmup`` untimed
+    calls first."""
+    import openvino as ov
+
+    from easnet_search.artifacts import write_ir
+
+    sub = net.extract(arch, recalibrate=None).eval()  # timing: the statistics do not matter
+    with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
+        xml = Path(tmp) / "model.xml"
+        write_ir(sub, resolution, xml, variant)
+        core = ov.Core()
+        compiled = core.compile_model(core.read_model(str(xml)), "CPU")
+    request = compiled.create_infer_request()
+    gen = np.random.default_rng(0)
+    feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
+    for _ in range(warmup):
+        request.infer(feeds)
+    times = []
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            request.infer(feeds)
+            times.append((time.perf_counter() - t0) * 1e3)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return times
+
+
+class OnboardState:
+    """The measurements made so far, in ``DIR/.onboard-state.json`` (rewritten atomically after each one)."""
+
+    def __init__(self, folder: Path, key: machine.MachineKey, plan: OnboardPlan) -> None:
+        self.path = folder / STATE_FILE
+        self.header = {"format": STATE_FORMAT, "machine_key": key.to_json(), "plan": plan.to_json()}
+        self.measured: dict[str, dict[str, Any]] = {}
+        self.resumed = 0
+        if self.path.exists():
+            try:
+                doc = json.loads(self.path.read_text())
+            except (OSError, ValueError) as exc:
+                log.warning("%s is not readable (%s): starting over", self.path, exc)
+                return
+            if {k: doc.get(k) for k in self.header} == self.header and isinstance(doc.get("measured"), dict):
+                self.measured = doc["measured"]
+                self.resumed = len(self.measured)
+            else:  # another machine or another plan: what it measured says nothing of this run
+                log.warning("%s is of another machine or plan: starting over", self.path)
+
+    def add(self, job_id: str, record: dict[str, Any]) -> None:
+        """Keep one measurement, on disk at once."""
+        self.measured[job_id] = record
+        body = {**self.header, "measured": self.measured}
+        atomic_write_bytes(self.path, (json.dumps(body, indent=1) + "\n").encode())
+
+
+def source_tables(
+    entries: Sequence[TableEntry], backend: str, dtype: str, resolutions: Sequence[tuple[int, int]]
+) -> dict[str, LatencyTable]:
+    """Per run resolution ``"HxW"``, the shipped table a transfer starts from: of ``backend``, quantized as
+    ``dtype`` is, from the family covering most of ``resolutions``, then the closest machine key, then name."""
+    wanted = {tuple(r) for r in resolutions}
+    quantized = dtype == "int8"
+    families: dict[str, list[TableEntry]] = {}
+    for e in entries:
+        meta = e.table.meta
+        if meta.get("backend") == backend and is_quantized(e.table) == quantized and e.resolution in wanted:
+            families.setdefault(e.family, []).append(e)
+    if not families:
+        raise ValueError(f"no {backend} table to transfer from at {sorted(format_resolution(r) for r in wanted)}")
+
+    def rank(name: str) -> tuple:
+        group = families[name]
+        return (-len({e.resolution for e in group}), min(machine.key_distance(e.table.meta) for e in group), name)
+
+    best = families[min(families, key=rank)]
+    return {format_resolution(e.resolution): e.table for e in best}  # type: ignore[misc]
+
+
+def table_name(key: machine.MachineKey, dtype: str, resolution: tuple[int, int]) -> str:
+    """``cpu-<model>-<features>-<cores>c-<backend>-<dtype>-HxW``: a name that says which machine it is of."""
+    model = "".join(c if c.isalnum() else "-" for c in key.model.lower()).strip("-")
+    model = "-".join(p for p in model.split("-") if p and p not in ("r", "tm", "processor", "cpu"))
+    flags = "-".join(f.replace("_", "") for f in key.features) or "noavx2"
+    short = {"float32": "fp32", "bfloat16": "bf16", "int8": "int8"}[dtype]
+    return f"cpu-{model}-{flags}-{key.cores}c-{key.backend}-{short}-{format_resolution(resolution)}"
+
+
+@dataclass
+class OnboardResult:
+    """What an onboarding wrote (or would have), with its validation and timings."""
+
+    folder: Path
+    tables: list[str]
+    validation: dict[str, Any]
+    per_table: dict[str, dict[str, Any]]
+    seconds: float
+    measured: int
+    resumed: int
+    written: bool
+    spread_pct: float  #: median over sub-networks of (slowest - fastest run) / median run, in %
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "folder": str(self.folder),
+            "tables": self.tables,
+            "validation": self.validation,
+            "per_table": self.per_table,
+            "seconds": round(self.seconds, 1),
+            "measured": self.measured,
+            "resumed": self.resumed,
+            "written": self.written,
+            "spread_pct": round(self.spread_pct, 1),
+        }
+
+
+def _variant(dtype: str) -> str:
+    from easnet_search.artifacts import ir_variant
+    from easnet_search.quantize import KEEP
+
+    return ir_variant("int8", "deformconv", KEEP) if dtype == "int8" else ir_variant("float32", "deformconv")
+
+
+def run_measurements(net: EASNet, plan: OnboardPlan, state: OnboardState, progress: Progress | None = None) -> None:
+    """Measure every job of ``plan`` that ``state`` does not hold yet."""
+    jobs = sample_plan(plan)
+    for i, (dtype, res, arch, role) in enumerate(jobs):
+        job = _job_id(dtype, res, arch, role)
+        if job not in state.measured:
+            times = measure_exported(net, arch, res, _variant(dtype), plan.warmup, plan.runs(res))
+            median = statistics.median(times)
+            state.add(job, {"arch": arch.to_json(), "ms": median, "times": [round(t, 3) for t in times]})
+            log.info("%s at %s (%s, %s): %.1f ms", arch.summary(), format_resolution(res), dtype, role, median)
+        if progress:
+            progress("measuring", i + 1, len(jobs))
+
+
+def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str) -> list[Sample]:
+    out = []
+    for d, res, arch, r in sample_plan(plan):
+        if d == dtype and r == role:
+            out.append(Sample(arch, res, float(state.measured[_job_id(d, res, arch, r)]["ms"])))
+    return out
+
+
+def adapt_family(
+    key: machine.MachineKey,
+    plan: OnboardPlan,
+    state: OnboardState,
+    dtype: str,
+    sources: dict[str, LatencyTable],
+) -> tuple[dict[str, LatencyTable], TransferModel, dict[str, Any]]:
+    """The adapted tables of ``dtype`` (by name), the transfer model, and the validation on held-out samples."""
+    fit = _samples(plan, state, dtype, "fit")
+    held = _samples(plan, state, dtype, "validate")
+    model = fit_transfer(sources, fit)
+    now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    tables: dict[str, LatencyTable] = {}
+    for res in plan.resolutions:
+        res_name = format_resolution(res)
+        source = sources[res_name]
+        adapted = model.adapt(source, fit)
+        mine = [s for s in held if s.resolution == res]
+        predicted = [adapted.predict(s.arch) for s in mine]
+        measured = [s.measured_ms for s in mine]
+        validation = {
+            **validation_figures(predicted, measured),
+            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options",
+            "date": now,
+            "samples": [
+                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms}
+                for s, p in zip(mine, predicted)
+            ],
+        }
+        name = table_name(key, dtype, res)
+        meta = {
+            **source.meta,
+            "device_model": key.model,
+            "machine_key": key.to_json(),
+            "dtype": dtype,
+            "backend_options": {**(source.meta.get("backend_options") or {}), "dtype": dtype},
+            "threads": key.cores,
+            "date": now,
+            "onboarding": {"source": source.name, "transfer": model.to_json(), "plan": plan.to_json()},
+        }
+        for stale in ("fingerprint", "level", "profile_seconds", "chunks"):
+            meta.pop(stale, None)
+        if dtype != "int8":
+            meta["backend_options"].pop("keep", None)
+        table = LatencyTable(meta, adapted.entries, adapted.calibration, validation, name)
+        tables[name] = table
+    pooled_p = [s for t in tables.values() for s in t.validation["samples"]]  # type: ignore[index]
+    pooled = validation_figures([s["predicted_ms"] for s in pooled_p], [s["measured_ms"] for s in pooled_p])
+    return tables, model, pooled
+
+
+def _spread(state: OnboardState) -> float:
+    spreads = [(max(m["times"]) - min(m["times"])) / m["ms"] for m in state.measured.values() if m.get("times")]
+    return 100 * statistics.median(spreads) if spreads else 0.0
+
+
+def onboard(
+    folder: str | Path,
+    net: EASNet | None = None,
+    plan: OnboardPlan | None = None,
+    progress: Progress | None = None,
+    fronts: bool = True,
+    resize_repetitions: int = 15,
+    clock: Callable[[], float] = time.perf_counter,
+) -> OnboardResult:
+    """Onboard this machine into ``folder``: measure (resuming what a state file there holds), adapt, validate,
+    and, if the held-out sub-networks meet ``BAR``, write the tables, their resize costs and fronts. Raises
+    ``OnboardingFailed`` (with the result) when they do not: the tables go to ``folder/rejected/`` instead."""
+    from easnet_search.latency.catalog import TableCatalog
+    from easnet_search.latency.folders import shipped_dir
+
+    started = clock()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    key0 = machine.this_machine("openvino" if plan is None else plan.backend)
+    plan = plan if plan is not None else OnboardPlan(dtypes=precisions_for(key0))
+    key = machine.this_machine(plan.backend)
+    if net is None:
+        from easnet_search.supernet import EASNet
+
+        net = EASNet.from_pretrained()
+    state = OnboardState(folder, key, plan)
+    run_measurements(net, plan, state, progress)
+    shipped = TableCatalog(shipped_dirs=[shipped_dir()]).entries()
+    tables: dict[str, LatencyTable] = {}
+    pooled: list[dict[str, Any]] = []
+    per_table: dict[str, dict[str, Any]] = {}
+    for dtype in plan.dtypes:
+        sources = source_tables(shipped, plan.backend, dtype, plan.resolutions)
+        adapted, model, _ = adapt_family(key, plan, state, dtype, sources)
+        log.info("transfer of %s: %s", dtype, model.to_json())
+        tables.update(adapted)
+    for name, table in tables.items():
+        v = table.validation or {}
+        pooled += v.get("samples", [])
+        per_table[name] = {k: v.get(k) for k in ("n", "within_10pct", "mape", "max_abs_pct", "kendall_tau")}
+    validation = validation_figures([s["predicted_ms"] for s in pooled], [s["measured_ms"] for s in pooled])
+    result = OnboardResult(
+        folder, sorted(tables), validation, per_table, 0.0, len(state.measured), state.resumed, False, _spread(state)
+    )
+    if validation["within_10pct"] < BAR:
+        rejected = folder / "rejected"
+        rejected.mkdir(exist_ok=True)
+        for name, table in tables.items():
+            table.save(rejected / f"{name}.json")
+        result.seconds = clock() - started
+        raise OnboardingFailed(result)
+    final: dict[str, LatencyTable] = {}
+    for i, (name, table) in enumerate(sorted(tables.items())):
+        final[name] = _with_resize(table, net, resize_repetitions)
+        if progress:
+            progress("resize costs", i + 1, len(tables))
+    for name, table in final.items():
+        table.save(folder / f"{name}.json")
+    if fronts:
+        _build_fronts(final, folder / "fronts", progress)
+    result.written = True
+    result.seconds = clock() - started
+    return result
+
+
+def _with_resize(table: LatencyTable, net: EASNet, repetitions: int) -> LatencyTable:
+    from easnet_search.latency.profile_resize import DEFAULT_CAMERAS, profile_resize
+
+    run = table.resolution
+    cameras = [c for c in DEFAULT_CAMERAS if c[0] >= run[0] and c[1] >= run[1] and c != run]
+    if not cameras:
+        return table
+    return profile_resize(table, net, cameras, validate=0, repetitions=repetitions)
+
+
+def _build_fronts(tables: dict[str, LatencyTable], folder: Path, progress: Progress | None) -> None:
+    from easnet_search.search.front import FRONT_METHODS
+    from easnet_search.search.front_store import save_front
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    predictor = AccuracyPredictor.default()
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, table in enumerate(tables.values()):
+        for old in folder.glob(f"{table.name}-*.json"):  # a front of an earlier onboarding's entries
+            old.unlink()
+        save_front(FRONT_METHODS["union"](table, predictor), folder)
+        if progress:
+            progress("Pareto fronts", i + 1, len(tables))
