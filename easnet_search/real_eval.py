@@ -169,7 +169,8 @@ def _pairs(pairs: Sequence[RealPair] | PathLike | None, limit: int | None) -> li
 def _baselines(names: Iterable[str]) -> list[tuple[str, Callable]]:
     from easnet_search.baselines import baseline
 
-    return [(name.strip().upper(), baseline(name)) for name in names]
+    unique = dict.fromkeys(name.strip().lower() for name in names)  # --baseline sgbm twice runs it once
+    return [(name.upper(), baseline(name)) for name in unique]
 
 
 def evaluate_real_pairs(

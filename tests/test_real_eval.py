@@ -74,7 +74,7 @@ def test_pairs_loaded_once_and_limit(root: Path) -> None:
 def test_baseline_beside_and_pictures(root: Path, tmp_path: Path) -> None:
     pytest.importorskip("cv2")
     vis = tmp_path / "vis"
-    report = evaluate_real_pairs(Const(), root, baselines=["sgbm"], vis_dir=vis)
+    report = evaluate_real_pairs(Const(), root, baselines=["sgbm", "SGBM"], vis_dir=vis)  # named twice: run once
     assert report.methods == ["Const", "SGBM"]
     sgbm = [r for r in report.pairs if r.method == "SGBM"]
     assert len(sgbm) == 4 and sgbm[0].detail == "SGBM (32 disparities)"

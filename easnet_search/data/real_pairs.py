@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -35,12 +36,14 @@ __all__ = [
     "default_real_pairs_path",
     "load_real_pair",
     "load_real_pairs",
+    "pair_folders",
     "real_pairs_candidates",
 ]
 
 log = logging.getLogger(__name__)
 
 PathLike = str | os.PathLike[str]
+T = TypeVar("T")
 #: the files every pair folder must hold; the mask and source.json are optional
 PAIR_FILES = ("left.png", "right.png", "disp.pfm")
 MASK_FILE = "mask-nonocc.png"
@@ -110,7 +113,7 @@ class RealPair:
     #: True where the pixel is visible in both views; None when the folder has no mask
     nonocc: torch.Tensor | None = None
     #: source.json as read (empty when the folder has none)
-    source: dict = field(default_factory=dict)
+    source: dict[str, Any] = field(default_factory=dict)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -131,7 +134,7 @@ class RealPair:
         return out
 
 
-def _read(reader, path: Path, what: str):  # noqa: ANN001, ANN202 - reader(path) -> array
+def _read(reader: Callable[[Path], T], path: Path, what: str) -> T:
     """``reader(path)``, a missing file as ``RealPairsMissing`` and an unreadable one as ``RealPairDamaged``."""
     if not path.is_file():
         raise RealPairsMissing(
@@ -153,7 +156,7 @@ def _read_mask(path: Path) -> np.ndarray:
         return np.asarray(img.convert("L")) == 255
 
 
-def _read_source(path: Path) -> dict:
+def _read_source(path: Path) -> dict[str, Any]:
     """``source.json`` as a dict with a string ``dataset``."""
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
