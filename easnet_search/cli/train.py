@@ -59,6 +59,44 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
         "--synthetic-size and --synthetic-max-disp times the factor (default 1; 1,1.875 adds full Scene Flow scale)",
     )
     parser.add_argument(
+        "--synthetic-objects",
+        type=float,
+        default=0.0,
+        help="share of synthetic scenes from the object world: slanted, curved and folded objects, thin, textureless "
+        "and repetitive surfaces, two cameras' differences (default 0: the layered world only)",
+    )
+    adapt = parser.add_argument_group("adaptation to real images without ground truth")
+    adapt.add_argument(
+        "--real-unlabeled",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="DIR",
+        help="also learn real unlabeled pairs every step, self-supervised (default folder: $EASNET_REAL_UNLABELED "
+        "or ../shared/data/real-unlabeled); SGBM pseudo-labels are cached in <out>/pseudo-labels",
+    )
+    adapt.add_argument("--real-batch-size", type=int, default=2, help="real crops per step (default 2)")
+    adapt.add_argument("--real-scales", default="0.6-1.4", help="rescaling of real pairs before the crop, MIN-MAX")
+    for term, default, what in (
+        ("supervised", 1.0, "the synthetic multi-scale loss"),
+        ("photometric", 2.0, "SSIM + L1 of the other view warped by the predicted disparity"),
+        ("lr", 0.05, "left-right consistency (px)"),
+        ("smooth", 0.1, "edge-aware smoothness"),
+        ("pseudo", 0.5, "SGBM pseudo-labels kept by its left-right check"),
+    ):
+        adapt.add_argument(f"--loss-{term}", type=float, default=default, help=f"weight of {what} (default {default})")
+    judge = parser.add_argument_group("checkpoint evaluation")
+    judge.add_argument(
+        "--eval-every",
+        type=int,
+        default=0,
+        help="evaluate EASNet-L, M (540x960) and S (270x480) on the real pairs and the synthetic held-out set every N "
+        "steps, first before training; keep <out>/best.safetensors (default 0: off)",
+    )
+    judge.add_argument("--real-pairs", default=None, help="labelled real pairs (default: $EASNET_REAL_PAIRS or "
+                       "../shared/data/real-pairs); for measuring and choosing only")  # fmt: skip
+    judge.add_argument("--eval-synthetic", type=int, default=16, help="synthetic held-out scenes (default 16)")
+    parser.add_argument(
         "--sandwich",
         action="store_true",
         help="shrinking stages also train the largest sub-network every step (keeps EASNet-L from dropping)",
@@ -128,6 +166,41 @@ def _share(value: float, option: str) -> float:
     return value
 
 
+def _scale_range(text: str) -> tuple[float, float]:
+    """``"0.6-1.4"`` -> (0.6, 1.4); a clear error otherwise."""
+    try:
+        lo, hi = (float(p) for p in text.split("-"))
+    except ValueError:
+        raise ValueError(f"--real-scales: {text!r} is not MIN-MAX (e.g. 0.6-1.4)") from None
+    if not 0 < lo <= hi <= 4:
+        raise ValueError(f"--real-scales: {text!r} needs 0 < MIN <= MAX <= 4")
+    return lo, hi
+
+
+def _extras(args: argparse.Namespace) -> dict[str, object]:
+    """The adaptation and evaluation parts of the training config."""
+    from easnet_search.train.adapt import AdaptConfig
+    from easnet_search.train.checkpoint_eval import EvalConfig
+
+    adapt = None
+    if args.real_unlabeled is not None:
+        adapt = AdaptConfig(
+            root=args.real_unlabeled or None,
+            batch_size=args.real_batch_size,
+            scales=_scale_range(args.real_scales),
+            supervised=args.loss_supervised,
+            photometric=args.loss_photometric,
+            lr=args.loss_lr,
+            smooth=args.loss_smooth,
+            pseudo=args.loss_pseudo,
+        )
+    evaluation = None
+    if args.eval_every > 0:
+        evaluation = EvalConfig(every=args.eval_every, real_pairs=args.real_pairs, synthetic=args.eval_synthetic)
+    return {"synthetic_objects": _share(args.synthetic_objects, "--synthetic-objects"), "adapt": adapt,
+            "evaluation": evaluation}  # fmt: skip
+
+
 @register("train", "train the supernet with progressive shrinking", _train_arguments)
 def _train(args: argparse.Namespace) -> int:
     from easnet_search.train import TrainConfig, paper_stages, scaled_stages, train
@@ -178,6 +251,7 @@ def _train(args: argparse.Namespace) -> int:
         log_every=args.log_every,
         checkpoint_every=args.checkpoint_every,
         init_weights=args.init,
+        **_extras(args),  # type: ignore[arg-type]
     )
     result = train(cfg, resume=args.resume, progress=not args.no_progress)
     print(f"wrote {result.weights}")

@@ -1,4 +1,5 @@
-"""Per-view photometric degradation for the synthetic generator: camera gain and tone, blur, sensor noise.
+"""Per-view photometric degradation for the synthetic generator: camera gain and tone, blur, sensor noise, and
+the differences between two real cameras (exposure, colour balance, focus, a slight vertical misalignment).
 
 Each view draws its own parameters, so the two images of a pair differ as those of two real cameras do.
 """
@@ -10,7 +11,7 @@ import math
 
 import numpy as np
 
-__all__ = ["degrade_view"]
+__all__ = ["camera_nuisances", "degrade_view", "shift_rows"]
 
 
 def _blur3(img: np.ndarray, w: float) -> np.ndarray:
@@ -59,3 +60,33 @@ def degrade_view(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         img = _blur3(img, rng.uniform(0.08, 0.25))
     img += _gaussian_noise(rng, img.shape) * np.float32(rng.uniform(0.0, 0.02))
     return np.clip(img, 0.0, 1.0, out=img)
+
+
+def shift_rows(img: np.ndarray, dy: float) -> np.ndarray:
+    """``img`` [C, H, W] resampled at rows ``y + dy`` (linear, edge rows replicated): a vertical misalignment."""
+    h = img.shape[1]
+    y = np.clip(np.arange(h, dtype=np.float32) + np.float32(dy), 0.0, h - 1.0)
+    y0 = np.floor(y).astype(np.intp)
+    y1 = np.minimum(y0 + 1, h - 1)
+    t = (y - y0)[None, :, None]
+    return (img[:, y0] * (1.0 - t) + img[:, y1] * t).astype(np.float32)
+
+
+def camera_nuisances(
+    left: np.ndarray, right: np.ndarray, rng: np.random.Generator, max_shift: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Two real cameras' differences on a rendered pair: the right view's exposure and colour balance off the
+    left's, either view sometimes out of focus, both degraded (:func:`degrade_view`), and the right view shifted
+    vertically by up to ``max_shift`` px half the time. Returns both views and the shift."""
+    exposure = np.float32(math.exp(rng.normal(0.0, 0.15)))
+    balance = np.exp(rng.normal(0.0, 0.05, 3)).astype(np.float32)[:, None, None]
+    right = np.clip(right * (exposure * balance), 0.0, 1.0)
+    views = []
+    for img in (left, right):
+        if rng.random() < 0.25:
+            img = _blur3(_blur3(img, rng.uniform(0.15, 0.3)), rng.uniform(0.0, 0.3))
+        views.append(degrade_view(img, rng))
+    dy = float(rng.uniform(-max_shift, max_shift)) if rng.random() < 0.5 else 0.0
+    if dy:
+        views[1] = shift_rows(views[1], dy)
+    return views[0], views[1], dy

@@ -17,7 +17,7 @@ import numpy as np
 
 from easnet_search.data.synth_sampling import Affine, bilinear, pad_grid
 
-__all__ = ["random_plain_texture", "load_photo_textures", "random_texture"]
+__all__ = ["load_photo_textures", "random_plain_texture", "random_repetitive_texture", "random_texture"]
 
 logger = logging.getLogger(__name__)
 
@@ -281,4 +281,24 @@ def random_plain_texture(
         field: Field = _GradientField(centre[0], centre[1], g * math.cos(theta), g * math.sin(theta))
     else:
         field = _NoiseField(rng, box)
+    return _Ramp(field, c0, c1)
+
+
+def random_repetitive_texture(
+    rng: np.random.Generator, box: tuple[float, float, float, float]
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """A repetitive surface for ``box``: fine stripes or checks of a 4-16 px period with a faint noise (tiles,
+    blinds, grilles, keyboards): many candidate matches look alike, so only context picks the right one."""
+    period = math.exp(rng.uniform(math.log(4.0), math.log(16.0)))
+    theta = rng.uniform(0.0, math.pi) if rng.random() < 0.5 else math.pi / 2 * int(rng.integers(2))
+    k = 2.0 * math.pi / period
+    stripes = _StripeField(
+        k * math.cos(theta),
+        k * math.sin(theta),
+        rng.uniform(0.0, 2.0 * math.pi),
+        sharpness=rng.uniform(1.5, 6.0),
+        checker=rng.random() < 0.4,
+    )
+    field = _MixField(stripes, _NoiseField(rng, box), rng.uniform(0.05, 0.2))
+    c0, c1 = _random_colours(rng)
     return _Ramp(field, c0, c1)

@@ -8,7 +8,6 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -16,13 +15,18 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import Dataset
 
 from easnet_search.arch import Arch
 from easnet_search.supernet import EASNet
+from easnet_search.train.adapt import AdaptConfig, adapt_step, build_real_set
 from easnet_search.train.checkpoint import load_checkpoint, save_checkpoint
+from easnet_search.train.checkpoint_eval import CheckpointJudge, EvalConfig
 from easnet_search.train.loss import distillation_loss, multiscale_loss, valid_mask
 from easnet_search.train.stages import StageConfig, sample_stage_arch, stage_smallest
+from easnet_search.train.train_data import ResumableSampler, RunAids, build_train_set, make_loader
+
+__all__ = ["ResumableSampler", "TrainConfig", "TrainResult", "build_train_set", "step_archs", "train", "train_step"]
 
 log = logging.getLogger(__name__)
 CHECKPOINT = "checkpoint.pt"
@@ -67,6 +71,12 @@ class TrainConfig:
     log_every: int = 10
     checkpoint_every: int = 25
     init_weights: str | None = None
+    #: share of synthetic scenes from the object world (``easnet_search.data.synth_objects``; 0: layers only)
+    synthetic_objects: float = 0.0
+    #: self-supervised adaptation on real unlabeled pairs beside the synthetic batches (None: off)
+    adapt: AdaptConfig | None = None
+    #: checkpoints judged on the real pairs and the synthetic held-out set every N steps (None: off)
+    evaluation: EvalConfig | None = None
 
     def __post_init__(self) -> None:
         size = self.synthetic_size
@@ -78,6 +88,10 @@ class TrainConfig:
             raise ValueError(f"distill is the weight of the distillation term, a number >= 0; got {self.distill!r}")
         if self.distill and not self.sandwich:
             raise ValueError("distill needs sandwich: the teacher is the largest sub-network trained in the same step")
+        if self.distill and self.adapt is not None:
+            raise ValueError("distill and adaptation to real images do not combine (yet)")
+        if not 0.0 <= self.synthetic_objects <= 1.0:
+            raise ValueError(f"synthetic_objects is a share in [0, 1], got {self.synthetic_objects!r}")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-serialisable view (for the checkpoint and the metrics log)."""
@@ -88,7 +102,7 @@ class TrainConfig:
         d["synthetic_size"] = list(self.synthetic_size) if self.synthetic_size else None
         d["synthetic_layers"] = list(self.synthetic_layers)
         d["synthetic_scales"] = list(self.synthetic_scales)
-        return d
+        return json.loads(json.dumps(d))  # nested tuples as lists
 
 
 def step_archs(stage: StageConfig, sandwich: bool, smallest: bool, rng: np.random.Generator) -> list[Arch]:
@@ -100,60 +114,6 @@ def step_archs(stage: StageConfig, sandwich: bool, smallest: bool, rng: np.rando
         fixed += [stage_smallest(stage.name)] if smallest else []
     n_sampled = max(1, stage.subnets_per_step - len(fixed)) if fixed else stage.subnets_per_step
     return fixed + [sample_stage_arch(stage.name, rng) for _ in range(n_sampled)]
-
-
-class ResumableSampler(Sampler[int]):
-    """Dataset indices from position ``start`` on: seeded permutations epoch after epoch, split over ranks."""
-
-    def __init__(self, n: int, count: int, seed: int, start: int = 0, rank: int = 0, world: int = 1) -> None:
-        self.n, self.count, self.seed, self.start, self.rank, self.world = n, count, seed, start, rank, world
-        # a permutation of a huge (synthetic) index space is pointless: every index is a fresh scene
-        self.shuffle = n <= 1_000_000
-
-    def __len__(self) -> int:
-        return self.count
-
-    def __iter__(self) -> Iterator[int]:
-        cached_epoch, perm = -1, None
-        for k in range(self.count):
-            p = self.start + k * self.world + self.rank
-            epoch, pos = divmod(p, self.n)
-            if not self.shuffle:
-                yield pos
-                continue
-            if epoch != cached_epoch:
-                perm = np.random.default_rng([self.seed, epoch]).permutation(self.n)
-                cached_epoch = epoch
-            assert perm is not None
-            yield int(perm[pos])
-
-
-def build_train_set(cfg: TrainConfig) -> Dataset:
-    """Normalised training samples: synthetic scenes (rendered at crop size, or larger and randomly cropped, as
-    real training crops a larger image), or a user dataset with random crops."""
-    from easnet_search.data import EvalTransform, Interleaved, SyntheticStereo, TrainAugment, make_dataset
-
-    if cfg.data == "synthetic":
-        base = tuple(cfg.synthetic_size or cfg.crop)
-        worlds = []
-        for k, zoom in enumerate(cfg.synthetic_scales):
-            size = (round(base[0] * zoom), round(base[1] * zoom))
-            synthetic = SyntheticStereo(
-                length=10**9,
-                size=size,
-                max_disp=cfg.synthetic_max_disp * zoom,
-                # the first world keeps the run's seed, so a single-scale run renders what it always did
-                seed=cfg.seed if k == 0 else cfg.seed + 7919 * k,
-                layers=cfg.synthetic_layers,
-                thin=cfg.synthetic_thin,
-                plain=cfg.synthetic_plain,
-            )
-            if size == tuple(cfg.crop):
-                worlds.append(EvalTransform().wrap(synthetic))
-            else:
-                worlds.append(TrainAugment(synthetic, crop=cfg.crop, seed=cfg.seed + k))
-        return worlds[0] if len(worlds) == 1 else Interleaved(worlds)
-    return TrainAugment(make_dataset(cfg.data), crop=cfg.crop, seed=cfg.seed)
 
 
 def _dist_setup(device: str) -> tuple[int, int, torch.device]:
@@ -259,6 +219,11 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
     dataset = build_train_set(cfg)
+    aids = RunAids(
+        build_real_set(cfg.adapt, cfg.crop, out, cfg.seed) if cfg.adapt else None,
+        CheckpointJudge(cfg.evaluation, out, METRICS) if cfg.evaluation and rank == 0 else None,
+        float(ckpt.get("elapsed", 0.0)) if ckpt else 0.0,
+    )
     first_stage = ckpt["stage_index"] if ckpt else 0
     for si in range(first_stage, len(cfg.stages)):
         stage = cfg.stages[si]
@@ -267,7 +232,19 @@ def train(cfg: TrainConfig, resume: bool = False, progress: bool = True) -> Trai
         if stage.name == "width" and start == 0:
             net.sort_channels_()  # before width shrinking (the narrow widths keep the important channels)
         _run_stage(
-            cfg, si, stage, net, model, dataset, start, ckpt if resuming_here else None, rank, world, dev, progress
+            cfg,
+            si,
+            stage,
+            net,
+            model,
+            dataset,
+            start,
+            ckpt if resuming_here else None,
+            rank,
+            world,
+            dev,
+            progress,
+            aids,
         )
         if rank == 0:
             net.save(out / f"stage{si}_{stage.name}.safetensors")
@@ -293,6 +270,7 @@ def _run_stage(
     world: int,
     dev: torch.device,
     progress: bool,
+    aids: RunAids,
 ) -> None:
     opt = torch.optim.Adam(net.parameters(), lr=stage.lr, betas=(0.9, 0.999))
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=stage.lr_decay_every, gamma=stage.lr_gamma)
@@ -305,23 +283,13 @@ def _run_stage(
     remaining = stage.steps - start
     if remaining <= 0:
         return
-    sampler = ResumableSampler(
-        len(dataset),
-        remaining * cfg.batch_size,
-        seed=cfg.seed + si,
-        start=start * cfg.batch_size * world,
-        rank=rank,
-        world=world,
-    )
-    loader = DataLoader(
-        dataset,
-        batch_size=cfg.batch_size,
-        sampler=sampler,
-        num_workers=cfg.num_workers,
-        persistent_workers=False,
-        pin_memory=dev.type == "cuda",
-        drop_last=True,
-    )
+    loader = make_loader(dataset, cfg.batch_size, remaining, start, cfg.seed + si, cfg, rank, world)
+    real = None
+    if aids.real is not None and cfg.adapt is not None:
+        real = iter(make_loader(aids.real, cfg.adapt.batch_size, remaining, start, cfg.seed + si, cfg, rank, world))
+    offset = sum(s.steps for s in cfg.stages[:si])  # the run's global step at this stage's step 0
+    if aids.judge is not None and aids.judge.due(offset + start):
+        aids.judge.run(net, offset + start, {"stage": stage.name, "hours": aids.seconds() / 3600})
     bar = None
     if progress and rank == 0:
         from tqdm import tqdm
@@ -335,7 +303,11 @@ def _run_stage(
         left, right, gt = _batch_to(batch, dev, cfg.channels_last)
         opt.zero_grad(set_to_none=True)
         archs = step_archs(stage, cfg.sandwich, cfg.sandwich_smallest, arch_rng)
-        losses = train_step(model, left, right, gt, archs, amp, distill=cfg.distill, world=world)
+        if real is not None and cfg.adapt is not None:
+            real_batch = _batch_to(next(real), dev, cfg.channels_last)
+            losses = adapt_step(model, (left, right, gt), real_batch, archs, amp, cfg.adapt)  # type: ignore[assignment]
+        else:
+            losses = train_step(model, left, right, gt, archs, amp, distill=cfg.distill, world=world)
         total = losses.total
         opt.step()
         sched.step()
@@ -354,18 +326,21 @@ def _run_stage(
                     "stage_index": si,
                     "step": done,
                     "loss": total / len(archs),
-                    "distill": losses.distill / max(1, len(archs) - 1) if cfg.distill else None,
+                    "distill": losses.distill / max(1, len(archs) - 1) if cfg.distill else None,  # type: ignore[union-attr]
                     "epe": epe,
                     "lr": sched.get_last_lr()[0],
                     "steps_per_s": rate,
                     "time": time.time(),
                 }
+                if cfg.adapt is not None:
+                    record["terms"] = {k: v / len(archs) for k, v in losses.terms.items()}  # type: ignore[union-attr]
                 with open(out / METRICS, "a") as f:
                     f.write(json.dumps(record) + "\n")
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{total / len(archs):.3f}", epe=f"{epe:.2f}")
-            if done % cfg.checkpoint_every == 0 or done == stage.steps:
+            judge_now = aids.judge is not None and aids.judge.due(offset + done)
+            if done % cfg.checkpoint_every == 0 or done == stage.steps or judge_now:
                 save_checkpoint(
                     out / CHECKPOINT,
                     {
@@ -376,7 +351,10 @@ def _run_stage(
                         "stage_index": si,
                         "step": done,
                         "config": json.dumps(cfg.to_json()),
+                        "elapsed": aids.seconds(),
                     },
                 )
+            if judge_now and aids.judge is not None:
+                aids.judge.run(net, offset + done, {"stage": stage.name, "hours": aids.seconds() / 3600})
     if bar is not None:
         bar.close()
