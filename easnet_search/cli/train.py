@@ -135,6 +135,7 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-every", type=int, default=10)
     parser.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--log-file", default=None, help="also log progress (info, with times) to this file, appended")
 
 
 def _parse_range(text: str, option: str) -> tuple[int, int]:
@@ -164,6 +165,19 @@ def _share(value: float, option: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"{option}: {value} is not a share; give a number in [0, 1]")
     return value
+
+
+def _log_to(path: str) -> None:
+    """Append the package's info log, with times, to ``path``."""
+    import logging
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    handler.setLevel(logging.INFO)
+    pkg = logging.getLogger("easnet_search")
+    pkg.addHandler(handler)
+    pkg.setLevel(min(pkg.getEffectiveLevel(), logging.INFO))
 
 
 def _scale_range(text: str) -> tuple[float, float]:
@@ -253,6 +267,8 @@ def _train(args: argparse.Namespace) -> int:
         init_weights=args.init,
         **_extras(args),  # type: ignore[arg-type]
     )
+    if args.log_file:
+        _log_to(args.log_file)
     result = train(cfg, resume=args.resume, progress=not args.no_progress)
     print(f"wrote {result.weights}")
     return EXIT_OK

@@ -336,6 +336,14 @@ def _run_stage(
                     record["terms"] = {k: v / len(archs) for k, v in losses.terms.items()}  # type: ignore[union-attr]
                 with open(out / METRICS, "a") as f:
                     f.write(json.dumps(record) + "\n")
+                log.info(
+                    "stage %s step %d: loss %.3f, EPE %.2f px, %.3f steps/s",
+                    stage.name,
+                    done,
+                    record["loss"],
+                    epe,
+                    rate,
+                )
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{total / len(archs):.3f}", epe=f"{epe:.2f}")
