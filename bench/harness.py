@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.io import atomic_write_bytes
+from easnet_search.latency.machine import cpu_features
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "bench" / "results"
@@ -100,6 +101,7 @@ def machine() -> dict[str, Any]:
     """What describes the machine: CPU model, cores, architecture, Python and the versions of loaded libraries."""
     out: dict[str, Any] = {
         "cpu": cpu_model(),
+        "cpu_features": list(cpu_features()),  # the kernels a backend picks: a model string hides them
         "cores": os.cpu_count(),
         "arch": platform.machine(),
         "python": platform.python_version(),

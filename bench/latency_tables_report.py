@@ -25,7 +25,7 @@ predicted and measured latency. Use one with `easnet latency --device NAME`, `ea
 service's `device` field; add your own with `easnet profile --device cpu|cuda --backend torch|onnxruntime|openvino
 --resolution HxW --validate 20 -o latency_tables/NAME.json`.
 
-`easnet calibrate --device NAME -o $EASNET_TABLES_DIR/NAME.json` refits a table's calibration on your machine in
+`easnet onboard --quick --device NAME -o $EASNET_TABLES_DIR/NAME.json` refits a table's calibration on your machine in
 about a minute (the figures below were measured on this project's VM, whose speed drifts). `fronts/` holds the
 Pareto front of each shipped table for the shipped accuracy predictor (`easnet front`), named by the SHA-256 of
 the table's entries and of the predictor: `easnet-search` and the service answer budgets by lookup on it, and a

@@ -102,8 +102,30 @@ def _latency_arguments(parser: argparse.ArgumentParser) -> None:
     add_resolution_option(parser, None, "with --device a family or device: its table at HxW")
     parser.add_argument("--measure", action="store_true", help="also measure the sub-network end to end here")
     parser.add_argument("--repetitions", type=int, default=3, help="timed runs with --measure (default: 3)")
+    parser.add_argument(
+        "--dtype",
+        default=None,
+        choices=("float32", "bfloat16", "int8"),
+        help="with --measure: the precision to time in (default: the table's; float32 for a bf16 table on a CPU "
+        "without bf16 hardware)",
+    )
     add_supernet_option(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _measure_dtype(meta: dict[str, Any], asked: str | None) -> str:
+    """The precision ``easnet latency --measure`` times in: ``asked``, else the table's where this CPU has it."""
+    import sys
+
+    from easnet_search.latency import machine
+
+    dtype = asked or str(meta.get("dtype", "float32"))
+    if asked is None and dtype == "bfloat16" and meta.get("device") == "cpu":
+        features = set(machine.this_machine(str(meta.get("backend", ""))).features)
+        if not features & {"avx512_bf16", "amx_bf16"}:
+            print("note: this CPU has no bf16 hardware: timing in float32 (--dtype chooses)", file=sys.stderr)
+            return "float32"
+    return dtype
 
 
 @register("latency", "predicted (and optionally measured) latency of a sub-network", _latency_arguments)
@@ -122,9 +144,16 @@ def _latency(args: argparse.Namespace) -> int:
         "predicted_ms": table.predict(arch),
     }
     if args.measure:
+        import warnings
+
         meta = table.meta
-        backend = table_backend(meta)
-        timing = measure_arch(load_supernet(args.supernet), arch, backend, table.resolution, args.repetitions)
+        dtype = _measure_dtype(meta, args.dtype)
+        backend = table_backend(meta, dtype)
+        with warnings.catch_warnings():
+            if args.verbose == 0:  # the tracer's constant-shape warnings are expected for a fixed-size export
+                warnings.simplefilter("ignore")
+            timing = measure_arch(load_supernet(args.supernet), arch, backend, table.resolution, args.repetitions)
+        out["measured_dtype"] = dtype
         out["measured_ms"] = timing.median_ms
         out["error_pct"] = 100 * (out["predicted_ms"] - timing.median_ms) / timing.median_ms
     if args.json:

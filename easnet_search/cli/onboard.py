@@ -79,13 +79,19 @@ def _onboard(args: argparse.Namespace) -> int:
     except OnboardingFailed as exc:
         failed = exc.result
         v = failed.validation
+        noisy = failed.spread_pct > 10  # a run's own spread beyond the bar: the machine, not the model, is off
+        why = (
+            "this machine is too noisy now: run again when nothing else runs, after deleting "
+            f"{failed.folder / '.onboard-state'} (its measurements are reused otherwise)"
+            if noisy
+            else "the transfer does not fit this machine: `easnet profile` measures its tables in full (about "
+            "15 minutes each)"
+        )
         print(
             f"error: the transferred tables do not hold here: {100 * v['within_10pct']:.0f} % of {v['n']} held-out "
             f"sub-networks within +/-10 % (bar 90 %), MAPE {v['mape']:.1f} %, worst {v['max_abs_pct']:.0f} %; "
-            f"runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest): this machine is too "
-            f"noisy now. Nothing was written as a table (see {failed.folder / 'rejected'}); run again on a quiet "
-            "machine (the measurements made are kept and reused unless you delete "
-            f"{failed.folder / '.onboard-state.json'})",
+            f"the runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest). Nothing was "
+            f"written as a table (see {failed.folder / 'rejected'}); {why}",
             file=sys.stderr,
         )
         if args.json:

@@ -1,5 +1,5 @@
 """Quick calibration on the machine where a table is used: re-measure a few sub-networks end to end and refit the
-table's linear calibration (``easnet calibrate``, ``calibrate_table``).
+table's linear calibration (``easnet onboard --quick``, ``calibrate_table``).
 
 A table's per-operation times hold their ratios from machine to machine far better than their level: the level
 moves with the VM's state, the neighbours' load and the clock. A handful of whole-network measurements, spread

@@ -4,7 +4,7 @@ table when it is profiled or calibrated, and re-run to tell how far this machine
 The operations: a GEMM and a channels-last 3x3 convolution in the table's precision, a bilinear ``grid_sample``
 at the network's 1/3-scale feature size for the table's resolution, and a memory copy. Their times move with
 what moves a whole network's (clock, contention, page reclaim on a VM), at a fraction of the cost of measuring
-one: ``check_machine`` says whether predictions can be trusted as they are or want ``easnet calibrate``.
+one: ``check_machine`` says whether predictions can be trusted as they are or want ``easnet onboard --quick``.
 """
 
 from __future__ import annotations

@@ -110,6 +110,11 @@ def _cpuinfo() -> dict[str, str]:
     return info
 
 
+def cpu_features() -> tuple[str, ...]:
+    """This CPU's ``FEATURES`` (what it reports, never a pinned key)."""
+    return parse_features(_cpuinfo().get("flags", ""))
+
+
 def parse_features(flags: str) -> tuple[str, ...]:
     """The ``FEATURES`` present in a /proc/cpuinfo ``flags`` line, sorted."""
     present = set(flags.split())

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-STATE_FILE = ".onboard-state.json"
+STATE_FILE = ".onboard-state"  # no .json: the catalog reads every DIR/*.json as a table
 STATE_FORMAT = "easnet-onboard-state/1"
 #: the run resolutions onboarded: every size the run-resolution search and the service offer
 RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (360, 640), (540, 960))
@@ -80,7 +80,7 @@ class OnboardPlan:
     fit: dict[str, int] = field(default_factory=lambda: {"270x480": 8, "360x640": 3, "540x960": 3})
     #: per resolution "HxW": held-out sub-networks that validate it
     validate: dict[str, int] = field(default_factory=lambda: {"270x480": 4, "360x640": 3, "540x960": 3})
-    warmup: int = 2
+    warmup: int = 3  # OpenVINO runs a new graph's first calls slow (25-60 %; ~40 % seen on the EPYC)
     #: timed runs per sub-network at 270x480; fewer at larger resolutions (their runs vary less)
     repetitions: int = 5
     seed: int = 0
@@ -433,6 +433,8 @@ def _build_fronts(tables: dict[str, LatencyTable], folder: Path, progress: Progr
     for i, table in enumerate(tables.values()):
         for old in folder.glob(f"{table.name}-*.json"):  # a front of an earlier onboarding's entries
             old.unlink()
-        save_front(FRONT_METHODS["union"](table, predictor), folder)
+        # the one-seed sweep: 12 s a table on 2 cores, where the union's 77 s would take the run past 5 minutes
+        # (`easnet front --device NAME -o DIR/fronts` builds the union later)
+        save_front(FRONT_METHODS["evolution-sweep"](table, predictor), folder)
         if progress:
             progress("Pareto fronts", i + 1, len(tables))

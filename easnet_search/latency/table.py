@@ -81,7 +81,7 @@ class Calibration:
     intercept: float = 0.0
     n: int = 0
     samples: tuple[dict[str, Any], ...] = ()
-    #: when ``easnet calibrate`` refitted it on this machine (ISO 8601 UTC; None: fitted while profiling)
+    #: when ``easnet onboard --quick`` refitted it on this machine (ISO 8601 UTC; None: fitted while profiling)
     calibrated_at: str | None = None
     #: the calibrations it replaced, newest first (slope, intercept, n, calibrated_at, measurements)
     history: tuple[dict[str, Any], ...] = ()

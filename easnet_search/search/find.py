@@ -283,6 +283,9 @@ def choose_subnet(
         return choice
 
     choice, entry, resize_ms = best_over_runs(family, budget_ms, search if search is not None else best)
+    # whose latency it is, from the table it runs on (whatever search made the choice)
+    source = machine.source_json(getattr(entry.table, "meta", None) or {})
+    choice = replace(choice, latency_source=source["latency_source"], profiled_on=source["profiled_on"])
     log.info("%s: run at %s for a %s camera", choice.arch.summary(), format_resolution(choice.run),
              format_resolution(family.camera))  # fmt: skip
     return choice.at_camera(family.camera, resize_ms), results.get(entry.name)

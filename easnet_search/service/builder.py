@@ -99,7 +99,7 @@ class SubnetBuilder:
 
 
 class InProcessCalibrator:
-    """``easnet calibrate`` for the service when builds run in its own threads (``EASNET_BUILD_PROCESSES=0``)."""
+    """``easnet onboard --quick`` for the service when builds run in its own threads (``EASNET_BUILD_PROCESSES=0``)."""
 
     def __init__(self, net: EASNet) -> None:
         self.net = net

@@ -21,15 +21,18 @@ MeasureFn = Callable[[tuple[int, int], str], dict[str, Any]]
 
 def calibratable(table: Table) -> str | None:
     """Why ``table`` cannot be calibrated on this machine (None: it can): calibration measures here, so only a
-    CPU table profiled on this CPU model qualifies."""
-    from easnet_search.latency.machine import machine_model, measurable_here
+    CPU table measured under this machine's key qualifies."""
+    from easnet_search.latency.machine import here_for, key_of, measurable_here
 
     meta = table.meta
     if measurable_here(meta):
         return None
+    key = key_of(meta)
+    whose = "a machine it does not record" if key is None else key.describe()
     return (
-        f"{table.name} was profiled on {meta.get('device')} {meta.get('device_model')!r}; calibration measures "
-        f"on this server ({machine_model('cpu')!r}), so it only refits CPU tables of this CPU model"
+        f"{table.name} was measured on {meta.get('device')} {whose}; calibration measures on this server "
+        f"({here_for(meta).describe()}), so it only refits CPU tables of this machine's key (`easnet onboard` "
+        "makes this machine's tables)"
     )
 
 

@@ -96,7 +96,7 @@ class Settings(BaseSettings):
     search_seed: int = Field(0, ge=0, description="seed of the sub-network search")
     calibrate_on_start: bool = Field(
         False,
-        description="refit this machine's tables at start, in the background (easnet calibrate; about a minute each)",
+        description="refit this machine's tables at start, in the background (easnet onboard --quick; about a minute each)",
     )
     build_fronts: bool = Field(
         True, description="build the Pareto front of tables shipped without one, in the background, for lookups"

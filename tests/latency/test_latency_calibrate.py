@@ -114,11 +114,11 @@ def test_a_failed_write_leaves_the_old_table(tmp_path, net, monkeypatch) -> None
     assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["dev.json"]
 
 
-def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -> None:
+def test_onboard_quick_writes_the_refit(tmp_path, net, monkeypatch, capsys) -> None:
     path = write_fake_table(tmp_path, "dev")
     table = LatencyTable.load(path)
     clock = FakeClock()
-    monkeypatch.setattr("easnet_search.cli.latency.load_supernet", lambda p: net)
+    monkeypatch.setattr("easnet_search.cli.onboard.load_supernet", lambda p: net)
     monkeypatch.setattr(
         "easnet_search.latency.calibrate.table_backend", lambda *a: LinearBackend(table, clock, 2.0, 1.0)
     )
@@ -126,7 +126,7 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
         "easnet_search.latency.calibrate.calibrate_table", functools.partial(calibrate_table, clock=clock)
     )
     out = tmp_path / "out" / "dev.json"
-    assert main(["calibrate", "--device", str(path), "-o", str(out), "--repetitions", "1", "--json"]) == 0
+    assert main(["onboard", "--quick", "--device", str(path), "-o", str(out), "--repetitions", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["slope"] == pytest.approx(2.0) and report["after"]["within_10pct"] == 1.0
     written = LatencyTable.load(out)
@@ -135,27 +135,27 @@ def test_easnet_calibrate_writes_the_refit(tmp_path, net, monkeypatch, capsys) -
     assert LatencyTable.load(path).calibration.slope == 1.5  # -o: the original is untouched
 
 
-def test_easnet_calibrate_will_not_overwrite_a_shipped_table(monkeypatch, capsys) -> None:
+def test_onboard_quick_will_not_overwrite_a_shipped_table(monkeypatch, capsys) -> None:
     from easnet_search.latency import list_tables
 
     monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
     name = list_tables()[0].name
-    assert main(["calibrate", "--device", name]) == 2
+    assert main(["onboard", "--quick", "--device", name]) == 2
     err = capsys.readouterr().err
     assert "is shipped with easnet" in err and "export EASNET_TABLES_DIR=" in err and f"--device {name}" in err
 
 
-def test_easnet_calibrate_writes_a_shipped_tables_copy_into_the_users_folder(tmp_path, monkeypatch, capsys) -> None:
+def test_onboard_quick_writes_a_shipped_tables_copy_into_the_users_folder(tmp_path, monkeypatch, capsys) -> None:
     from easnet_search.latency import TableCatalog, list_tables
 
     shipped = list_tables()[0]
     own = tmp_path / "tables"
     monkeypatch.setenv("EASNET_TABLES_DIR", str(own))
-    monkeypatch.setattr("easnet_search.cli.latency.load_supernet", lambda p: None)
+    monkeypatch.setattr("easnet_search.cli.onboard.load_supernet", lambda p: None)
     refit = shipped.with_calibration(replace(shipped.calibration, slope=shipped.calibration.slope * 1.25))
     report = SimpleNamespace(table=refit, archs=[], figures=lambda: {"seconds": 1.0, "slope": 1.25})
     monkeypatch.setattr("easnet_search.latency.calibrate.calibrate_table", lambda *a, **k: report)
-    assert main(["calibrate", "--device", shipped.name, "--json"]) == 0
+    assert main(["onboard", "--quick", "--device", shipped.name, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["output"] == str(own / f"{shipped.name}.json")
     found = TableCatalog().resolve(shipped.name)  # the copy shadows the shipped table
     assert found.path == own / f"{shipped.name}.json"

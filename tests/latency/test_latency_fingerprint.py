@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from table_fakes import write_fake_table
 
@@ -26,7 +28,7 @@ def test_the_ratio_is_the_geometric_mean_of_now_over_then(fingerprint: dict, fac
     check = compare("dev", fingerprint, now)
     assert check.ratio == pytest.approx(factor) and check.off == off
     assert ("slower" if factor > 1 else "faster") in check.message() or factor == 1.0
-    assert ("easnet calibrate --device dev" in check.message()) == off
+    assert ("easnet onboard --quick --device dev" in check.message()) == off
 
 
 def test_one_slow_operation_moves_the_ratio_by_its_share(fingerprint: dict) -> None:
@@ -51,7 +53,7 @@ def test_a_table_without_a_fingerprint_is_not_benchmarked(tmp_path, monkeypatch)
 def test_the_hint_names_a_command_that_works_with_and_without_a_tables_folder(monkeypatch, fingerprint) -> None:
     monkeypatch.delenv("EASNET_TABLES_DIR", raising=False)
     unset = compare("dev", None, fingerprint).message()
-    assert "export EASNET_TABLES_DIR=" in unset and "easnet calibrate --device dev" in unset
+    assert "export EASNET_TABLES_DIR=" in unset and "easnet onboard --quick --device dev" in unset
     monkeypatch.setenv("EASNET_TABLES_DIR", "/somewhere")
     assert "export" not in compare("dev", None, fingerprint).message()
 
@@ -73,13 +75,14 @@ def test_easnet_search_warns_when_the_machine_is_off(tmp_path, monkeypatch, caps
     from easnet_search.latency import list_tables
 
     table = list_tables()[0]
-    # the check runs for tables profiled on this machine's CPU model: make this one so, whatever CPU runs the test
-    monkeypatch.setattr(machine, "machine_model", lambda kind: table.meta["device_model"])
+    # the check runs for tables measured under this machine's key: make this one so, whatever CPU runs the test
+    key = {k: v for k, v in table.meta["machine_key"].items() if k not in ("backend", "backend_version")}
+    monkeypatch.setenv(machine.KEY_ENV, json.dumps(key))
     slow = MachineCheck(table.name, 1.0 + 2 * WARN_RATIO, {}, "2026-12-16T09:00:00+00:00")
     monkeypatch.setattr(fingerprint, "check_machine", lambda table: slow)
     budget = table.slowest()[1]
     assert search_main(["--budget", f"{budget}ms", "--device", table.name]) == 0
     captured = capsys.readouterr()
-    assert "warning: this machine runs 40 % slower" in captured.err and "easnet calibrate" in captured.err
+    assert "warning: this machine runs 40 % slower" in captured.err and "easnet onboard --quick" in captured.err
     assert search_main(["--budget", f"{budget}ms", "--device", table.name, "--no-machine-check"]) == 0
     assert "warning" not in capsys.readouterr().err

@@ -20,6 +20,8 @@ from easnet_search.search.evolution import EvolutionConfig
 from easnet_search.search.find import SubnetChoice, find_subnet
 
 CHOICE_KEYS = {
+    "latency_source",
+    "profiled_on",
     "run_resolution",
     "resize_ms",
     "arch",

@@ -11,12 +11,20 @@ from conftest import TOKEN
 from fastapi.testclient import TestClient
 from service_fakes import FakeTable, default_tables, make_app, wait_ready
 
-from easnet_search.latency.machine import machine_model
+from easnet_search.latency.machine import machine_model, this_machine
 
 OPS = ("gemm", "conv3x3", "grid_sample", "memcopy")
 
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-HERE = FakeTable("here-cpu", meta={"device": "cpu", "device_model": machine_model("cpu"), "backend": "torch"})
+HERE = FakeTable(
+    "here-cpu",
+    meta={
+        "device": "cpu",
+        "device_model": machine_model("cpu"),
+        "machine_key": this_machine("torch").to_json(),
+        "backend": "torch",
+    },
+)
 
 
 class FakeCalibrator:
@@ -63,7 +71,7 @@ def test_calibrate_refits_and_stores_the_table_here(tmp_path: Path) -> None:
         ("here-cpu", {}, 401, "Authorization"),
         ("here-cpu", {"Authorization": "Bearer wrong"}, 401, "does not match"),
         ("no-such", AUTH, 404, "no latency table"),
-        ("board-fake", AUTH, 422, "only refits CPU tables of this CPU model"),
+        ("board-fake", AUTH, 422, "only refits CPU tables of this machine's key"),
     ],
 )
 def test_calibrate_refusals(tmp_path: Path, name: str, headers: dict, code: int, words: str) -> None:

@@ -109,13 +109,19 @@ def test_calibrate_here_raises_typed_errors(tmp_path: Path) -> None:
 
     with pytest.raises(TableNotFound, match="no latency table 'no-such'"):
         calibrate("no-such")
-    with pytest.raises(NotCalibratable, match="only refits CPU tables of this CPU model"):
+    with pytest.raises(NotCalibratable, match="only refits CPU tables of this machine's key"):
         calibrate("board-fake")
-    here = FakeTable("here-cpu", meta={"device": "cpu", "device_model": _cpu_model()})
+    here = FakeTable("here-cpu", meta={"device": "cpu", "device_model": _cpu_model(), "machine_key": _key()})
     here.save(tmp_path / "shipped" / "here-cpu.json")
     catalog.load()
     with pytest.raises(CalibrationUnavailable, match="cannot calibrate"):
         calibrate("here-cpu")
+
+
+def _key() -> dict[str, Any]:
+    from easnet_search.latency.machine import this_machine
+
+    return this_machine("").to_json()  # the fake table names no backend
 
 
 def _cpu_model() -> str:

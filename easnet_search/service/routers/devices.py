@@ -143,6 +143,6 @@ async def calibrate_table_here(
     state: StateDep,
     repetitions: Annotated[int, Query(ge=1, le=20, description="timed runs per sub-network")] = 3,
 ) -> dict[str, Any]:
-    """Refit table ``name``'s calibration on this server, now (``easnet calibrate``; about a minute, one at a
+    """Refit table ``name``'s calibration on this server, now (``easnet onboard --quick``; about a minute, one at a
     time). The refitted table is written to the upload folder, where it shadows a shipped one of the same name."""
     return await device_tables.calibrate_here(catalog, services, offload, state.calibrate_lock, name, repetitions)

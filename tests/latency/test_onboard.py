@@ -1,0 +1,140 @@
+"""Onboarding: the transfer recovers a machine's balance of operations, validates on held-out sub-networks,
+resumes an interrupted run, and writes nothing that does not hold."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from machine_keys import AMX_XEON, AVX512_XEON, EPYC, as_env
+
+from easnet_search.arch import Arch
+from easnet_search.latency import TableCatalog, machine
+from easnet_search.latency import onboard as ob
+from easnet_search.latency.folders import shipped_dir
+from easnet_search.latency.transfer import GROUPS, Sample, fit_transfer, group_sums
+from easnet_search.stereo import format_resolution
+
+RES = ((270, 480), (540, 960))
+#: this fake machine's cost of each group of operations relative to the AMX Xeon's
+TRUE_FACTORS = np.array([2.6, 2.2, 2.0, 1.9, 1.3, 1.6, 1.2, 1.1])
+PLAN = ob.OnboardPlan(
+    dtypes=("float32",), resolutions=RES, fit={"270x480": 7, "540x960": 3}, validate={"270x480": 3, "540x960": 2}
+)
+
+
+def sources() -> dict[str, object]:
+    entries = TableCatalog(shipped_dirs=[shipped_dir()]).entries()  # the shipped ones, whatever EASNET_TABLES_DIR says
+    return ob.source_tables(entries, "openvino", "float32", RES)
+
+
+def truth(arch: Arch, resolution: tuple[int, int]) -> float:
+    """What the fake machine measures: each group at its own factor, 1.3x more at 540x960, plus 4 ms."""
+    level = 1.3 if resolution == (540, 960) else 1.0
+    return float(level * group_sums(sources()[format_resolution(resolution)], arch) @ TRUE_FACTORS + 4.0)
+
+
+@pytest.fixture
+def fake_machine(monkeypatch):
+    """Act as the EPYC; measurements are ``truth``; resizes are not measured (they run OpenVINO)."""
+    monkeypatch.setenv(machine.KEY_ENV, as_env(EPYC))
+    calls = []
+
+    def measure(net, arch, resolution, variant, warmup, runs):
+        calls.append((arch.id, resolution, variant))
+        return [truth(arch, resolution)] * runs
+
+    monkeypatch.setattr(ob, "measure_exported", measure)
+    monkeypatch.setattr(ob, "_with_resize", lambda table, net, repetitions: table)
+    return calls
+
+
+def test_the_precisions_follow_the_hardware() -> None:
+    def key(d: dict) -> machine.MachineKey:
+        return machine.MachineKey.from_json({**d, "backend": "openvino", "backend_version": "x"})
+
+    assert ob.precisions_for(key(EPYC)) == ("float32",)
+    assert ob.precisions_for(key(AVX512_XEON)) == ("float32", "int8")  # VNNI: INT8 pays, bf16 is emulated
+    assert ob.precisions_for(key(AMX_XEON)) == ("bfloat16", "int8")
+
+
+def test_the_source_is_the_family_covering_the_resolutions_of_the_same_quantization() -> None:
+    found = sources()
+    assert set(found) == {"270x480", "540x960"}
+    assert {t.name for t in found.values()} == {"cpu-xeon-2c-openvino-bf16-270x480", "cpu-xeon-2c-openvino-bf16-540x960"}
+    int8 = ob.source_tables(TableCatalog().entries(), "openvino", "int8", RES)
+    assert {t.meta["dtype"] for t in int8.values()} == {"int8"}
+    with pytest.raises(ValueError, match="no torch table to transfer from"):
+        ob.source_tables(TableCatalog().entries(), "torch", "float32", ((360, 640),))
+
+
+def test_the_transfer_recovers_the_group_factors_from_a_few_measurements() -> None:
+    samples = [Sample(a, r, truth(a, r)) for r in RES for a in ob.design_archs(8 if r == RES[0] else 3, 5)]
+    model = fit_transfer(sources(), samples)
+    held = [Sample(a, r, truth(a, r)) for r in RES for a in ob.design_archs(5, 99, presets=("M",))]
+    errors = [abs(model.predict(sources()[format_resolution(s.resolution)], s.arch, s.resolution) / s.measured_ms - 1)
+              for s in held]  # fmt: skip
+    assert max(errors) < 0.03
+    adapted = model.adapt(sources()["540x960"], samples)
+    arch = Arch.preset("M")
+    assert adapted.predict(arch) == pytest.approx(model.predict(sources()["540x960"], arch, (540, 960)))
+    assert len(model.factors) == len(GROUPS) and model.loo_mape < 5
+    with pytest.raises(ValueError, match="at least 3"):
+        fit_transfer(sources(), samples[:2])
+
+
+def test_onboarding_writes_validated_tables_of_this_machine(tmp_path, fake_machine, monkeypatch) -> None:
+    result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    assert result.written and result.validation["within_10pct"] >= ob.BAR
+    assert len(fake_machine) == sum(PLAN.fit.values()) + sum(PLAN.validate.values())
+    assert all(v == "float32:deformconv" for *_, v in fake_machine)  # the exported float IR
+    names = sorted(p.stem for p in tmp_path.glob("*.json"))
+    assert names == result.tables == [
+        "cpu-amd-epyc-avx2-2c-openvino-fp32-270x480", "cpu-amd-epyc-avx2-2c-openvino-fp32-540x960",
+    ]  # fmt: skip
+    monkeypatch.setenv("EASNET_TABLES_DIR", str(tmp_path))
+    catalog = TableCatalog()
+    family = catalog.resolve_family()
+    assert family.name == "cpu-amd-epyc-avx2-2c-openvino-fp32"  # this machine's default now
+    table = family.top.table
+    assert machine.latency_source(table.meta) == "onboarded" and table.meta["dtype"] == "float32"
+    assert table.validation["n"] == 2 and table.meta["onboarding"]["source"] == "cpu-xeon-2c-openvino-bf16-540x960"
+    arch = Arch.preset("S")
+    assert table.predict(arch) == pytest.approx(truth(arch, (540, 960)), rel=0.05)
+    assert "keep" not in table.meta["backend_options"]
+
+
+def test_an_interrupted_onboarding_resumes_where_it_stopped(tmp_path, fake_machine, monkeypatch) -> None:
+    real = ob.measure_exported
+
+    class Interrupted(Exception):
+        pass
+
+    def dies_after_four(*args, **kwargs):
+        if len(fake_machine) >= 4:
+            raise Interrupted
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ob, "measure_exported", dies_after_four)
+    with pytest.raises(Interrupted):
+        ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    state = json.loads((tmp_path / ob.STATE_FILE).read_text())
+    assert len(state["measured"]) == 4 and not list(tmp_path.glob("*.json"))
+    monkeypatch.setattr(ob, "measure_exported", real)
+    result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    total = sum(PLAN.fit.values()) + sum(PLAN.validate.values())
+    assert result.written and result.resumed == 4 and len(fake_machine) == total  # none measured twice
+    other = ob.OnboardPlan(dtypes=("float32",), resolutions=RES, fit={"270x480": 7, "540x960": 3}, seed=1)
+    assert ob.OnboardState(tmp_path, machine.this_machine("openvino"), other).measured == {}  # another plan
+
+
+def test_a_machine_too_noisy_to_validate_writes_no_table(tmp_path, fake_machine, monkeypatch) -> None:
+    rng = np.random.default_rng(0)
+    monkeypatch.setattr(
+        ob, "measure_exported", lambda net, arch, res, variant, warmup, runs: list(truth(arch, res) * rng.uniform(0.5, 1.6, runs))
+    )  # fmt: skip
+    with pytest.raises(ob.OnboardingFailed, match="within") as info:
+        ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    assert info.value.result.spread_pct > 30 and not info.value.result.written
+    assert not list(tmp_path.glob("*.json")) and len(list((tmp_path / "rejected").glob("*.json"))) == 2
