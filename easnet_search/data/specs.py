@@ -1,5 +1,5 @@
 """Dataset specs (``sceneflow-sample[:<path>]``, ``real-pairs[:<path>]``, ``synthetic[:<length>]``,
-``<name>:<root>``) and their registry."""
+``synthetic-objects[:<length>]``, ``<name>:<root>``) and their registry."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from torch.utils.data import Dataset
 
 from easnet_search.data.datasets import KITTI2012, KITTI2015, SceneFlow, SceneFlowSample, Sintel, StereoFolder
 from easnet_search.data.real_pairs import RealPairs
+from easnet_search.data.synth_objects import ObjectStereo
 from easnet_search.data.synthetic import SyntheticStereo
 
 __all__ = ["DATASETS", "make_dataset"]
@@ -18,14 +19,22 @@ SYNTHETIC_LENGTH = 1000
 SYNTHETIC_SIZE = (288, 576)
 
 
-def _synthetic(arg: str | None) -> Dataset:
-    if arg is None:
-        return SyntheticStereo(SYNTHETIC_LENGTH, size=SYNTHETIC_SIZE)
-    try:
-        length = int(arg)
-    except ValueError:
-        raise ValueError(f"dataset spec 'synthetic:{arg}': expected 'synthetic' or 'synthetic:<length>'") from None
-    return SyntheticStereo(length, size=SYNTHETIC_SIZE)
+def _synthetic_kind(name: str, cls: Callable[..., Dataset]) -> Callable[[str | None], Dataset]:
+    """The factory of a synthetic world's spec: ``name`` or ``name:<length>``, scenes at ``SYNTHETIC_SIZE``."""
+
+    def make(arg: str | None) -> Dataset:
+        if arg is None:
+            return cls(SYNTHETIC_LENGTH, size=SYNTHETIC_SIZE)
+        try:
+            length = int(arg)
+        except ValueError:
+            raise ValueError(f"dataset spec '{name}:{arg}': expected '{name}' or '{name}:<length>'") from None
+        return cls(length, size=SYNTHETIC_SIZE)
+
+    return make
+
+
+_synthetic = _synthetic_kind("synthetic", SyntheticStereo)
 
 
 def _rooted(name: str, cls: Callable[[str], Dataset]) -> Callable[[str | None], Dataset]:
@@ -42,6 +51,7 @@ DATASETS: dict[str, Callable[[str | None], Dataset]] = {
     "sceneflow-sample": lambda arg: SceneFlowSample(arg or None),
     "real-pairs": lambda arg: RealPairs(arg or None),
     "synthetic": _synthetic,
+    "synthetic-objects": _synthetic_kind("synthetic-objects", ObjectStereo),
     "sceneflow": _rooted("sceneflow", SceneFlow),
     "kitti2012": _rooted("kitti2012", KITTI2012),
     "kitti2015": _rooted("kitti2015", KITTI2015),

@@ -131,3 +131,12 @@ def test_the_mix_draws_both_worlds_at_its_share() -> None:
     assert set(SYNTHETIC_WORLDS) == {"layers", "objects"}
     with pytest.raises(ValueError):
         SyntheticMix([layered], [0.0])
+
+
+def test_the_object_world_is_a_dataset_spec() -> None:
+    from easnet_search.data import make_dataset
+
+    ds = make_dataset("synthetic-objects:2")
+    assert isinstance(ds, ObjectStereo) and len(ds) == 2
+    with pytest.raises(ValueError, match="synthetic-objects:<length>"):
+        make_dataset("synthetic-objects:many")
