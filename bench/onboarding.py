@@ -4,7 +4,9 @@ options and timed (3 warm-ups, median of ``--runs``).
 
     python bench/onboarding.py budgets --device cpu-xeon-2c-openvino-bf16 --json bench/results/onboarding/xeon_tables_on_epyc.json
     EASNET_TABLES_DIR=/tmp/ob python bench/onboarding.py budgets --json bench/results/onboarding/onboarded_on_epyc.json
+    python bench/onboarding.py stability --arch S --runs 20 --json bench/results/onboarding/stability_epyc.json
 
+``stability``: one compiled sub-network run ``--runs`` times in a row after 3 warm-ups, per resolution.
 ``budgets``: ``--budgets`` budgets geometric between 1.05x the family's fastest answer and ``--top`` x its
 fastest (capped at its slowest) for a ``--resolution`` camera (default 540x960); the default ``--device`` is
 what ``easnet-search`` picks here. ``--record`` adds the measured / predicted ratios to
@@ -97,6 +99,30 @@ def budgets(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def stability(args: argparse.Namespace) -> dict[str, Any]:
+    """Consecutive runs of one compiled sub-network per resolution: how much this machine moves by itself."""
+    from easnet_search import Arch, EASNet
+    from easnet_search.artifacts import write_ir
+    from easnet_search.stereo import format_resolution, parse_resolution
+
+    net = EASNet.from_pretrained()
+    out = {}
+    for text in args.resolution:
+        res = parse_resolution(text)
+        sub = net.extract(Arch.parse(args.arch), recalibrate=None).eval()
+        with tempfile.TemporaryDirectory() as tmp:
+            xml = Path(tmp) / "sub.xml"
+            write_ir(sub, res, xml)
+            times = _time_ir(xml, res, args.runs)
+        out[format_resolution(res)] = {
+            "runs_ms": [round(t, 1) for t in times],
+            "median_ms": statistics.median(times),
+            "max_over_min": max(times) / min(times),
+        }
+        print(text, out[format_resolution(res)], flush=True)
+    return {"arch": args.arch, "warmup": 3, "results": out}
+
+
 def record(result: dict[str, Any], path: Path) -> None:
     """Add ``result``'s ratios to the cross-machine record (replacing one of the same family and machines)."""
     from easnet_search.io import atomic_write_bytes
@@ -130,7 +156,18 @@ def main() -> None:
     b.add_argument("--runs", type=int, default=10)
     b.add_argument("--record", action="store_true")
     b.add_argument("--json", default=None)
+    st = sub.add_parser("stability")
+    st.add_argument("--arch", default="S")
+    st.add_argument("--resolution", action="append", default=None)
+    st.add_argument("--runs", type=int, default=20)
+    st.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.mode == "stability":
+        args.resolution = args.resolution or ["270x480", "540x960"]
+        result = stability(args)
+        if args.json:
+            harness.write_report(args.json, result)
+        return
     result = budgets(args)
     if args.record:
         from easnet_search.latency.machine import cross_machine_path

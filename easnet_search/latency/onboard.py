@@ -19,17 +19,26 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from easnet_search.arch import REFINE_CHOICES, SCALE_CHOICES, Arch
+from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import machine
 from easnet_search.latency.calibrate import validation_figures
 from easnet_search.latency.entry import TableEntry, is_quantized
+from easnet_search.latency.onboard_plan import (
+    RESOLUTIONS,
+    OnboardPlan,
+    design_archs,
+    job_id,
+    precisions_for,
+    sample_plan,
+    table_name,
+)
 from easnet_search.latency.table import LatencyTable
 from easnet_search.latency.transfer import Sample, TransferModel, fit_transfer
 from easnet_search.stereo import format_resolution
@@ -37,12 +46,26 @@ from easnet_search.stereo import format_resolution
 if TYPE_CHECKING:
     from easnet_search.supernet import EASNet
 
+__all__ = [
+    "BAR",
+    "RESOLUTIONS",
+    "OnboardPlan",
+    "OnboardResult",
+    "OnboardState",
+    "OnboardingFailed",
+    "design_archs",
+    "measure_exported",
+    "onboard",
+    "precisions_for",
+    "sample_plan",
+    "source_tables",
+    "table_name",
+]
+
 log = logging.getLogger(__name__)
 
 STATE_FILE = ".onboard-state"  # no .json: the catalog reads every DIR/*.json as a table
 STATE_FORMAT = "easnet-onboard-state/1"
-#: the run resolutions onboarded: every size the run-resolution search and the service offer
-RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (360, 640), (540, 960))
 #: the validation bar: the share of held-out sub-networks within +/-10 %
 BAR = 0.9
 #: ``(progress phase, done, total)``
@@ -59,85 +82,6 @@ class OnboardingFailed(RuntimeError):
             f"{100 * BAR:.0f} %); runs spread {result.spread_pct:.0f} %"
         )
         self.result = result
-
-
-def precisions_for(key: machine.MachineKey) -> tuple[str, ...]:
-    """What OpenVINO runs fastest here: bf16 only where the CPU has bf16 hardware (else float32), and INT8 too
-    where VNNI or AMX makes it pay."""
-    features = set(key.features)
-    first = "bfloat16" if features & {"avx512_bf16", "amx_bf16"} else "float32"
-    return (first, "int8") if features & {"avx512_vnni", "amx_int8"} else (first,)
-
-
-@dataclass(frozen=True)
-class OnboardPlan:
-    """What one onboarding measures: per run resolution, the sub-networks fitted on and held out."""
-
-    backend: str = "openvino"
-    dtypes: tuple[str, ...] = ("float32",)
-    resolutions: tuple[tuple[int, int], ...] = RESOLUTIONS
-    #: per resolution "HxW": sub-networks the transfer is fitted on
-    fit: dict[str, int] = field(default_factory=lambda: {"270x480": 8, "360x640": 3, "540x960": 3})
-    #: per resolution "HxW": held-out sub-networks that validate it
-    validate: dict[str, int] = field(default_factory=lambda: {"270x480": 4, "360x640": 3, "540x960": 3})
-    warmup: int = 3  # OpenVINO runs a new graph's first calls slow (25-60 %; ~40 % seen on the EPYC)
-    #: timed runs per sub-network at 270x480; fewer at larger resolutions (their runs vary less)
-    repetitions: int = 5
-    seed: int = 0
-
-    def runs(self, resolution: tuple[int, int]) -> int:
-        """Timed runs per sub-network at ``resolution``."""
-        scale = resolution[0] * resolution[1] / (270 * 480)
-        return max(3, round(self.repetitions / max(scale, 1.0) ** 0.5))
-
-    def to_json(self) -> dict[str, Any]:
-        """The plan as the state file and the tables record it."""
-        return {
-            "backend": self.backend,
-            "dtypes": list(self.dtypes),
-            "resolutions": [format_resolution(r) for r in self.resolutions],
-            "fit": self.fit,
-            "validate": self.validate,
-            "warmup": self.warmup,
-            "repetitions": self.repetitions,
-            "seed": self.seed,
-        }
-
-
-def design_archs(n: int, seed: int, presets: Sequence[str] = ("L", "S")) -> list[Arch]:
-    """``n`` sub-networks spread over the space: the ``presets``, then random ones whose scale count and
-    refinement depth cycle through every combination (so each group of operations varies)."""
-    archs = [Arch.preset(p) for p in presets][:n]
-    rng = np.random.default_rng(seed)
-    combos = [(s, r) for r in REFINE_CHOICES for s in SCALE_CHOICES]
-    rng.shuffle(combos)
-    i = 0
-    while len(archs) < n:
-        s, r = combos[i % len(combos)]
-        drawn = Arch.sample(rng)
-        archs.append(Arch(ks=drawn.ks, e=drawn.e, d=drawn.d, s=int(s), r=int(r)).canonical())
-        i += 1
-    return archs
-
-
-def sample_plan(plan: OnboardPlan) -> list[tuple[str, tuple[int, int], Arch, str]]:
-    """Every measurement of ``plan`` as ``(dtype, resolution, arch, role)``, interleaved over resolutions so that
-    a drifting machine weighs on none alone; role ``fit`` or ``validate`` (held out: never fitted on)."""
-    jobs: list[tuple[str, tuple[int, int], Arch, str]] = []
-    for dtype in plan.dtypes:
-        per_res = []
-        for k, res in enumerate(plan.resolutions):
-            name = format_resolution(res)
-            fit = design_archs(plan.fit.get(name, 0), plan.seed + 17 * k)
-            held = design_archs(plan.validate.get(name, 0), plan.seed + 1000 + 17 * k, presets=("M",))
-            per_res.append([(dtype, res, a, "fit") for a in fit] + [(dtype, res, a, "validate") for a in held])
-        for i in range(max(len(p) for p in per_res)):
-            jobs += [p[i] for p in per_res if i < len(p)]
-    return jobs
-
-
-def _job_id(dtype: str, resolution: tuple[int, int], arch: Arch, role: str) -> str:
-    return f"{dtype}|{format_resolution(resolution)}|{role}|{arch.id}"
 
 
 def measure_exported(
@@ -225,15 +169,6 @@ def source_tables(
     return {format_resolution(e.resolution): e.table for e in best}  # type: ignore[misc]
 
 
-def table_name(key: machine.MachineKey, dtype: str, resolution: tuple[int, int]) -> str:
-    """``cpu-<model>-<features>-<cores>c-<backend>-<dtype>-HxW``: a name that says which machine it is of."""
-    model = "".join(c if c.isalnum() else "-" for c in key.model.lower()).strip("-")
-    model = "-".join(p for p in model.split("-") if p and p not in ("r", "tm", "processor", "cpu"))
-    flags = "-".join(f.replace("_", "") for f in key.features) or "noavx2"
-    short = {"float32": "fp32", "bfloat16": "bf16", "int8": "int8"}[dtype]
-    return f"cpu-{model}-{flags}-{key.cores}c-{key.backend}-{short}-{format_resolution(resolution)}"
-
-
 @dataclass
 class OnboardResult:
     """What an onboarding wrote (or would have), with its validation and timings."""
@@ -274,7 +209,7 @@ def run_measurements(net: EASNet, plan: OnboardPlan, state: OnboardState, progre
     """Measure every job of ``plan`` that ``state`` does not hold yet."""
     jobs = sample_plan(plan)
     for i, (dtype, res, arch, role) in enumerate(jobs):
-        job = _job_id(dtype, res, arch, role)
+        job = job_id(dtype, res, arch, role)
         if job not in state.measured:
             times = measure_exported(net, arch, res, _variant(dtype), plan.warmup, plan.runs(res))
             median = statistics.median(times)
@@ -288,7 +223,7 @@ def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str) -> l
     out = []
     for d, res, arch, r in sample_plan(plan):
         if d == dtype and r == role:
-            out.append(Sample(arch, res, float(state.measured[_job_id(d, res, arch, r)]["ms"])))
+            out.append(Sample(arch, res, float(state.measured[job_id(d, res, arch, r)]["ms"])))
     return out
 
 

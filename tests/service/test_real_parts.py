@@ -220,6 +220,10 @@ def test_the_builder_quantizes_an_int8_variant_as_it_names(
 
     made: list[tuple] = []
     monkeypatch.setattr(openvino_ir, "subnet_model", lambda sub, res, *args: made.append(args) or "model")
-    monkeypatch.setattr(openvino_ir, "save_ir", lambda model, path: made.append((model, Path(path).name)))
+    monkeypatch.setattr(
+        openvino_ir,
+        "save_ir",
+        lambda model, path: made.append((model, Path(path).name)) or (Path(path), Path(path).with_suffix(".bin")),
+    )
     SubnetBuilder(EASNet().eval(), recalibrate=0)(Arch.preset("S"), (96, 192), tmp_path, openvino=variant)
     assert made == [expected, ("model", IR_XML_FILE)]
