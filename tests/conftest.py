@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 
 import pytest
-
 from machine_keys import AMX_XEON, as_env
 
 # the suite answers as the machine the shipped Xeon tables were profiled on, whatever machine runs it (tests of

@@ -2,7 +2,7 @@
 once and stored, so that any budget is answered by a bisection instead of a search.
 
 The front is kept in the table's *raw* milliseconds (the plain sum of its entries): a calibration is an
-increasing linear map of them, so recalibrating a table (``easnet calibrate``) keeps the front valid, and only
+increasing linear map of them, so recalibrating a table (``easnet onboard --quick``) keeps the front valid, and only
 new entries or a new predictor call for a new one. Where fronts are stored and found: ``front_store``.
 """
 
