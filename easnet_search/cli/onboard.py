@@ -79,7 +79,8 @@ def _onboard(args: argparse.Namespace) -> int:
     except OnboardingFailed as exc:
         failed = exc.result
         v = failed.validation
-        noisy = failed.spread_pct > 10  # a run's own spread beyond the bar: the machine, not the model, is off
+        # a sub-network's own runs, or the reference network over the run, moving past the bar: the machine is off
+        noisy = failed.spread_pct > 10 or failed.drift_pct > 20
         why = (
             "this machine is too noisy now: run again when nothing else runs, after deleting "
             f"{failed.folder / '.onboard-state'} (its measurements are reused otherwise)"
@@ -90,7 +91,8 @@ def _onboard(args: argparse.Namespace) -> int:
         print(
             f"error: the transferred tables do not hold here: {100 * v['within_10pct']:.0f} % of {v['n']} held-out "
             f"sub-networks within +/-10 % (bar 90 %), MAPE {v['mape']:.1f} %, worst {v['max_abs_pct']:.0f} %; "
-            f"the runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest). Nothing was "
+            f"the runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest) and a reference "
+            f"network's time moved {failed.drift_pct:.0f} % during the run. Nothing was "
             f"written as a table (see {failed.folder / 'rejected'}); {why}",
             file=sys.stderr,
         )

@@ -18,8 +18,7 @@ import logging
 import statistics
 import tempfile
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,14 +28,17 @@ from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import machine
 from easnet_search.latency.calibrate import validation_figures
-from easnet_search.latency.entry import TableEntry, is_quantized
 from easnet_search.latency.onboard_plan import (
+    BAR,
     RESOLUTIONS,
+    OnboardingFailed,
     OnboardPlan,
+    OnboardResult,
     design_archs,
     job_id,
     precisions_for,
     sample_plan,
+    source_tables,
     table_name,
 )
 from easnet_search.latency.table import LatencyTable
@@ -66,22 +68,8 @@ log = logging.getLogger(__name__)
 
 STATE_FILE = ".onboard-state"  # no .json: the catalog reads every DIR/*.json as a table
 STATE_FORMAT = "easnet-onboard-state/1"
-#: the validation bar: the share of held-out sub-networks within +/-10 %
-BAR = 0.9
 #: ``(progress phase, done, total)``
 Progress = Callable[[str, int, int], None]
-
-
-class OnboardingFailed(RuntimeError):
-    """The measured tables do not hold on this machine (validation under the bar): nothing was written."""
-
-    def __init__(self, result: OnboardResult) -> None:
-        v = result.validation
-        super().__init__(
-            f"{100 * v['within_10pct']:.0f} % of {v['n']} held-out sub-networks within +/-10 % (bar "
-            f"{100 * BAR:.0f} %); runs spread {result.spread_pct:.0f} %"
-        )
-        self.result = result
 
 
 def measure_exported(
@@ -90,6 +78,14 @@ def measure_exported(
     """Milliseconds of ``runs`` timed inferences of ``arch``'s exported IR (``variant``) at ``resolution``, as a
     user runs it: written to a file, read back, compiled with OpenVINO's default options, ``warmup`` untimed
     calls first."""
+
+    run = _compiled_run(net, arch, resolution, variant)
+    for _ in range(warmup):
+        run()
+    return _timed(run, runs)
+
+
+def _compiled_run(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str) -> Callable[[], object]:
     import openvino as ov
 
     from easnet_search.artifacts import write_ir
@@ -103,15 +99,26 @@ def measure_exported(
     request = compiled.create_infer_request()
     gen = np.random.default_rng(0)
     feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
-    for _ in range(warmup):
-        request.infer(feeds)
+    return lambda: request.infer(feeds)
+
+
+def make_anchor(net: EASNet) -> Callable[[], float]:
+    """A reference network (EASNet-S at 270x480, compiled once and kept) and a call that times it now (median of
+    2 runs, ms): measured before every sub-network, it tells the machine's level at that moment."""
+    run = _compiled_run(net, Arch.preset("S"), (270, 480), _variant("float32"))
+    for _ in range(3):
+        run()
+    return lambda: statistics.median(_timed(run, 2))
+
+
+def _timed(run: Callable[[], object], runs: int) -> list[float]:
     times = []
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
         for _ in range(runs):
             t0 = time.perf_counter()
-            request.infer(feeds)
+            run()
             times.append((time.perf_counter() - t0) * 1e3)
     finally:
         if gc_was_enabled:
@@ -146,58 +153,6 @@ class OnboardState:
         atomic_write_bytes(self.path, (json.dumps(body, indent=1) + "\n").encode())
 
 
-def source_tables(
-    entries: Sequence[TableEntry], backend: str, dtype: str, resolutions: Sequence[tuple[int, int]]
-) -> dict[str, LatencyTable]:
-    """Per run resolution ``"HxW"``, the shipped table a transfer starts from: of ``backend``, quantized as
-    ``dtype`` is, from the family covering most of ``resolutions``, then the closest machine key, then name."""
-    wanted = {tuple(r) for r in resolutions}
-    quantized = dtype == "int8"
-    families: dict[str, list[TableEntry]] = {}
-    for e in entries:
-        meta = e.table.meta
-        if meta.get("backend") == backend and is_quantized(e.table) == quantized and e.resolution in wanted:
-            families.setdefault(e.family, []).append(e)
-    if not families:
-        raise ValueError(f"no {backend} table to transfer from at {sorted(format_resolution(r) for r in wanted)}")
-
-    def rank(name: str) -> tuple:
-        group = families[name]
-        return (-len({e.resolution for e in group}), min(machine.key_distance(e.table.meta) for e in group), name)
-
-    best = families[min(families, key=rank)]
-    return {format_resolution(e.resolution): e.table for e in best}  # type: ignore[misc]
-
-
-@dataclass
-class OnboardResult:
-    """What an onboarding wrote (or would have), with its validation and timings."""
-
-    folder: Path
-    tables: list[str]
-    validation: dict[str, Any]
-    per_table: dict[str, dict[str, Any]]
-    seconds: float
-    measured: int
-    resumed: int
-    written: bool
-    spread_pct: float  #: median over sub-networks of (slowest - fastest run) / median run, in %
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready summary."""
-        return {
-            "folder": str(self.folder),
-            "tables": self.tables,
-            "validation": self.validation,
-            "per_table": self.per_table,
-            "seconds": round(self.seconds, 1),
-            "measured": self.measured,
-            "resumed": self.resumed,
-            "written": self.written,
-            "spread_pct": round(self.spread_pct, 1),
-        }
-
-
 def _variant(dtype: str) -> str:
     from easnet_search.artifacts import ir_variant
     from easnet_search.quantize import KEEP
@@ -206,24 +161,41 @@ def _variant(dtype: str) -> str:
 
 
 def run_measurements(net: EASNet, plan: OnboardPlan, state: OnboardState, progress: Progress | None = None) -> None:
-    """Measure every job of ``plan`` that ``state`` does not hold yet."""
+    """Measure every job of ``plan`` that ``state`` does not hold yet, each after a look at the machine's level
+    (``make_anchor``)."""
     jobs = sample_plan(plan)
+    anchor: Callable[[], float] | None = None
     for i, (dtype, res, arch, role) in enumerate(jobs):
         job = job_id(dtype, res, arch, role)
         if job not in state.measured:
+            if anchor is None:
+                anchor = make_anchor(net)
+            level = anchor()
             times = measure_exported(net, arch, res, _variant(dtype), plan.warmup, plan.runs(res))
             median = statistics.median(times)
-            state.add(job, {"arch": arch.to_json(), "ms": median, "times": [round(t, 3) for t in times]})
+            record = {"arch": arch.to_json(), "ms": median, "times": [round(t, 3) for t in times], "anchor_ms": level}
+            state.add(job, record)
             log.info("%s at %s (%s, %s): %.1f ms", arch.summary(), format_resolution(res), dtype, role, median)
         if progress:
             progress("measuring", i + 1, len(jobs))
 
 
-def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str) -> list[Sample]:
+def _anchor_median(state: OnboardState) -> float | None:
+    anchors = [float(m["anchor_ms"]) for m in state.measured.values() if m.get("anchor_ms")]
+    return statistics.median(anchors) if anchors else None
+
+
+def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str, level: bool = True) -> list[Sample]:
+    """The measurements of ``dtype`` and ``role``; with ``level``, each brought to the run's median level: scaled by
+    the reference network's median time over the run / its time just before (a slow spell of the whole machine
+    then moves no sample against another)."""
+    ref = _anchor_median(state) if level else None
     out = []
     for d, res, arch, r in sample_plan(plan):
         if d == dtype and r == role:
-            out.append(Sample(arch, res, float(state.measured[job_id(d, res, arch, r)]["ms"])))
+            m = state.measured[job_id(d, res, arch, r)]
+            scale = ref / float(m["anchor_ms"]) if ref and m.get("anchor_ms") else 1.0
+            out.append(Sample(arch, res, float(m["ms"]) * scale))
     return out
 
 
@@ -237,6 +209,7 @@ def adapt_family(
     """The adapted tables of ``dtype`` (by name), the transfer model, and the validation on held-out samples."""
     fit = _samples(plan, state, dtype, "fit")
     held = _samples(plan, state, dtype, "validate")
+    raw = {(s.arch.id, s.resolution): s.measured_ms for s in _samples(plan, state, dtype, "validate", level=False)}
     model = fit_transfer(sources, fit)
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     tables: dict[str, LatencyTable] = {}
@@ -247,13 +220,17 @@ def adapt_family(
         mine = [s for s in held if s.resolution == res]
         predicted = [adapted.predict(s.arch) for s in mine]
         measured = [s.measured_ms for s in mine]
+        as_timed = [raw[(s.arch.id, s.resolution)] for s in mine]
         validation = {
             **validation_figures(predicted, measured),
-            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options",
+            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options, each brought to "
+            "the run's median level by a reference network timed just before it",
+            # the same, as each was timed: what a slow spell of the machine during the run adds
+            "as_timed": validation_figures(predicted, as_timed),
             "date": now,
             "samples": [
-                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms}
-                for s, p in zip(mine, predicted)
+                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms, "timed_ms": t}
+                for s, p, t in zip(mine, predicted, as_timed)
             ],
         }
         name = table_name(key, dtype, res)
@@ -276,6 +253,12 @@ def adapt_family(
     pooled_p = [s for t in tables.values() for s in t.validation["samples"]]  # type: ignore[index]
     pooled = validation_figures([s["predicted_ms"] for s in pooled_p], [s["measured_ms"] for s in pooled_p])
     return tables, model, pooled
+
+
+def _drift(state: OnboardState) -> float:
+    """How far the reference network's time moved during the run: slowest / fastest - 1, in %."""
+    anchors = [float(m["anchor_ms"]) for m in state.measured.values() if m.get("anchor_ms")]
+    return 100 * (max(anchors) / min(anchors) - 1) if anchors else 0.0
 
 
 def _spread(state: OnboardState) -> float:
@@ -325,7 +308,16 @@ def onboard(
         per_table[name] = {k: v.get(k) for k in ("n", "within_10pct", "mape", "max_abs_pct", "kendall_tau")}
     validation = validation_figures([s["predicted_ms"] for s in pooled], [s["measured_ms"] for s in pooled])
     result = OnboardResult(
-        folder, sorted(tables), validation, per_table, 0.0, len(state.measured), state.resumed, False, _spread(state)
+        folder,
+        sorted(tables),
+        validation,
+        per_table,
+        0.0,
+        len(state.measured),
+        state.resumed,
+        False,
+        _spread(state),
+        _drift(state),
     )
     if validation["within_10pct"] < BAR:
         rejected = folder / "rejected"

@@ -1,18 +1,24 @@
-"""What ``easnet onboard`` measures: the precisions for a machine, the designed sample of sub-networks per run
-resolution (fitted on and held out), and the names of the tables it makes."""
+"""What ``easnet onboard`` measures and makes: the precisions for a machine, the designed sample of sub-networks
+per run resolution (fitted on and held out), the tables it starts from, the names of those it makes, and its
+result."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from easnet_search.arch import REFINE_CHOICES, SCALE_CHOICES, Arch
 from easnet_search.latency import machine
+from easnet_search.latency.entry import TableEntry, is_quantized
+from easnet_search.latency.table import LatencyTable
 from easnet_search.stereo import format_resolution
 
+#: the validation bar: the share of held-out sub-networks within +/-10 %
+BAR = 0.9
 #: the run resolutions onboarded: every size the run-resolution search and the service offer
 RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (360, 640), (540, 960))
 
@@ -104,3 +110,69 @@ def table_name(key: machine.MachineKey, dtype: str, resolution: tuple[int, int])
     flags = "-".join(f.replace("_", "") for f in key.features) or "noavx2"
     short = {"float32": "fp32", "bfloat16": "bf16", "int8": "int8"}[dtype]
     return f"cpu-{model}-{flags}-{key.cores}c-{key.backend}-{short}-{format_resolution(resolution)}"
+
+
+def source_tables(
+    entries: Sequence[TableEntry], backend: str, dtype: str, resolutions: Sequence[tuple[int, int]]
+) -> dict[str, LatencyTable]:
+    """Per run resolution ``"HxW"``, the shipped table a transfer starts from: of ``backend``, quantized as
+    ``dtype`` is, from the family covering most of ``resolutions``, then the closest machine key, then name."""
+    wanted = {tuple(r) for r in resolutions}
+    quantized = dtype == "int8"
+    families: dict[str, list[TableEntry]] = {}
+    for e in entries:
+        meta = e.table.meta
+        if meta.get("backend") == backend and is_quantized(e.table) == quantized and e.resolution in wanted:
+            families.setdefault(e.family, []).append(e)
+    if not families:
+        raise ValueError(f"no {backend} table to transfer from at {sorted(format_resolution(r) for r in wanted)}")
+
+    def rank(name: str) -> tuple:
+        group = families[name]
+        return (-len({e.resolution for e in group}), min(machine.key_distance(e.table.meta) for e in group), name)
+
+    best = families[min(families, key=rank)]
+    return {format_resolution(e.resolution): e.table for e in best}  # type: ignore[misc]
+
+
+@dataclass
+class OnboardResult:
+    """What an onboarding wrote (or would have), with its validation and timings."""
+
+    folder: Path
+    tables: list[str]
+    validation: dict[str, Any]
+    per_table: dict[str, dict[str, Any]]
+    seconds: float
+    measured: int
+    resumed: int
+    written: bool
+    spread_pct: float  #: median over sub-networks of (slowest - fastest run) / median run, in %
+    drift_pct: float = 0.0  #: how far the reference network's time moved during the run (slowest / fastest - 1, %)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "folder": str(self.folder),
+            "tables": self.tables,
+            "validation": self.validation,
+            "per_table": self.per_table,
+            "seconds": round(self.seconds, 1),
+            "measured": self.measured,
+            "resumed": self.resumed,
+            "written": self.written,
+            "spread_pct": round(self.spread_pct, 1),
+            "drift_pct": round(self.drift_pct, 1),
+        }
+
+
+class OnboardingFailed(RuntimeError):
+    """The measured tables do not hold on this machine (validation under the bar): nothing was written."""
+
+    def __init__(self, result: OnboardResult) -> None:
+        v = result.validation
+        super().__init__(
+            f"{100 * v['within_10pct']:.0f} % of {v['n']} held-out sub-networks within +/-10 % (bar "
+            f"{100 * BAR:.0f} %); runs spread {result.spread_pct:.0f} %"
+        )
+        self.result = result

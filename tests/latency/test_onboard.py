@@ -47,6 +47,7 @@ def fake_machine(monkeypatch):
 
     monkeypatch.setattr(ob, "measure_exported", measure)
     monkeypatch.setattr(ob, "_with_resize", lambda table, net, repetitions: table)
+    monkeypatch.setattr(ob, "make_anchor", lambda net: lambda: 100.0)  # a machine at one level all along
     return calls
 
 
@@ -138,3 +139,33 @@ def test_a_machine_too_noisy_to_validate_writes_no_table(tmp_path, fake_machine,
         ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
     assert info.value.result.spread_pct > 30 and not info.value.result.written
     assert not list(tmp_path.glob("*.json")) and len(list((tmp_path / "rejected").glob("*.json"))) == 2
+
+
+def test_a_slow_spell_during_the_run_is_taken_out_by_the_reference_network(tmp_path, fake_machine, monkeypatch) -> None:
+    """Every third sub-network runs during a slow spell (1.6x), and so does the reference timed just before it:
+    the samples are brought back to the run's level, the tables validate, and the drift is reported."""
+    state = {"n": 0}
+
+    def anchor() -> float:
+        state["n"] += 1
+        return 160.0 if state["n"] % 3 == 0 else 100.0
+
+    def measure(net, arch, res, variant, warmup, runs):
+        return [truth(arch, res) * (1.6 if state["n"] % 3 == 0 else 1.0)] * runs
+
+    monkeypatch.setattr(ob, "make_anchor", lambda net: anchor)
+    monkeypatch.setattr(ob, "measure_exported", measure)
+    result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    assert result.written and result.validation["within_10pct"] >= ob.BAR
+    assert result.drift_pct == pytest.approx(60.0)
+    table = ob.LatencyTable.load(tmp_path / f"{result.tables[-1]}.json")
+    assert table.validation["as_timed"]["n"] == table.validation["n"]
+    samples = [s for name in result.tables for s in ob.LatencyTable.load(tmp_path / f"{name}.json").validation["samples"]]
+    assert any(s["timed_ms"] == pytest.approx(1.6 * s["measured_ms"]) for s in samples)  # timed in the slow spell
+    assert all(s["measured_ms"] == pytest.approx(truth(Arch.from_json(s["arch"]), _res(name))) for name in result.tables
+               for s in ob.LatencyTable.load(tmp_path / f"{name}.json").validation["samples"])  # fmt: skip
+
+
+def _res(name: str) -> tuple[int, int]:
+    h, w = name.rsplit("-", 1)[1].split("x")
+    return int(h), int(w)
