@@ -187,8 +187,8 @@ def _anchor_median(state: OnboardState) -> float | None:
 
 def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str, level: bool = True) -> list[Sample]:
     """The measurements of ``dtype`` and ``role``; with ``level``, each brought to the run's median level: scaled by
-    the reference network's median time over the run / its time just before (a slow spell of the whole machine
-    then moves no sample against another)."""
+    the reference network's median time over the run / its time just before (what a uniform slow spell of the
+    machine would leave)."""
     ref = _anchor_median(state) if level else None
     out = []
     for d, res, arch, r in sample_plan(plan):
@@ -207,9 +207,11 @@ def adapt_family(
     sources: dict[str, LatencyTable],
 ) -> tuple[dict[str, LatencyTable], TransferModel, dict[str, Any]]:
     """The adapted tables of ``dtype`` (by name), the transfer model, and the validation on held-out samples."""
-    fit = _samples(plan, state, dtype, "fit")
-    held = _samples(plan, state, dtype, "validate")
-    raw = {(s.arch.id, s.resolution): s.measured_ms for s in _samples(plan, state, dtype, "validate", level=False)}
+    # fitted and judged as timed: on the EPYC VM the reference network's own runs moved more than the samples did
+    # (it waits between uses, and the page reclaim takes its memory), so levelling by it made the fit worse
+    fit = _samples(plan, state, dtype, "fit", level=False)
+    held = _samples(plan, state, dtype, "validate", level=False)
+    levelled = {(s.arch.id, s.resolution): s.measured_ms for s in _samples(plan, state, dtype, "validate")}
     model = fit_transfer(sources, fit)
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     tables: dict[str, LatencyTable] = {}
@@ -220,17 +222,16 @@ def adapt_family(
         mine = [s for s in held if s.resolution == res]
         predicted = [adapted.predict(s.arch) for s in mine]
         measured = [s.measured_ms for s in mine]
-        as_timed = [raw[(s.arch.id, s.resolution)] for s in mine]
+        at_level = [levelled[(s.arch.id, s.resolution)] for s in mine]
         validation = {
             **validation_figures(predicted, measured),
-            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options, each brought to "
-            "the run's median level by a reference network timed just before it",
-            # the same, as each was timed: what a slow spell of the machine during the run adds
-            "as_timed": validation_figures(predicted, as_timed),
+            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options",
+            # the same brought to the run's median level by the reference network timed before each: a diagnostic
+            "levelled": validation_figures(predicted, at_level),
             "date": now,
             "samples": [
-                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms, "timed_ms": t}
-                for s, p, t in zip(mine, predicted, as_timed)
+                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms, "levelled_ms": q}
+                for s, p, q in zip(mine, predicted, at_level)
             ],
         }
         name = table_name(key, dtype, res)

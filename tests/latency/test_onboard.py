@@ -141,9 +141,10 @@ def test_a_machine_too_noisy_to_validate_writes_no_table(tmp_path, fake_machine,
     assert not list(tmp_path.glob("*.json")) and len(list((tmp_path / "rejected").glob("*.json"))) == 2
 
 
-def test_a_slow_spell_during_the_run_is_taken_out_by_the_reference_network(tmp_path, fake_machine, monkeypatch) -> None:
-    """Every third sub-network runs during a slow spell (1.6x), and so does the reference timed just before it:
-    the samples are brought back to the run's level, the tables validate, and the drift is reported."""
+def test_a_slow_spell_during_the_run_is_reported_and_refused(tmp_path, fake_machine, monkeypatch) -> None:
+    """Every third sub-network runs during a slow spell (1.6x), and so does the reference network timed just before
+    it: the tables are judged as timed (refused), the reference's drift is reported, and the levelled figures
+    (the samples brought back to the run's level) say the spell, not the transfer, was off."""
     state = {"n": 0}
 
     def anchor() -> float:
@@ -155,17 +156,12 @@ def test_a_slow_spell_during_the_run_is_taken_out_by_the_reference_network(tmp_p
 
     monkeypatch.setattr(ob, "make_anchor", lambda net: anchor)
     monkeypatch.setattr(ob, "measure_exported", measure)
-    result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
-    assert result.written and result.validation["within_10pct"] >= ob.BAR
-    assert result.drift_pct == pytest.approx(60.0)
-    table = ob.LatencyTable.load(tmp_path / f"{result.tables[-1]}.json")
-    assert table.validation["as_timed"]["n"] == table.validation["n"]
-    samples = [s for name in result.tables for s in ob.LatencyTable.load(tmp_path / f"{name}.json").validation["samples"]]
-    assert any(s["timed_ms"] == pytest.approx(1.6 * s["measured_ms"]) for s in samples)  # timed in the slow spell
-    assert all(s["measured_ms"] == pytest.approx(truth(Arch.from_json(s["arch"]), _res(name))) for name in result.tables
-               for s in ob.LatencyTable.load(tmp_path / f"{name}.json").validation["samples"])  # fmt: skip
-
-
-def _res(name: str) -> tuple[int, int]:
-    h, w = name.rsplit("-", 1)[1].split("x")
-    return int(h), int(w)
+    with pytest.raises(ob.OnboardingFailed) as info:
+        ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    result = info.value.result
+    assert not result.written and result.drift_pct == pytest.approx(60.0)
+    rejected = [ob.LatencyTable.load(p) for p in sorted((tmp_path / "rejected").glob("*.json"))]
+    samples = [s for t in rejected for s in t.validation["samples"]]
+    assert all(s["levelled_ms"] == pytest.approx(truth(Arch.from_json(s["arch"]), t.resolution))
+               for t in rejected for s in t.validation["samples"])  # fmt: skip
+    assert any(s["measured_ms"] == pytest.approx(1.6 * s["levelled_ms"]) for s in samples)  # timed in the spell
