@@ -5,7 +5,8 @@
 #   - synthetic scenes, half of them the object world (slanted, curved and folded objects, thin, textureless and
 #     repetitive surfaces, two cameras' differences), half the shipped recipe's layered world, rendered at 270x480
 #     (disparities to 96 px) and 540x960 (to 192 px) and cropped to 144x288, supervised; and
-#   - a real unlabeled Middlebury pair (../shared/data/real-unlabeled), rescaled 0.6-1.4x and cropped alike,
+#   - a real unlabeled Middlebury pair (../shared/data/real-unlabeled), rescaled 0.6-1.4x (at most to 192 px of
+#     disparity) and cropped alike,
 #     self-supervised: photometric, left-right consistency, smoothness, SGBM pseudo-labels (cached in the run).
 # Every 100 steps (and before the first) it scores EASNet-L (r=2) and M (r=1) at 540x960 and S (r=0) at 270x480 on
 # the 12 real pairs of ../shared/data/real-pairs (measuring only, never trained on) and on the synthetic held-out
@@ -32,7 +33,7 @@ args=(--out "$out" --data synthetic --crop 144x288 --batch-size 2 --workers 1
   --synthetic-size 270x480 --synthetic-max-disp 96 --synthetic-scales 1,2 --synthetic-layers 10-28
   --synthetic-thin 0.3 --synthetic-plain 0.1 --synthetic-objects 0.5
   --real-unlabeled --real-batch-size 1 --real-scales 0.6-1.4
-  --loss-supervised 1 --loss-photometric 2 --loss-lr 0.05 --loss-smooth 0.1 --loss-pseudo 0.5
+  --loss-supervised 1 --loss-photometric 5 --loss-lr 0.05 --loss-smooth 0.1 --loss-pseudo 0.5
   --eval-every 100 --eval-synthetic 16
   --init easnet_search/assets/supernet.safetensors --fp32
   --checkpoint-every 20 --log-every 5 --seed 42 --no-progress --log-file "$out/train.log" --resume)

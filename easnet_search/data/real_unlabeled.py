@@ -7,6 +7,7 @@ The pairs are read from the folder, never copied into the package. ``$EASNET_REA
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -81,7 +82,8 @@ class RealUnlabeled(Dataset):
 
     Sample ``i`` (deterministic per ``(seed, i)``) is ``{"left", "right": normalised [3, h, w], "disp": [h, w]}``
     with ``disp`` the pair's pseudo-label rescaled (nearest) and cropped alike, 0 where it has none (all 0 without
-    ``labels``). ``labels(pair)`` gives a float32 ``[H, W]`` label per pair, computed once here.
+    ``labels``). ``labels(pair)`` gives a float32 ``[H, W]`` label per pair, computed once here. A pair's scale is
+    capped so that its stated disparity range (``ndisp``) stays within ``max_disp`` (the network's 192 px).
     """
 
     def __init__(
@@ -92,12 +94,14 @@ class RealUnlabeled(Dataset):
         seed: int = 0,
         labels: Callable[[UnlabeledPair], np.ndarray] | None = None,
         length: int = 10**9,
+        max_disp: float = 192.0,
     ) -> None:
         if not pairs:
             raise ValueError("RealUnlabeled needs at least one pair")
         if not 0 < scales[0] <= scales[1]:
             raise ValueError(f"RealUnlabeled scales must be 0 < min <= max, got {scales!r}")
         self.pairs, self.crop, self.scales, self.seed, self.length = pairs, tuple(crop), scales, int(seed), int(length)
+        self.max_disp = float(max_disp)
         self.images = [
             (
                 torch.from_numpy(p.left).permute(2, 0, 1).contiguous(),
@@ -117,8 +121,10 @@ class RealUnlabeled(Dataset):
         label = self.labels[k]
         h, w = left.shape[-2:]
         ch, cw = self.crop
-        lo = max(self.scales[0], ch / h, cw / w)
-        s = float(np.exp(rng.uniform(np.log(lo), np.log(max(lo, self.scales[1])))))
+        cap = self.max_disp / self.pairs[k].ndisp if self.pairs[k].ndisp else math.inf
+        lo = max(ch / h, cw / w, min(self.scales[0], cap))  # the crop must fit, whatever the cap
+        hi = max(lo, min(self.scales[1], cap))
+        s = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
         size = (max(ch, round(h * s)), max(cw, round(w * s)))
         y0 = int(rng.integers(0, size[0] - ch + 1))
         x0 = int(rng.integers(0, size[1] - cw + 1))

@@ -76,10 +76,16 @@ def test_real_pairs_skip_the_excluded_and_mark_missing_ground_truth(folders) -> 
 def test_real_crops_scale_their_pseudo_labels(folders) -> None:
     pairs = load_unlabeled_pairs(folders[0])
     assert [p.ndisp for p in pairs] == [20, 20]
-    ds = RealUnlabeled(pairs, CROP, scales=(2.0, 2.0), labels=lambda p: np.full(p.left.shape[:2], 3.0, np.float32))
+
+    def threes(p):  # noqa: ANN001, ANN202
+        return np.full(p.left.shape[:2], 3.0, np.float32)
+
+    ds = RealUnlabeled(pairs, CROP, scales=(2.0, 2.0), labels=threes)
     item = ds[5]
     assert item["left"].shape == (3, *CROP) and item["disp"].shape == CROP
     assert torch.allclose(item["disp"], torch.full(CROP, 6.0))  # doubled with the image
+    capped = RealUnlabeled(pairs, CROP, scales=(2.0, 2.0), labels=threes, max_disp=30.0)  # ndisp 20: 1.5x
+    assert torch.allclose(capped[5]["disp"], torch.full(CROP, 4.5))
 
 
 @pytest.mark.slow
