@@ -5,16 +5,33 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 if TYPE_CHECKING:
     from easnet_search.train.checkpoint_eval import CheckpointJudge
-    from easnet_search.train.trainer import TrainConfig
 
-__all__ = ["ResumableSampler", "RunAids", "build_train_set", "make_loader"]
+__all__ = ["DataSettings", "ResumableSampler", "RunAids", "build_train_set", "make_loader"]
+
+
+class DataSettings(Protocol):
+    """What of a ``trainer.TrainConfig`` the training data reads (a protocol: the trainer imports this module,
+    never the reverse)."""
+
+    data: str
+    crop: tuple[int, int]
+    synthetic_max_disp: float
+    synthetic_size: tuple[int, int] | None
+    synthetic_layers: tuple[int, int]
+    synthetic_thin: float
+    synthetic_plain: float
+    synthetic_scales: tuple[float, ...]
+    synthetic_objects: float
+    num_workers: int
+    seed: int
+    device: str
 
 
 class ResumableSampler(Sampler[int]):
@@ -58,7 +75,7 @@ class RunAids:
 
 
 def make_loader(
-    dataset: Dataset, batch: int, steps: int, start: int, seed: int, cfg: TrainConfig, rank: int, world: int
+    dataset: Dataset, batch: int, steps: int, start: int, seed: int, cfg: DataSettings, rank: int, world: int
 ) -> DataLoader:
     """Batches of ``dataset`` for ``steps`` steps from step ``start`` on (resumable: the same indices again)."""
     sampler = ResumableSampler(
@@ -75,7 +92,7 @@ def make_loader(
     )
 
 
-def _world(cfg: TrainConfig, k: int, size: tuple[int, int], zoom: float) -> Dataset:
+def _world(cfg: DataSettings, k: int, size: tuple[int, int], zoom: float) -> Dataset:
     """The synthetic scenes of zoom level ``k``: the layered world, mixed with the object world's share."""
     from easnet_search.data import SyntheticStereo
     from easnet_search.data.synth_objects import ObjectStereo, SyntheticMix
@@ -99,7 +116,7 @@ def _world(cfg: TrainConfig, k: int, size: tuple[int, int], zoom: float) -> Data
     return SyntheticMix([layered, objects], [1 - cfg.synthetic_objects, cfg.synthetic_objects], seed=seed)
 
 
-def build_train_set(cfg: TrainConfig) -> Dataset:
+def build_train_set(cfg: DataSettings) -> Dataset:
     """Normalised training samples: synthetic scenes (rendered at crop size, or larger and randomly cropped, as
     real training crops a larger image), or a user dataset with random crops."""
     from easnet_search.data import EvalTransform, Interleaved, TrainAugment, make_dataset
