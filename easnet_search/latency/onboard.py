@@ -12,7 +12,6 @@ and validation recorded), their resize costs and their Pareto fronts, into one f
 from __future__ import annotations
 
 import datetime as dt
-import gc
 import json
 import logging
 import statistics
@@ -42,6 +41,7 @@ from easnet_search.latency.onboard_plan import (
     table_name,
 )
 from easnet_search.latency.table import LatencyTable
+from easnet_search.latency.timing import time_runs
 from easnet_search.latency.transfer import Sample, TransferModel, fit_transfer
 from easnet_search.stereo import format_resolution
 
@@ -82,7 +82,7 @@ def measure_exported(
     run = _compiled_run(net, arch, resolution, variant)
     for _ in range(warmup):
         run()
-    return _timed(run, runs)
+    return time_runs(run, runs)
 
 
 def _compiled_run(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str) -> Callable[[], object]:
@@ -108,26 +108,11 @@ def make_anchor(net: EASNet) -> Callable[[], float]:
     run = _compiled_run(net, Arch.preset("S"), (270, 480), _variant("float32"))
     for _ in range(3):
         run()
-    return lambda: statistics.median(_timed(run, 2))
-
-
-def _timed(run: Callable[[], object], runs: int) -> list[float]:
-    times = []
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            run()
-            times.append((time.perf_counter() - t0) * 1e3)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-    return times
+    return lambda: statistics.median(time_runs(run, 2))
 
 
 class OnboardState:
-    """The measurements made so far, in ``DIR/.onboard-state.json`` (rewritten atomically after each one)."""
+    """The measurements made so far, in ``DIR/.onboard-state`` (rewritten atomically after each one)."""
 
     def __init__(self, folder: Path, key: machine.MachineKey, plan: OnboardPlan) -> None:
         self.path = folder / STATE_FILE
