@@ -53,7 +53,15 @@ def markdown(table: list[dict[str, object]], run: str) -> str:
         f"Bar (issue 42): L <= 4.78 px and <= 23.2 % bad-3; M, S <= 5.31 px. OpenCV SGBM: {SGBM['real_epe']} px, "
         f"{SGBM['real_bad3']} % bad-3."
     )
-    return f"# Checkpoint evaluations of `{run}`\n\n{bar}\n\n" + head + "\n".join(lines) + "\n"
+    about = (
+        "The job of `scripts/train_real.sh` (its header says what each step trains). Real EPE / bad-3: mean over the "
+        "12 real pairs of ../shared/data/real-pairs (all but the FlyingThings3D one), each scored at its own size over "
+        "every ground-truth pixel; L (r=2) and M (r=1) run at 540x960, S (r=0) at 270x480. Synthetic: the 16 scenes "
+        "of the held-out set `synthetic` (288x576). Hours: the job's wall-clock time, its pauses by other work "
+        "(`kill -STOP`) included. best: kept as best.safetensors (real mean of L/M/S improved, synthetic mean within "
+        "0.05 px of the start's)."
+    )
+    return f"# Checkpoint evaluations of `{run}`\n\n{about}\n\n{bar}\n\n" + head + "\n".join(lines) + "\n"
 
 
 def main() -> None:
