@@ -27,6 +27,11 @@ if [ -f "$out/train.pid" ] && kill -0 "$(cat "$out/train.pid")" 2>/dev/null; the
   echo "already running: pid $(cat "$out/train.pid") ($out/train.log)"
   exit 0
 fi
+# a new machine: continue from the committed state (train_state/README.md), not from the shipped weights
+if [ ! -f "$out/checkpoint.pt" ] && [ -f train_state/real-adapt/checkpoint.pt ]; then
+  cp train_state/real-adapt/checkpoint.pt train_state/real-adapt/eval_state.json "$out/"
+  echo "resuming from the committed train_state/real-adapt (step $(python3 -c 'import json; print(json.load(open("train_state/real-adapt/eval_state.json"))["last_step"])'))"
+fi
 args=(--out "$out" --data synthetic --crop 144x288 --batch-size 2 --workers 1
   --recipe scaled --stages scale --stage-steps 100000 --lr-stage 5e-5
   --subnets-per-step 3 --sandwich --sandwich-smallest
