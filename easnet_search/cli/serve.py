@@ -22,7 +22,7 @@ def _serve(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from easnet_search.service import Settings
-    from easnet_search.service.protocol import PROTOCOL_PATHS
+    from easnet_search.service.server_limits import uvicorn_options
     from easnet_search.service.settings import derived_trusted_hosts
 
     if not 1 <= args.port <= 65535:
@@ -47,17 +47,9 @@ def _serve(args: argparse.Namespace) -> int:
         log_level="debug" if args.verbose > 1 else "info",
         log_config=log_config("DEBUG" if args.verbose > 1 else "INFO"),
         access_log=False,  # the service writes its own structured access lines (easnet_search.access)
-        # forwarded headers only from the proxies named (uvicorn would believe any from 127.0.0.1)
-        proxy_headers=settings.forwarded_allow_ips is not None,
-        forwarded_allow_ips=settings.forwarded_allow_ips or "",
-        # uvicorn's httptools (or h11) protocol with a deadline on request heads (EASNET_HEADER_TIMEOUT_S: uvicorn
-        # has none), their size bounded and its connection-limit refusals counted; the service times out slow
-        # bodies itself (EASNET_BODY_TIMEOUT_S)
-        http=PROTOCOL_PATHS[settings.http_parser],
-        timeout_keep_alive=settings.keep_alive_s,
-        limit_concurrency=settings.max_connections,
-        h11_max_incomplete_event_size=settings.max_header_bytes,
-        timeout_graceful_shutdown=30,
+        # the service's limits, all public uvicorn settings (its parser, keep-alive, connection and head-size
+        # limits; slow bodies are the app's to bound: EASNET_BODY_TIMEOUT_S)
+        **uvicorn_options(settings),
     )
     return EXIT_OK
 

@@ -250,6 +250,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         )
         await asyncio.get_running_loop().run_in_executor(executor, cache.prepare)
         setattr(app.state, STATE_KEY, state)
+        state.refusals.install()
         loading = asyncio.create_task(_load(state, loader))
         state.loading = loading
         if not settings.background_load:
@@ -258,6 +259,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
             yield
         finally:
             loading.cancel()
+            state.refusals.uninstall()
             gc.unfreeze()  # what this app froze can be collected once it is gone (tests start many apps)
             await state.builds.close()
             await state.offload.drain()

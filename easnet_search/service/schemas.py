@@ -204,9 +204,6 @@ class Readiness(BaseModel):
     rejected_connections: int = Field(
         0, description="requests this server process refused with 503 over EASNET_MAX_CONNECTIONS (easnet serve)"
     )
-    header_timeouts: int = Field(
-        0, description="connections this server process closed for a request head late past EASNET_HEADER_TIMEOUT_S"
-    )
 
 
 class ErrorBody(BaseModel):

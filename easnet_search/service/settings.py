@@ -113,18 +113,12 @@ class Settings(BaseSettings):
     )
     body_timeout_s: float = Field(10.0, gt=0, le=3600, description="a request body must arrive within this (408)")
     keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
-    header_timeout_s: float = Field(
-        10.0,
-        gt=0,
-        le=3600,
-        allow_inf_nan=False,
-        description="a request head (line and headers) must arrive within this of the connection opening or of "
-        "the previous response; else the connection is closed (408 when part of a head had come)",
-    )
     max_connections: int = Field(256, ge=1, description="concurrent connections and tasks per process (503 above)")
     max_header_bytes: int = Field(16 * 1024, ge=1024, description="largest request line plus headers (431 above)")
-    http_parser: Literal["httptools", "h11"] = Field(
-        "httptools", description="HTTP/1.1 parser of easnet serve: httptools (C, default) or h11 (pure Python)"
+    http_parser: Literal["h11", "httptools"] = Field(
+        "h11",
+        description="HTTP/1.1 parser of easnet serve: h11 (default: bounds an unfinished head's size) or httptools "
+        "(C, faster; bounds it only behind a proxy)",
     )
     forwarded_allow_ips: str | None = Field(
         None,

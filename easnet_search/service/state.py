@@ -12,6 +12,7 @@ from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.machine_checks import MachineChecks
 from easnet_search.service.offload import Offload
+from easnet_search.service.server_limits import RefusalCounter
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
 
@@ -31,6 +32,8 @@ class AppState:
     #: runs blocking work in ``executor`` (searches), ``build_executor`` (builds) and small file I/O apart
     offload: Offload = field(init=False)
     machine_checks: MachineChecks = field(default_factory=MachineChecks)
+    #: uvicorn's refusals over ``EASNET_MAX_CONNECTIONS``, counted from its log while this app runs
+    refusals: RefusalCounter = field(default_factory=RefusalCounter)
     #: one table upload at a time (the conflict check and the write are one step)
     upload_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     #: one calibration at a time (it times the machine)

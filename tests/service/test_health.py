@@ -92,18 +92,18 @@ def test_settings_come_from_easnet_variables(monkeypatch: pytest.MonkeyPatch, tm
         Settings()
 
 
-def test_the_limits_on_builds_and_heads_are_settings_with_clear_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_limits_on_builds_and_connections_are_settings_with_clear_errors(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "2048")
-    monkeypatch.setenv("EASNET_HEADER_TIMEOUT_S", "2.5")
-    assert Settings().build_memory_mb == 2048 and Settings().header_timeout_s == 2.5
+    monkeypatch.setenv("EASNET_KEEP_ALIVE_S", "3")
+    assert Settings().build_memory_mb == 2048 and Settings().keep_alive_s == 3
     monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "0")  # no ceiling
     assert Settings().build_memory_mb == 0
     monkeypatch.setenv("EASNET_BUILD_MEMORY_MB", "100")
     with pytest.raises(ValidationError, match="(?s)build_memory_mb.*at least 1024 MiB"):
         Settings()
     monkeypatch.delenv("EASNET_BUILD_MEMORY_MB")
-    monkeypatch.setenv("EASNET_HEADER_TIMEOUT_S", "0")
-    with pytest.raises(ValidationError, match="header_timeout_s"):
+    monkeypatch.setenv("EASNET_KEEP_ALIVE_S", "0")
+    with pytest.raises(ValidationError, match="keep_alive_s"):
         Settings()
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 from fastapi.responses import JSONResponse
 
-from easnet_search.service.connection_stats import connection_counts
 from easnet_search.service.deps import StateDep
 from easnet_search.service.schemas import Health, Readiness
 
@@ -25,14 +24,18 @@ async def healthz() -> Health:
 )
 async def readyz(state: StateDep) -> Readiness | JSONResponse:
     """Readiness: the supernet, the predictor and at least one latency table are loaded; with the connections this
-    server process refused (over ``EASNET_MAX_CONNECTIONS``) or closed for a late request head."""
+    server process refused (over ``EASNET_MAX_CONNECTIONS``)."""
     services = state.services
     if services is None:
         if state.load_error:
-            body = Readiness(status="failed", detail=state.load_error, **connection_counts())
+            body = Readiness(
+                status="failed", detail=state.load_error, rejected_connections=state.refusals.refused.count
+            )
         else:
             body = Readiness(
-                status="loading", detail="loading the supernet, predictor and latency tables", **connection_counts()
+                status="loading",
+                detail="loading the supernet, predictor and latency tables",
+                rejected_connections=state.refusals.refused.count,
             )
         return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE, headers={"Retry-After": "5"})
     tables = len(services.catalog.names())
@@ -42,7 +45,12 @@ async def readyz(state: StateDep) -> Readiness | JSONResponse:
             detail="no latency tables: upload one with POST /devices/{name}/latency-table",
             tables=0,
             supernet_sha256=services.supernet_id,
-            **connection_counts(),
+            rejected_connections=state.refusals.refused.count,
         )
         return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE)
-    return Readiness(status="ready", tables=tables, supernet_sha256=services.supernet_id, **connection_counts())
+    return Readiness(
+        status="ready",
+        tables=tables,
+        supernet_sha256=services.supernet_id,
+        rejected_connections=state.refusals.refused.count,
+    )
