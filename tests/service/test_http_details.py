@@ -79,9 +79,13 @@ def test_byte_ranges_resume_a_download(tmp_path: Path) -> None:
         )
         past = client.get(url, headers={"Range": f"bytes={size}-"})
         assert past.status_code == 416 and past.headers["content-range"] == f"bytes */{size}"
-        for ignored in ("bytes=0-1,4-5", "items=0-1", "bytes=abc", "bytes=\xb2-\xb3", "bytes=-\u00b9"):
+        several = client.get(url, headers={"Range": "bytes=0-1,4-5"})  # Starlette: multipart/byteranges
+        assert several.status_code == 206 and several.headers["content-type"].startswith("multipart/byteranges")
+        assert data[:2] in several.content and data[4:6] in several.content
+        for bad in ("items=0-1", "bytes=abc", "bytes=\xb2-\xb3", "bytes=-\u00b9"):
             # superscript digits pass str.isdigit() but not int(): they once made a 500
-            assert client.get(url, headers={"Range": ignored.encode("latin-1")}).content == data
+            r = client.get(url, headers={"Range": bad.encode("latin-1")})
+            assert r.status_code in (200, 400) and (r.status_code == 400 or r.content == data), bad
         stale = client.get(url, headers={"Range": "bytes=0-9", "If-Range": '"not-this-file"'})
         assert stale.status_code == 200 and stale.content == data
         fresh = client.get(url, headers={"Range": "bytes=0-9", "If-Range": full.headers["etag"]})
@@ -271,31 +275,36 @@ def test_serve_routes_the_service_logs_to_stderr() -> None:
     assert config["handlers"][config["loggers"]["easnet_search"]["handlers"][0]]["stream"] == "ext://sys.stderr"
 
 
-@pytest.mark.parametrize("header", ["bytes=\u00b2-\u00b3", "bytes=-\u00b9", "bytes=1-\u0663", "bytes=\uff11-2"])
-def test_non_ascii_digits_are_not_a_range(header: str) -> None:
-    """'²', '¹', Arabic-Indic and full-width digits pass ``str.isdigit`` but not ``int``: the whole file, never a 500."""
-    from easnet_search.service.routers.subnet import _byte_range
-
-    assert _byte_range(header, 100) is None
-    assert _byte_range("bytes=1-2", 100) == (1, 2)
-
-
+#: printable Latin-1 (what an HTTP header can carry), and byte ranges with odd numbers and units
+_HEADER_TEXT = st.text(st.characters(min_codepoint=32, max_codepoint=255, exclude_characters="\x7f"), max_size=30)
 _RANGE_TEXT = st.one_of(
-    st.text(max_size=30),
+    _HEADER_TEXT,
     st.builds(
         lambda a, b, unit: f"{unit}={a}-{b}",
-        st.one_of(st.integers(-5, 10**6).map(str), st.text(max_size=4)),
-        st.one_of(st.integers(-5, 10**6).map(str), st.text(max_size=4)),
+        st.one_of(st.integers(-5, 10**6).map(str), _HEADER_TEXT.map(lambda t: t[:4])),
+        st.one_of(st.integers(-5, 10**6).map(str), _HEADER_TEXT.map(lambda t: t[:4])),
         st.sampled_from(["bytes", "Bytes", "items", ""]),
     ),
 )
 
 
-@given(header=_RANGE_TEXT, size=st.integers(0, 10**6))
-@hsettings(max_examples=400, deadline=None, database=None)
-def test_any_range_header_is_a_valid_range_the_whole_file_or_416(header: str, size: int) -> None:
-    """Never an exception (a 500) for any header: a range inside the file, None (the whole file) or a 416."""
-    from easnet_search.service.routers.subnet import _byte_range
+def test_any_range_header_gets_the_file_a_valid_range_400_or_416(tmp_path: Path) -> None:
+    """Never a 500 for any Range header: the whole file, a 206 whose bytes are those its Content-Range names, a 400
+    for a malformed one or a 416 (Starlette's FileResponse parses it)."""
+    with _client(tmp_path) as client:
+        wait_ready(client)
+        url = client.post("/subnet", json=BODY).json()["onnx_url"]
+        data = client.get(url).content
 
-    got = _byte_range(header, size)
-    assert got is None or got == "unsatisfiable" or (isinstance(got, tuple) and 0 <= got[0] <= got[1] < size)
+        @given(header=_RANGE_TEXT)
+        @hsettings(max_examples=150, deadline=None, database=None)
+        def check(header: str) -> None:
+            r = client.get(url, headers={"Range": header.strip().encode("latin-1")})
+            assert r.status_code in (200, 206, 400, 416), (header, r.status_code)
+            if r.status_code == 200:
+                assert r.content == data
+            elif r.status_code == 206 and not r.headers["content-type"].startswith("multipart/"):
+                first, last = map(int, r.headers["content-range"].split()[1].split("/")[0].split("-"))
+                assert r.content == data[first : last + 1]
+
+        check()

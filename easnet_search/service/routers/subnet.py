@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import weakref
-from collections.abc import Iterator
-from typing import IO, Annotated, Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import StreamingResponse
+from fastapi.responses import FileResponse
+from starlette.background import BackgroundTask
 
 from easnet_search.service.answers import artifact_states, subnet_record
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import CHUNK, ArtifactCache
+from easnet_search.service.cache import ArtifactCache
 from easnet_search.service.deps import (
     BuildsDep,
     CacheDep,
@@ -194,51 +195,11 @@ async def get_subnet(
     return _response(request, settings, {**waiting, "artifacts": artifact_states(waiting, early)})
 
 
-def _iter_file(f: IO[bytes], start: int = 0, length: int | None = None) -> Iterator[bytes]:
-    try:
-        f.seek(start)
-        left = length
-        while left is None or left > 0:
-            chunk = f.read(CHUNK if left is None else min(CHUNK, left))
-            if not chunk:
-                break
-            if left is not None:
-                left -= len(chunk)
-            yield chunk
-    finally:
-        f.close()
-
-
 def _etag_matches(header: str, etag: str) -> bool:
     """``If-None-Match`` semantics: ``*``, or any listed tag equal to ``etag`` by weak comparison."""
     tags = [t.strip() for t in header.split(",") if t.strip()]
     bare = etag.removeprefix("W/")
     return "*" in tags or any(t.removeprefix("W/") == bare for t in tags)
-
-
-def _digits(text: str) -> bool:
-    """ASCII digits only: ``str.isdigit`` also accepts '²', which ``int`` refuses (a 500 before)."""
-    return text.isascii() and text.isdigit()
-
-
-def _byte_range(header: str | None, size: int) -> tuple[int, int] | None | str:
-    """The single ``bytes=a-b`` range of ``header`` as (start, end inclusive); None: serve it all (no header,
-    several ranges, or not a byte range: the whole file is a valid answer); "unsatisfiable": a 416."""
-    if not header or not header.startswith("bytes=") or "," in header:
-        return None
-    first, sep, last = header[len("bytes=") :].strip().partition("-")
-    if not sep or not (_digits(first) or _digits(last)) or (first and not _digits(first)):
-        return None
-    if last and not _digits(last):
-        return None
-    if not first:  # the last N bytes
-        n = int(last)
-        return (max(size - n, 0), size - 1) if n > 0 and size > 0 else "unsatisfiable"
-    start = int(first)
-    end = min(int(last), size - 1) if last else size - 1
-    if start >= size or (last and int(last) < start):
-        return "unsatisfiable"
-    return start, end
 
 
 async def _download(
@@ -255,39 +216,20 @@ async def _download(
     if opened is None:
         await _not_ready_or_unknown(subnet_id, cache, offload, builds)
     entry, handle = opened
-    info = entry.files[name]
-    size = int(info["bytes"])
-    etag = f'"{info["sha256"]}"'
-    headers = {
-        "ETag": etag,
-        "Accept-Ranges": "bytes",
-        "Content-Disposition": f'attachment; filename="easnet-{subnet_id}{suffix}"',
-        "Cache-Control": cache_control,
-    }
+    etag = f'"{entry.files[name]["sha256"]}"'
     if _etag_matches(request.headers.get("if-none-match", ""), etag):
         handle.close()
         return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": etag})
-    wanted = _byte_range(request.headers.get("range"), size)
-    if_range = request.headers.get("if-range")
-    if if_range is not None and if_range.strip() != etag:  # the client's partial copy is of other bytes
-        wanted = None
-    if wanted == "unsatisfiable":
-        handle.close()
-        return Response(
-            status_code=status.HTTP_416_RANGE_NOT_SATISFIABLE,
-            headers={"Content-Range": f"bytes */{size}", "ETag": etag},
-        )
-    if isinstance(wanted, tuple):
-        start, end = wanted
-        headers.update({"Content-Range": f"bytes {start}-{end}/{size}", "Content-Length": str(end - start + 1)})
-        return StreamingResponse(
-            _iter_file(handle, start, end - start + 1),
-            status_code=status.HTTP_206_PARTIAL_CONTENT,
-            media_type=media_type,
-            headers=headers,
-        )
-    headers["Content-Length"] = str(size)
-    return StreamingResponse(_iter_file(handle), media_type=media_type, headers=headers)
+    # Starlette serves it (Range, If-Range, HEAD) from the very file the cache checked: /dev/fd/N opens the handle's
+    # file, not whatever the path names by now
+    return FileResponse(
+        f"/dev/fd/{handle.fileno()}",
+        stat_result=os.fstat(handle.fileno()),
+        media_type=media_type,
+        filename=f"easnet-{subnet_id}{suffix}",
+        headers={"ETag": etag, "Cache-Control": cache_control},
+        background=BackgroundTask(handle.close),
+    )
 
 
 async def _not_ready_or_unknown(subnet_id: str, cache: ArtifactCache, offload: Offload, builds: BuildTracker) -> None:
@@ -305,7 +247,7 @@ async def _not_ready_or_unknown(subnet_id: str, cache: ArtifactCache, offload: O
 
 FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
-    206: {"description": "the byte range asked for with Range (one range; If-Range honoured)"},
+    206: {"description": "the byte ranges asked for with Range (several: multipart/byteranges; If-Range honoured)"},
     304: {"description": "not modified (If-None-Match matched the ETag, weakly, or was *)"},
     416: {"description": "the Range starts past the end of the file"},
     503: {"model": ErrorBody, "description": "the files are not built yet (Retry-After), or their build failed"},
