@@ -204,9 +204,9 @@ def _list_devices(as_json: bool) -> int:
 
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
-    from easnet_search.latency import TableCatalog
+    from easnet_search.latency.family import TableFamily
     from easnet_search.latency.level import measure_level
-    from easnet_search.search.find import choose_subnet
+    from easnet_search.search.find import subnet_for
     from easnet_search.stereo import format_resolution
 
     if args.list_devices:
@@ -220,21 +220,25 @@ def _search(args: argparse.Namespace) -> int:
     check_suffix("--save-weights", args.save_weights, ".safetensors")
     check_suffix("--plot", args.plot, ".png")
     camera = parse_resolution_option(args.resolution) if args.resolution else None
-    family = TableCatalog().resolve_family(args.device, camera)
     predictor = load_predictor(args.predictor, args.supernet)  # before anything slow: a mismatch is an input error
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     needs_net = args.adjust_to_machine or any(path for path, _ in writes)
     net = load_supernet(args.supernet) if needs_net else None  # fail before searching
     level = None
-    if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
-        level = measure_level(family.top.table, net)  # one backend: one level for every run resolution
-        family = family.mapped(level.apply)
-        # said before the search, so that a budget nothing fits is read against the adjusted predictions
-        print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
+
+    def adjust(family: TableFamily) -> TableFamily:
+        nonlocal level
+        if args.adjust_to_machine:  # the stored front still answers: a level scales the calibration, not the entries
+            level = measure_level(family.top.table, net)  # one backend: one level for every run resolution
+            # said before the search, so that a budget nothing fits is read against the adjusted predictions
+            print(f"predictions scaled by {level.ratio:.2f}: {level.message()}", file=sys.stderr)
+            family = family.mapped(level.apply)
+        return family
+
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
-    choice, result = choose_subnet(
-        family, args.budget, predictor, seed=args.seed, min_refinement=args.min_refinement,
-        refine=args.refine or bool(args.plot),
+    choice, result, family = subnet_for(
+        args.device, args.budget, camera, adjust=adjust, predictor=predictor, seed=args.seed,
+        min_refinement=args.min_refinement, refine=args.refine or bool(args.plot),
     )  # fmt: skip
     table = next(e.table for e in family.entries if e.name == choice.table_name)
     if result is None:

@@ -18,7 +18,7 @@ from easnet_search.search.scoring import AccuracyModel, SearchResult, accuracy_a
 from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
-    from easnet_search.latency.catalog import Table, TableEntry
+    from easnet_search.latency.catalog import Table, TableCatalog, TableEntry
     from easnet_search.latency.family import TableFamily
 
 log = logging.getLogger(__name__)
@@ -289,3 +289,25 @@ def choose_subnet(
     log.info("%s: run at %s for a %s camera", choice.arch.summary(), format_resolution(choice.run),
              format_resolution(family.camera))  # fmt: skip
     return choice.at_camera(family.camera, resize_ms), results.get(entry.name)
+
+
+def subnet_for(
+    device: str | None,
+    budget_ms: float,
+    camera: tuple[int, int] | None = None,
+    *,
+    catalog: TableCatalog | None = None,
+    allow_paths: bool = True,
+    adjust: Callable[[TableFamily], TableFamily] | None = None,
+    **options: Any,
+) -> tuple[SubnetChoice, SearchResult | None, TableFamily]:
+    """The one answer of the CLI, the service and ``easnet_search.lookup_subnet``: ``device`` resolved by
+    ``catalog`` (``TableCatalog.resolve_family``; default: every table folder), mapped by ``adjust`` (the CLI's
+    ``--adjust-to-machine``), then ``choose_subnet`` with ``options``; with the family searched."""
+    if catalog is None:
+        from easnet_search.latency.catalog import TableCatalog
+
+        catalog = TableCatalog()
+    family = catalog.resolve_family(device, camera, allow_paths=allow_paths)
+    family = adjust(family) if adjust is not None else family
+    return (*choose_subnet(family, budget_ms, **options), family)

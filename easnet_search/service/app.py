@@ -18,6 +18,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from easnet_search import __version__
+from easnet_search.service.answers import Planner
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, MemoLRU
 from easnet_search.service.deps import STATE_KEY
@@ -243,7 +244,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         state = AppState(
             settings=settings,
             cache=cache,
-            search_memo=MemoLRU(settings.search_cache_size),
+            planner=Planner(MemoLRU(settings.search_cache_size)),
             executor=executor,
             build_executor=build_executor,
             builds=BuildTracker(),

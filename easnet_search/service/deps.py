@@ -6,14 +6,15 @@ from __future__ import annotations
 import hmac
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from easnet_search.latency.catalog import TableCatalog
+from easnet_search.service.answers import Planner
 from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.cache import ArtifactCache
 from easnet_search.service.machine_checks import MachineChecks
 from easnet_search.service.offload import Offload
 from easnet_search.service.services import Services
@@ -56,11 +57,6 @@ async def get_cache(state: StateDep) -> ArtifactCache:
     return state.cache
 
 
-async def get_search_memo(state: StateDep) -> MemoLRU[Any, Any]:
-    """The in-memory memo of search results."""
-    return state.search_memo
-
-
 async def get_executor(state: StateDep) -> Executor:
     """The thread pool for CPU-heavy work."""
     return state.executor
@@ -100,7 +96,7 @@ class SubnetContext:
     services: Services
     catalog: TableCatalog
     cache: ArtifactCache
-    memo: MemoLRU[Any, Any]
+    planner: Planner
     offload: Offload
     builds: BuildTracker
 
@@ -109,7 +105,7 @@ async def get_subnet_context(state: StateDep) -> SubnetContext:
     """The loaded services (503 while loading, as ``get_services``), the fresh catalog and the app's caches."""
     services = await get_services(state)
     catalog = await get_catalog(services, state.offload)
-    return SubnetContext(state.settings, services, catalog, state.cache, state.search_memo, state.offload, state.builds)
+    return SubnetContext(state.settings, services, catalog, state.cache, state.planner, state.offload, state.builds)
 
 
 async def require_upload_token(
@@ -140,7 +136,6 @@ async def require_upload_token(
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 ServicesDep = Annotated[Services, Depends(get_services)]
 CacheDep = Annotated[ArtifactCache, Depends(get_cache)]
-SearchMemoDep = Annotated[MemoLRU[Any, Any], Depends(get_search_memo)]
 BuildsDep = Annotated[BuildTracker, Depends(get_builds)]
 ExecutorDep = Annotated[Executor, Depends(get_executor)]
 OffloadDep = Annotated[Offload, Depends(get_offload)]

@@ -6,10 +6,10 @@ from __future__ import annotations
 import asyncio
 from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
-from typing import Any
 
+from easnet_search.service.answers import Planner
 from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.cache import ArtifactCache
 from easnet_search.service.machine_checks import MachineChecks
 from easnet_search.service.offload import Offload
 from easnet_search.service.server_limits import RefusalCounter
@@ -23,7 +23,8 @@ class AppState:
 
     settings: Settings
     cache: ArtifactCache
-    search_memo: MemoLRU[Any, Any]
+    #: the memos of the answers (``answers.subnet_record``)
+    planner: Planner
     #: the bounded pool for search, extraction, export and calibration
     executor: Executor
     #: the threads that wait on builds (apart, so that searches never queue behind them)

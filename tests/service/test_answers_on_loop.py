@@ -15,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 from service_fakes import FakeBuild, FakeSearch, FakeTable, make_app, wait_ready
 
-from easnet_search.service import answers, cache_records
+from easnet_search.service import cache_records
 from easnet_search.service.cache import ArtifactCache
 from easnet_search.service.offload import Offload
 
@@ -44,11 +44,6 @@ class LookupSearch(FakeSearch):
     def __call__(self, table: FakeTable, budget_ms: float) -> Any:
         self.on_loop.append(_on_event_loop())
         return super().__call__(table, budget_ms)
-
-
-@pytest.fixture(autouse=True)
-def _fresh_planned(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(answers, "_PLANNED", {})  # another test's app may have planned these fake tables
 
 
 def _recording(monkeypatch: pytest.MonkeyPatch, name: str) -> list[tuple[bool, dict[str, Any]]]:

@@ -13,7 +13,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 
-from easnet_search.service.answers import artifact_states, subnet_record
+from easnet_search.service.answer_files import artifact_states
+from easnet_search.service.answers import subnet_record
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache
@@ -157,11 +158,8 @@ async def create_subnet(
     check_request_limit(body.latency_ms, settings)
     camera = _resolution(body.resolution)
     check_camera_limit(camera, settings)
-    family = ctx.catalog.resolve_family(body.device, camera, allow_paths=False)
     wait_s = math.inf if wait else settings.answer_wait_s
-    record = await subnet_record(
-        ctx.services, ctx.cache, ctx.memo, ctx.offload, ctx.builds, family, body.latency_ms, wait_s
-    )
+    record = await subnet_record(ctx, body.device, camera, body.latency_ms, wait_s)
     return _response(request, settings, record)
 
 
