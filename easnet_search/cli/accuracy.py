@@ -20,7 +20,13 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
     # the defaults reproduce the shipped dataset: AccuracyConfig's (a test keeps them equal; literals here, since
     # building the parser must not import torch)
     parser.add_argument("--n", type=int, default=400, help="sub-networks in the dataset (default: 400, as shipped)")
-    parser.add_argument("-o", "--output", default="easnet_search/data/accuracy.csv", help="CSV to write (resumed)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        help="CSV to write (resumed; default: easnet_search/data/accuracy.csv, or accuracy_real_pairs.csv for a "
+        "real-pairs target)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the random sub-networks (default: 0)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per worker (default: 1)")
@@ -41,7 +47,14 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
         "--target",
         default="real-pair",
         help="what a row's epe is (easnet_search.search.accuracy_target.TARGETS): real-pair (default, needs the "
-        "Scene Flow sample pair) or synthetic-detail-4 (synthetic scenes only)",
+        "Scene Flow sample pair), synthetic-detail-4 (synthetic scenes only) or real-pairs (every pair of the "
+        "real-pairs folder at 270x480, 360x640 and 540x960; also gives real-pairs-bad3 and real-pairs-d1)",
+    )
+    parser.add_argument(
+        "--real-pairs",
+        default=None,
+        metavar="DIR",
+        help="the real-pairs folder of a real-pairs target (default: $EASNET_REAL_PAIRS or ../shared/data/real-pairs)",
     )
     parser.add_argument(
         "--real-pair",
@@ -67,6 +80,18 @@ def _accuracy_dataset_arguments(parser: argparse.ArgumentParser) -> None:
 )
 def _accuracy_dataset(args: argparse.Namespace) -> int:
     from easnet_search.search.accuracy_dataset import AccuracyConfig, build_accuracy_dataset
+    from easnet_search.search.accuracy_target import get_target
+
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
+            return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
+
+    if get_target(args.target).part == "pairs":
+        return _real_pairs_dataset(args, progress)
+    args.output = args.output or "easnet_search/data/accuracy.csv"
 
     config = AccuracyConfig(
         val_pairs=args.val_pairs,
@@ -77,13 +102,6 @@ def _accuracy_dataset(args: argparse.Namespace) -> int:
         target=args.target,
         real_pair=args.real_pair,
     )
-    progress = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        def progress(rows, total):  # noqa: ANN001, ANN202 - tqdm adapter
-            return tqdm(rows, total=total, desc="accuracy-dataset", unit="subnet")
-
     if args.add_resolution is not None:
         from easnet_search.search.accuracy_dataset import add_run_resolution
 
@@ -95,6 +113,19 @@ def _accuracy_dataset(args: argparse.Namespace) -> int:
         return EXIT_OK
     rows = build_accuracy_dataset(args.output, args.n, args.supernet, args.seed, config, args.workers, progress)
     print(f"{args.output}: {len(rows)} sub-networks")
+    return EXIT_OK
+
+
+def _real_pairs_dataset(args: argparse.Namespace, progress) -> int:  # noqa: ANN001 - the tqdm adapter above
+    """``easnet accuracy-dataset --target real-pairs``: the designed sample measured on the real pairs."""
+    from easnet_search.search.real_dataset import RealPairsConfig, build_real_pairs_dataset
+
+    if args.add_resolution is not None:
+        raise ValueError("--add-resolution is for the Scene Flow sample's rows; real-pairs rows hold every resolution")
+    config = RealPairsConfig(recalibrate=args.recalibrate, threads=args.threads, pairs_dir=args.real_pairs)
+    output = args.output or "easnet_search/data/accuracy_real_pairs.csv"
+    rows = build_real_pairs_dataset(output, args.n, args.supernet, args.seed, config, args.workers, progress)
+    print(f"{output}: {len(rows)} sub-networks measured on the real pairs")
     return EXIT_OK
 
 

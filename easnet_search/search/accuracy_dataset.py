@@ -122,7 +122,8 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(reader)
 
 
-def _write_rows(path: Path, rows: list[dict[str, str]]) -> None:
+def write_rows(path: Path, rows: list[dict[str, str]]) -> None:
+    """Write ``rows`` as an accuracy CSV, atomically."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     writer.writeheader()
@@ -243,7 +244,7 @@ def add_run_resolution(
             merged = {**json.loads(row["terms"] or "{}"), **{k: round(v, 5) for k, v in terms.items()}}
             row["terms"] = json.dumps(merged, separators=(",", ":"))
             row["seconds"] = f"{float(row['seconds'] or 0) + seconds:.3f}"
-            _write_rows(path, rows)
+            write_rows(path, rows)
     return rows
 
 
@@ -300,5 +301,5 @@ def build_accuracy_dataset(
             results = progress(results, len(todo))
         for row in results:
             rows.append(row)
-            _write_rows(path, rows)
+            write_rows(path, rows)
     return rows

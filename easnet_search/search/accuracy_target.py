@@ -12,7 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from easnet_search.search.accuracy_terms import REAL_RESOLUTIONS, real_term, syn_term, term_resolutions
+from easnet_search.search.accuracy_terms import (
+    REAL_RESOLUTIONS,
+    pair_values,
+    real_term,
+    syn_term,
+    term_resolutions,
+)
 
 
 @dataclass(frozen=True)
@@ -135,3 +141,40 @@ register_target(
         part="left",
     )
 )
+
+
+#: the run resolutions of the real-pairs dataset's rows (``easnet_search.search.real_dataset.RESOLUTIONS``)
+PAIRS_RESOLUTIONS: tuple[tuple[int, int], ...] = ((270, 480), (360, 640), (540, 960))
+
+
+def pairs_mean(terms: Mapping[str, float], resolution: tuple[int, int], metric: str) -> float:
+    """The mean of ``metric`` over the real pairs a row holds at run ``resolution`` (each pair weighs the same);
+    ``ValueError`` when the row has none there."""
+    values = pair_values(terms, resolution, metric)
+    if not values:
+        raise ValueError(
+            f"the row has no real-pairs {metric} terms at {resolution[0]}x{resolution[1]} (measure it with "
+            "`easnet accuracy-dataset --target real-pairs`)"
+        )
+    return float(np.mean(list(values.values())))
+
+
+def _pairs_target(name: str, metric: str, unit: str) -> Target:
+    return Target(
+        name,
+        unit,
+        scenes=0,
+        real=False,
+        value_of=lambda t: float(np.mean([pairs_mean(t, r, metric) for r in PAIRS_RESOLUTIONS])),
+        resolutions=PAIRS_RESOLUTIONS,
+        value_at=lambda t, res: pairs_mean(t, res, metric),
+        part="pairs",
+    )
+
+
+#: the objective a search can maximise on real scenes -> its target (``--objective``)
+OBJECTIVES: dict[str, str] = {"epe": "real-pairs", "bad3": "real-pairs-bad3", "d1": "real-pairs-d1"}
+_PAIRS_SCOPE = "over the real pairs with ground truth (ETH3D, KITTI 2015, Middlebury, one FlyingThings3D), run at {resolution}, scored at each pair's size"
+register_target(_pairs_target("real-pairs", "epe", "px: mean EPE " + _PAIRS_SCOPE))
+register_target(_pairs_target("real-pairs-bad3", "bad3", "%: mean bad-3 (error > 3 px) " + _PAIRS_SCOPE))
+register_target(_pairs_target("real-pairs-d1", "d1", "%: mean D1 (error > 3 px and > 5 %) " + _PAIRS_SCOPE))

@@ -5,6 +5,8 @@ set of named *terms*, each an EPE in px:
 
 - ``syn<i>``: synthetic validation scene ``i`` (``synthetic-detail``: thin structures, textureless layers), run at
   the scenes' own 288x576;
+- ``rp<H>x<W>|<pair>|<metric>``: a pair of the real-pairs folder (``easnet_search.data.real_pairs``) run at
+  ``H`` x ``W`` and scored at its own size over every ground-truth pixel (``easnet_search.search.real_dataset``);
 - ``real<H>_<part>``: the real Scene Flow sample pair run at ``H`` x ``2H`` (the disparity resized back and
   rescaled) and scored at its own 540x960 over one part of the image: ``a`` and ``b`` are the two colours of a
   checkerboard of 60x60-pixel tiles (each half of the pixels, spread over the whole scene), ``left`` and
@@ -20,7 +22,7 @@ refitted without re-measuring.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import torch
 
@@ -56,6 +58,38 @@ def term_resolutions(terms: Iterable[str], half: str = "a") -> list[tuple[int, i
     """The run resolutions of the real-pair terms named in ``terms`` on ``half``, smallest first."""
     heights = {int(m[1]) for m in map(_REAL_TERM.match, terms) if m is not None and m[2] == half}
     return [(h, run_width(h)) for h in sorted(heights)]
+
+
+#: a real-pairs term: ``rp<H>x<W>|<pair folder>|<metric>`` (``easnet_search.search.real_dataset``)
+_PAIR_TERM = re.compile(r"^rp(\d+)x(\d+)\|([^|]+)\|([a-z0-9]+)$")
+
+
+def pair_term(resolution: Sequence[int], pair: str, metric: str) -> str:
+    """The term name of real pair ``pair`` (its folder name) run at ``resolution`` and scored with ``metric``
+    over its ground-truth pixels at its own size: ``rp270x480|kitti2015-000000_10|epe``."""
+    if not pair or "|" in pair:
+        raise ValueError(f"a pair name must be non-empty and without '|', got {pair!r}")
+    return f"rp{int(resolution[0])}x{int(resolution[1])}|{pair}|{metric}"
+
+
+def parse_pair_term(name: str) -> tuple[tuple[int, int], str, str] | None:
+    """``(resolution, pair, metric)`` of a real-pairs term name, or None for any other term."""
+    m = _PAIR_TERM.match(name)
+    return None if m is None else ((int(m[1]), int(m[2])), m[3], m[4])
+
+
+def pair_values(
+    terms: Mapping[str, float], resolution: Sequence[int], metric: str, exclude: Iterable[str] = ()
+) -> dict[str, float]:
+    """pair -> value of ``metric`` at run ``resolution`` in ``terms`` (without the pairs of ``exclude``)."""
+    res = (int(resolution[0]), int(resolution[1]))
+    skip = set(exclude)
+    out: dict[str, float] = {}
+    for name, value in terms.items():
+        parsed = parse_pair_term(name)
+        if parsed is not None and parsed[0] == res and parsed[2] == metric and parsed[1] not in skip:
+            out[parsed[1]] = float(value)
+    return out
 
 
 def syn_term(index: int) -> str:
