@@ -1,6 +1,11 @@
-"""Latency lookup tables: profile once per device, then predict any sub-network's latency in microseconds."""
+"""Latency lookup tables: profile once per device, then predict any sub-network's latency in microseconds.
 
-from easnet_search.latency.backends import BACKENDS, OnnxRuntimeBackend, TorchBackend, make_backend
+The tables are plain data (``table``, ``catalog``, ``family``); the measuring code (``backends``, ``profile``,
+``timing``) depends on them, never the reverse, and is imported only when one of its names is asked for here.
+"""
+
+from typing import Any
+
 from easnet_search.latency.catalog import (
     ResolutionNotProfiled,
     TableCatalog,
@@ -10,10 +15,8 @@ from easnet_search.latency.catalog import (
     resolve_table,
 )
 from easnet_search.latency.family import TableFamily
-from easnet_search.latency.profile import profile_table
 from easnet_search.latency.resize import ResizeCost, ResizeNotMeasured
 from easnet_search.latency.table import Calibration, LatencyTable, TableError
-from easnet_search.latency.timing import measure_arch
 
 __all__ = [
     "BACKENDS",
@@ -35,3 +38,22 @@ __all__ = [
     "profile_table",
     "resolve_table",
 ]
+
+#: the measuring names, by the module that defines them (imported on first use: ``__getattr__``)
+_MEASURING = {
+    "BACKENDS": "backends",
+    "OnnxRuntimeBackend": "backends",
+    "TorchBackend": "backends",
+    "make_backend": "backends",
+    "profile_table": "profile",
+    "measure_arch": "timing",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The measuring names, imported when first asked for (the data model above never needs them)."""
+    if name in _MEASURING:
+        import importlib
+
+        return getattr(importlib.import_module(f"easnet_search.latency.{_MEASURING[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,7 +18,8 @@ from easnet_search.search.scoring import AccuracyModel, SearchResult, accuracy_a
 from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
-    from easnet_search.latency.catalog import Table, TableCatalog, TableEntry
+    from easnet_search.latency.catalog import TableCatalog
+    from easnet_search.latency.entry import Table, TableEntry
     from easnet_search.latency.family import TableFamily
 
 log = logging.getLogger(__name__)

@@ -7,13 +7,11 @@ import asyncio
 import functools
 import logging
 import math
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
 from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import ArtifactCache
+from easnet_search.service.cache import ArtifactCache, BuildFn
 from easnet_search.service.cache_entry import Entry
 from easnet_search.service.cache_records import record_bytes
 from easnet_search.service.offload import Offload
@@ -50,7 +48,7 @@ async def answer(
     builds: BuildTracker,
     offload: Offload,
     key: str,
-    build: Callable[[Path], None],
+    build: BuildFn,
     meta: dict[str, Any],
     record: dict[str, Any],
     wait_s: float,
@@ -75,7 +73,8 @@ async def answer(
     if task.done():  # said from the task itself: the tracker learns of its end a moment later
         exc = task.exception()
         if exc is None:
-            return task.result()
+            done: dict[str, Any] = task.result()
+            return done
         return {**record, "sha256": None, "files": "failed", "files_error": f"{type(exc).__name__}: {exc}"}
     if wait_s > 0:  # what the build has published while this answer waited
         early = await offload.io(cache.early_sha256, key)
@@ -88,7 +87,7 @@ async def _build_and_store(
     cache: ArtifactCache,
     offload: Offload,
     key: str,
-    build: Callable[[Path], None],
+    build: BuildFn,
     meta: dict[str, Any],
     record: dict[str, Any],
 ) -> dict[str, Any]:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from easnet_search.arch import Arch
 from easnet_search.artifacts import table_ir_variant
-from easnet_search.latency.catalog import TableEntry
+from easnet_search.latency.entry import TableEntry
 from easnet_search.latency.family import TableFamily
 from easnet_search.search.find import subnet_for
 from easnet_search.service.answer_files import FileWork, answer, stored_or_pending
@@ -136,7 +136,11 @@ def plan_answer(services: Services, planner: Planner, device: str, family: Table
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
     if openvino:
         record["openvino_ir"] = True  # the answer links the IR (its key already tells which the entry holds)
-    meta = {"arch": choice.arch.to_json(), "arch_id": choice.arch.id, "resolution": format_resolution(camera)}
+    meta: dict[str, Any] = {
+        "arch": choice.arch.to_json(),
+        "arch_id": choice.arch.id,
+        "resolution": format_resolution(camera),
+    }
     if lowered:
         meta["run_resolution"] = format_resolution(run)
     options: dict[str, Any] = {"run_resolution": run} if lowered else {}

@@ -273,7 +273,7 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
 
     # Swagger UI and ReDoc from the assets fastapi-offline packages (FastAPI's defaults load them from a CDN,
     # which leaves /docs blank on an offline machine)
-    app = FastAPIOffline(
+    app: FastAPI = FastAPIOffline(
         title="easnet-search",
         version=__version__,
         description=DESCRIPTION,

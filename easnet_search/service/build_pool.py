@@ -118,7 +118,7 @@ def _rendered() -> None:
         _prerender.join()
 
 
-def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dict]:
+def _calibrate(table_json: dict[str, Any], name: str, repetitions: int) -> tuple[dict[str, Any], dict[str, Any]]:
     from easnet_search.latency import LatencyTable
     from easnet_search.latency.calibrate import calibrate_table
 
@@ -128,7 +128,7 @@ def _calibrate(table_json: dict, name: str, repetitions: int) -> tuple[dict, dic
     return report.table.to_json(), report.figures()
 
 
-def _fingerprint(resolution: tuple[int, int], dtype: str) -> dict:
+def _fingerprint(resolution: tuple[int, int], dtype: str) -> dict[str, Any]:
     from easnet_search.latency.fingerprint import measure_fingerprint
 
     _rendered()
@@ -153,7 +153,7 @@ def _memory_guard() -> Iterator[None]:
         raise
 
 
-def _build_weights(arch: dict, folder: str, run: tuple[int, int] | None = None) -> None:
+def _build_weights(arch: dict[str, Any], folder: str, run: tuple[int, int] | None = None) -> None:
     """Extract ``arch`` and write its weights into ``folder`` (kept in memory for ``_build_exports``)."""
     global _kept
     assert _builder is not None, "build worker not initialised"
@@ -181,7 +181,7 @@ def _build_exports(resolution: tuple[int, int], folder: str, openvino: str | Non
 
 
 def _build(
-    arch: dict,
+    arch: dict[str, Any],
     resolution: tuple[int, int],
     folder: str,
     run: tuple[int, int] | None = None,
@@ -284,7 +284,8 @@ class ProcessSubnetBuilder:
     def fingerprint(self, resolution: tuple[int, int], dtype: str) -> dict[str, Any]:
         """This machine's fingerprint at ``resolution`` and ``dtype``, measured in a worker (not the server
         process: its torch work would hold the cores the event loop answers on)."""
-        return self._run(_fingerprint, tuple(resolution), dtype)
+        measured: dict[str, Any] = self._run(_fingerprint, tuple(resolution), dtype)
+        return measured
 
     def close(self) -> None:
         """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""

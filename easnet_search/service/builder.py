@@ -73,7 +73,7 @@ class SubnetBuilder:
 
     def weights(self, arch: Arch, folder: Path, run_resolution: tuple[int, int] | None = None) -> EASNetSubnet:
         """Extract ``arch`` (BN-recalibrated) and write ``folder/weights.safetensors``; the sub-network."""
-        sub = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
+        sub: EASNetSubnet = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
         sub.save(folder / WEIGHTS_FILE)
         return sub
 

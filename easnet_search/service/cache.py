@@ -19,7 +19,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import contextvars
-import fcntl
 import functools
 import json
 import logging
@@ -28,7 +27,7 @@ import shutil
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
@@ -46,9 +45,9 @@ from easnet_search.service.cache_entry import (
     file_signature,
     parse_entry,
     repair_records,
-    tree_bytes,
 )
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
+from easnet_search.service.cache_evict import LOCKS_DIR, TRASH_PREFIX, Eviction
 from easnet_search.service.cache_records import PENDING_DIR, Records
 from easnet_search.service.single_flight import MemoLRU, SingleFlight
 
@@ -56,9 +55,6 @@ log = logging.getLogger(__name__)
 __all__ = ["ArtifactCache", "CacheUnavailable", "Entry", "MemoLRU", "SingleFlight"]
 
 STAGING_PREFIX = ".staging-"
-TRASH_PREFIX = ".trash-"
-LOCKS_DIR = ".locks"
-CHUNK = 1024 * 1024
 #: a lookup marks its entry used (``entry.json``'s mtime, the eviction order) when the mark is older than this:
 #: eviction is least recently used to within a second, and a stream of answers does not write once per request
 TOUCH_EVERY_S = 1.0
@@ -68,7 +64,7 @@ TOUCH_EVERY_S = 1.0
 BuildFn = Callable[[Path, Callable[[], None]], None]
 
 
-class ArtifactCache(EarlyFiles, Records):
+class ArtifactCache(EarlyFiles, Records, Eviction):
     """The on-disk cache of built sub-networks under ``root``, bounded to ``max_bytes``."""
 
     def __init__(self, root: Path, max_bytes: int) -> None:
@@ -265,7 +261,7 @@ class ArtifactCache(EarlyFiles, Records):
                 os.rename(staging, self.root / key)  # the entry appears complete or not at all
                 self.drop_early(key)
                 # hashed just now, from these very files (renaming their folder changes none of their signatures)
-                self._verified[key] = {n: (file_signature(st), files[n]["sha256"]) for n, st in stats.items()}
+                self._verified[key] = {n: (file_signature(st), str(files[n]["sha256"])) for n, st in stats.items()}
             except OSError as exc:
                 self.drop_early(key)
                 shutil.rmtree(staging, ignore_errors=True)
@@ -300,61 +296,3 @@ class ArtifactCache(EarlyFiles, Records):
         if entry is None:
             raise RuntimeError(f"cache entry {key} vanished right after it was built")
         return entry
-
-    # eviction -------------------------------------------------------------------------------
-    def entries(self) -> list[tuple[float, int, str]]:
-        """``(last use, bytes, key)`` of every complete entry, oldest first."""
-        out = []
-        for p in self.root.iterdir():
-            if not KEY_RE.fullmatch(p.name):
-                continue
-            try:
-                used = (p / ENTRY_FILE).stat().st_mtime
-            except (FileNotFoundError, NotADirectoryError):
-                continue
-            out.append((used, tree_bytes(p), p.name))
-        return sorted(out)
-
-    def total_bytes(self) -> int:
-        """Bytes held by complete entries."""
-        return sum(b for _, b, _ in self.entries())
-
-    def evict(self, protect: str | None = None) -> list[str]:
-        """Remove least recently used entries until the cache fits its bound (never ``protect``); the keys removed."""
-        removed: list[str] = []
-        with self._evict_lock, self._lock(".evict"):
-            entries = self.entries()
-            total = sum(b for _, b, _ in entries)
-            for _, size, key in entries:
-                if total <= self.max_bytes:
-                    break
-                if key == protect:
-                    continue
-                trash = self.root / f"{TRASH_PREFIX}{key}-{os.getpid()}"
-                try:
-                    os.rename(self.root / key, trash)  # readers see the entry whole or not at all
-                except FileNotFoundError:
-                    continue
-                shutil.rmtree(trash, ignore_errors=True)
-                total -= size
-                removed.append(key)
-        if removed:
-            log.info("evicted %d cache entries (%s); %d bytes left", len(removed), ", ".join(removed), total)
-        if total > self.max_bytes:
-            log.warning(
-                "cache holds %d bytes, over its bound of %d (the newest entry alone exceeds it)", total, self.max_bytes
-            )
-        return removed
-
-    # cross-process locks --------------------------------------------------------------------
-    @contextlib.contextmanager
-    def _lock(self, name: str) -> Iterator[None]:
-        """An exclusive ``flock`` on ``<root>/.locks/<name>.lock`` (shared by all worker processes)."""
-        path = self.root / LOCKS_DIR / f"{name}.lock"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a+b") as f:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(f.fileno(), fcntl.LOCK_UN)

@@ -32,7 +32,8 @@ bearer_scheme = HTTPBearer(auto_error=False, description="the EASNET_API_TOKEN s
 
 async def get_state(request: Request) -> AppState:
     """The app's state (made in the lifespan)."""
-    return getattr(request.app.state, STATE_KEY)
+    state: AppState = getattr(request.app.state, STATE_KEY)
+    return state
 
 
 StateDep = Annotated[AppState, Depends(get_state)]

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from easnet_search.latency.catalog import TableCatalog, TableEntry
+from easnet_search.latency.catalog import TableCatalog
+from easnet_search.latency.entry import TableEntry
 from easnet_search.service.errors import (
     CalibrationUnavailable,
     NotCalibratable,

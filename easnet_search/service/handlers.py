@@ -12,7 +12,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from easnet_search.latency.catalog import ResolutionNotProfiled, UnknownDevice
+from easnet_search.latency.entry import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.service.cache import CacheUnavailable
 from easnet_search.service.errors import (
@@ -65,27 +65,24 @@ async def validation_error(request: Request, exc: Exception) -> JSONResponse:
     return SafeJSONResponse({"detail": _finite(jsonable_encoder(errors, custom_encoder={float: _finite}))}, 422)
 
 
-async def unknown_device(request: Request, exc: UnknownDevice) -> JSONResponse:
-    """404 naming the device and listing the known tables."""
-    return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
-
-
-async def resolution_not_profiled(request: Request, exc: ResolutionNotProfiled) -> JSONResponse:
-    """422: the device has tables, but none fits the resolution asked for."""
-    return SafeJSONResponse({"detail": str(exc), "device": exc.device}, 422)
-
-
-async def no_feasible_arch(request: Request, exc: NoFeasibleArch) -> JSONResponse:
-    """422 with the fastest achievable latency of the table."""
-    fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
-    return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
-
-
-async def cache_unavailable(request: Request, exc: CacheUnavailable) -> JSONResponse:
-    """503 with Retry-After: the disk is full or read-only; the same request succeeds once there is room."""
-    return SafeJSONResponse(
-        {"detail": f"{exc.strerror}; nothing was stored, retry later"}, 503, headers={"Retry-After": "30"}
-    )
+async def typed_error(request: Request, exc: Exception) -> JSONResponse:
+    """The answer of each typed error: an unknown device 404 (with the known tables), a resolution the device does
+    not offer 422, a budget nothing meets 422 (with the fastest latency), a full or read-only cache disk 503
+    (``Retry-After``: the same request succeeds once there is room), the service layer's errors their status."""
+    if isinstance(exc, UnknownDevice):
+        return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
+    if isinstance(exc, ResolutionNotProfiled):
+        return SafeJSONResponse({"detail": str(exc), "device": exc.device}, 422)
+    if isinstance(exc, NoFeasibleArch):
+        fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
+        return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
+    if isinstance(exc, CacheUnavailable):
+        detail = f"{exc.strerror}; nothing was stored, retry later"
+        return SafeJSONResponse({"detail": detail}, 503, headers={"Retry-After": "30"})
+    code = next((c for cls, c in SERVICE_ERROR_STATUS.items() if isinstance(exc, cls)), None)
+    if code is None:
+        return await internal_error(request, exc)
+    return SafeJSONResponse({"detail": str(exc)}, code)
 
 
 async def internal_error(request: Request, exc: Exception) -> JSONResponse:
@@ -96,19 +93,9 @@ async def internal_error(request: Request, exc: Exception) -> JSONResponse:
     return SafeJSONResponse(body, 500, headers={HEADER: rid})
 
 
-async def service_error(request: Request, exc: Exception) -> JSONResponse:
-    """The status of the service layer's error (``SERVICE_ERROR_STATUS``), with its message as the detail."""
-    code = next((c for cls, c in SERVICE_ERROR_STATUS.items() if isinstance(exc, cls)), 500)
-    return SafeJSONResponse({"detail": str(exc)}, code)
-
-
 def install_handlers(app: FastAPI) -> None:
     """Answer each typed error of the search, the catalog, the cache and the service layer with its status."""
     app.add_exception_handler(RequestValidationError, validation_error)
-    app.add_exception_handler(UnknownDevice, unknown_device)
-    app.add_exception_handler(ResolutionNotProfiled, resolution_not_profiled)
-    app.add_exception_handler(NoFeasibleArch, no_feasible_arch)
-    app.add_exception_handler(CacheUnavailable, cache_unavailable)
-    for cls in SERVICE_ERROR_STATUS:
-        app.add_exception_handler(cls, service_error)
+    for cls in (UnknownDevice, ResolutionNotProfiled, NoFeasibleArch, CacheUnavailable, *SERVICE_ERROR_STATUS):
+        app.add_exception_handler(cls, typed_error)
     app.add_exception_handler(Exception, internal_error)

@@ -83,7 +83,8 @@ class MachineChecks:
         try:
             measured: dict[tuple[tuple[int, int], str], dict[str, Any]] = {}
             for table in self.stale(tables):
-                key = (tuple(table.resolution), str(table.meta.get("dtype", "float32")))
+                h, w = table.resolution
+                key = ((int(h), int(w)), str(table.meta.get("dtype", "float32")))
                 if key not in measured:
                     measured[key] = measure(key[0], key[1])
                 check = compare(table.name, table.meta.get("fingerprint"), measured[key])

@@ -10,8 +10,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from easnet_search.latency.table import LatencyTable
+
 if TYPE_CHECKING:
-    from easnet_search.latency.catalog import Table, TableCatalog
+    from easnet_search.latency.catalog import TableCatalog
+    from easnet_search.latency.entry import Table
     from easnet_search.search.find import SubnetChoice
 
 log = logging.getLogger(__name__)
@@ -44,7 +47,7 @@ class SearchAdapter:
     def looks_up(self, tables: list[Table]) -> bool:
         """Whether the answers for ``tables`` are lookups on fronts already in memory (well under a millisecond:
         the service runs them on its event loop), not a search or a file read."""
-        return self.seed == 0 and all(self.fronts.loaded(t) for t in tables)
+        return self.seed == 0 and all(isinstance(t, LatencyTable) and self.fronts.loaded(t) for t in tables)
 
     def build_missing_fronts(self, tables: list[Table]) -> int:
         """Build and store the front of every table that has none (one at a time); how many were built."""
@@ -54,7 +57,8 @@ class SearchAdapter:
         built = 0
         with self._building:
             for table in tables:
-                if self.fronts.get(table) is not None:
+                # a front is built of a LatencyTable's entries (a test's fake table is searched per budget)
+                if not isinstance(table, LatencyTable) or self.fronts.get(table) is not None:
                     continue
                 front = build_front(table, self.predictor)
                 save_front(front, self.fronts_dir)

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 
 from easnet_search.latency import machine as latency_machine
-from easnet_search.latency.catalog import TableEntry
+from easnet_search.latency.entry import TableEntry
 from easnet_search.latency.family import camera_offers
 from easnet_search.service import device_tables
 from easnet_search.service.deps import (

@@ -6,7 +6,7 @@ import logging
 import math
 import os
 import weakref
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
@@ -44,8 +44,10 @@ DOWNLOADS: dict[str, tuple[str, str, str, str]] = {  # kind -> (cached file, med
     "openvino_xml": (IR_XML_FILE, "application/xml", ".xml", REVALIDATE),
     "openvino_bin": (IR_BIN_FILE, "application/octet-stream", ".bin", REVALIDATE),
 }
-NOT_FOUND = {404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}}
-UNAVAILABLE = {503: {"model": ErrorBody, "description": "the service is loading"}}
+NOT_FOUND: dict[int | str, dict[str, Any]] = {
+    404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}
+}
+UNAVAILABLE: dict[int | str, dict[str, Any]] = {503: {"model": ErrorBody, "description": "the service is loading"}}
 
 
 def _unknown_id(subnet_id: str) -> HTTPException:
@@ -60,7 +62,7 @@ def _url(request: Request, settings: Settings, route: str, subnet_id: str) -> st
     """The download link: under ``EASNET_PUBLIC_URL`` when set, else relative to the server (never built from
     the request's Host header, which a client chooses: an answer must not point a cache or a victim elsewhere)."""
     before, after = _route_template(request.app, route)
-    path = request.scope.get("root_path", "") + before + subnet_id + after
+    path: str = request.scope.get("root_path", "") + before + subnet_id + after
     public = settings.public_url
     return public.rstrip("/") + path if public else path
 
@@ -119,7 +121,9 @@ def check_request_limit(budget_ms: float, settings: Settings) -> None:
 
 def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -> None:
     """422 (as a validation error of ``resolution``) for a camera over the server's ``EASNET_MAX_PIXELS``."""
-    problem = None if resolution is None else pixel_limit_problem(resolution, settings, "the resolution")
+    if resolution is None:
+        return
+    problem = pixel_limit_problem(resolution, settings, "the resolution")
     if problem is not None:
         raise RequestValidationError(
             [
@@ -230,7 +234,9 @@ async def _download(
     )
 
 
-async def _not_ready_or_unknown(subnet_id: str, cache: ArtifactCache, offload: Offload, builds: BuildTracker) -> None:
+async def _not_ready_or_unknown(
+    subnet_id: str, cache: ArtifactCache, offload: Offload, builds: BuildTracker
+) -> NoReturn:
     """Raise 503 with Retry-After for an answer whose files are not built yet (or whose build failed), else 404."""
     if await offload.io(cache.get_pending, subnet_id) is None:
         raise _unknown_id(subnet_id)
