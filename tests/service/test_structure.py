@@ -5,6 +5,7 @@ catalog, families, fronts, the search) imports no measuring code."""
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -84,3 +85,19 @@ def test_mypy_strict_passes_on_the_service_and_the_public_api() -> None:
     targets = ["easnet_search/service", "easnet_search/__init__.py"]  # the settings are pyproject.toml's [tool.mypy]
     out = subprocess.run([sys.executable, "-m", "mypy", *targets], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_every_setting_is_in_the_readme_with_its_default() -> None:
+    from easnet_search.service import Settings
+
+    readme = (ROOT / "service" / "README.md").read_text()
+    rows = dict(re.findall(r"^\| `(EASNET_[A-Z_]+)` \| ([^|]*) \|", readme, re.M))
+    for name, field in Settings.model_fields.items():
+        env = f"EASNET_{name.upper()}"
+        assert env in rows, f"{env} is not in service/README.md's settings table"
+        default = field.default
+        if isinstance(default, bool):
+            assert rows[env].strip() == str(default).lower(), (env, rows[env])
+        elif isinstance(default, (int, float, str)):
+            shown = f"{default:g}" if isinstance(default, float) else str(default)
+            assert rows[env].strip() == shown, (env, rows[env])
