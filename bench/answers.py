@@ -20,6 +20,7 @@ latency.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 from pathlib import Path
 from typing import Any
@@ -29,16 +30,25 @@ import numpy as np
 
 DEFAULT_TABLES = ("cpu-xeon-2c-openvino-bf16-270x480", "cpu-xeon-2c-torch-bf16-270x480", "cpu-xeon-2c-openvino-bf16-540x960")  # fmt: skip
 DEFAULT_CACHE = harness.RESULTS / "answers" / "real_pair_scores.json"
+#: ``--scene real-pairs``: the real pairs with ground truth (every pair's mean), and its cache
+PAIRS_CACHE = harness.RESULTS / "answers" / "real_pairs_scores.json"
+PAIRS_DATASET = harness.REPO / "easnet_search" / "data" / "accuracy_real_pairs.csv"
 _W: dict = {}
 
 
-def _init(sample_dir: str | None) -> None:
+def _init(sample_dir: str | None, scene: str = "sceneflow-b") -> None:
     import torch
 
     from easnet_search import EASNet
 
     torch.set_num_threads(1)
-    _W.update(net=EASNet.from_pretrained().eval(), real=harness.real_pair(sample_dir)[0])
+    _W.update(net=EASNet.from_pretrained().eval(), scene=scene)
+    if scene == "real-pairs":
+        from easnet_search.data.real_pairs import load_real_pairs
+
+        _W["pairs"] = load_real_pairs(sample_dir)
+    else:
+        _W["real"] = harness.real_pair(sample_dir)[0]
 
 
 def _score(item: tuple[str, dict, tuple[int, int]]) -> tuple[str, dict]:
@@ -47,8 +57,35 @@ def _score(item: tuple[str, dict, tuple[int, int]]) -> tuple[str, dict]:
 
     key, arch_json, res = item
     sub = _W["net"].extract(Arch.from_json(arch_json), 8).eval().fuse()
+    if _W["scene"] == "real-pairs":
+        from easnet_search.search.real_dataset import RealPairsConfig, pair_terms
+
+        return key, pairs_score(pair_terms(sub, _W["pairs"], RealPairsConfig(resolutions=(res,))), res)
     t = real_terms(sub, _W["real"], [res])
     return key, {part: t[f"real{res[0]}_{part}"] for part in ("a", "b", "left", "right")}
+
+
+def pairs_score(terms: dict[str, float], res: tuple[int, int]) -> dict:
+    """A real-pairs score: the mean over pairs of each metric (``epe``, ``bad3``, ``d1``) and the per-pair EPEs."""
+    from easnet_search.search.accuracy_terms import pair_values
+
+    out: dict[str, Any] = {m: float(np.mean(list(pair_values(terms, res, m).values()))) for m in ("epe", "bad3", "d1")}
+    out["pairs_epe"] = pair_values(terms, res, "epe")
+    return out
+
+
+def _dataset_scores() -> dict[str, dict]:
+    """Scores the real-pairs dataset already holds (its rows are measured the same way), by cache key."""
+    from easnet_search import Arch
+    from easnet_search.search.accuracy_dataset import read_rows
+    from easnet_search.search.accuracy_target import PAIRS_RESOLUTIONS
+
+    out = {}
+    for row in read_rows(PAIRS_DATASET):
+        arch, terms = Arch.from_json(row["arch"]), json.loads(row["terms"])
+        for res in PAIRS_RESOLUTIONS:
+            out[score_key(arch, res)] = pairs_score(terms, res)
+    return out
 
 
 def score_key(arch: Any, res: tuple[int, int]) -> str:
@@ -59,12 +96,14 @@ def score_key(arch: Any, res: tuple[int, int]) -> str:
 def scores(wanted: list[tuple[Any, tuple[int, int]]], args: argparse.Namespace) -> dict[str, dict]:
     """The real-pair scores of every (arch, run resolution), measuring the uncached ones (saved after each)."""
     cache: dict[str, dict] = dict(harness.read_figures(args.cache) or {})
+    if args.scene == "real-pairs":
+        cache.update(_dataset_scores())
     todo = {score_key(a, r): (score_key(a, r), a.to_json(), tuple(r)) for a, r in wanted}
     todo = {k: v for k, v in todo.items() if k not in cache}
     print(f"{len(todo)} sub-networks to score ({len(cache)} cached)", flush=True)
     if todo:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(args.workers, initializer=_init, initargs=(args.sample_dir,)) as pool:
+        with ctx.Pool(args.workers, initializer=_init, initargs=(args.sample_dir, args.scene)) as pool:
             for k, v in pool.imap_unordered(_score, list(todo.values())):
                 cache[k] = v
                 harness.write_report(args.cache, dict(sorted(cache.items())))
@@ -72,6 +111,7 @@ def scores(wanted: list[tuple[Any, tuple[int, int]]], args: argparse.Namespace) 
 
 
 def _regret(args: argparse.Namespace) -> None:
+    _resolve_scoring(args)
     from easnet_search import Arch
     from easnet_search.latency import resolve_table
     from easnet_search.search.find import best_subnet
@@ -96,9 +136,10 @@ def _regret(args: argparse.Namespace) -> None:
         pool = {a.id: a for a in fixed + extra.get(table.name, []) + [c.arch for _, c, _ in answers]}
         plan[table.name] = (table, res, answers, pool)
     cache = scores([(a, res) for _, res, _, pool in plan.values() for a in pool.values()], args)
-    out: dict[str, Any] = {"predictor": args.predictor or "shipped", "predictor_target": predictor.target, "tables": {}}
+    out: dict[str, Any] = {"predictor": args.predictor or "shipped", "predictor_target": predictor.target,
+                           "scene": args.scene, "score": args.value, "tables": {}}  # fmt: skip
     for name, (table, res, answers, pool) in plan.items():
-        b_of = {i: cache[score_key(a, res)]["b"] for i, a in pool.items()}
+        b_of = {i: cache[score_key(a, res)][args.value] for i, a in pool.items()}
         lat = {i: table.predict(a) for i, a in pool.items()}
         rows, prev = [], []
         for b, choice, how in answers:
@@ -125,13 +166,14 @@ def _regret(args: argparse.Namespace) -> None:
 
 
 def _camera(args: argparse.Namespace) -> None:
+    _resolve_scoring(args)
     from easnet_search.latency import TableCatalog
     from easnet_search.search.budget import NoFeasibleArch
     from easnet_search.search.find import best_subnet, choose_subnet
     from easnet_search.search.predictor import AccuracyPredictor
     from easnet_search.stereo import format_resolution
 
-    predictor = AccuracyPredictor.open(None)
+    predictor = AccuracyPredictor.open(args.predictor)
     family = TableCatalog().resolve_family(args.device, args.camera)
     plan = []
     for budget in (float(b) for b in args.budgets.split(",")):
@@ -146,7 +188,7 @@ def _camera(args: argparse.Namespace) -> None:
     cache = scores([(c.arch, tuple(c.run)) for _, ch, al in plan for c in [ch, *al.values()]], args)
 
     def true_b(c: Any) -> float:
-        return cache[score_key(c.arch, tuple(c.run))]["b"]
+        return cache[score_key(c.arch, tuple(c.run))][args.value]
 
     rows = []
     for budget, choice, alone in plan:
@@ -158,7 +200,7 @@ def _camera(args: argparse.Namespace) -> None:
                      "best_single_b": round(min(single.values()), 3),
                      "beats_or_equals_best_single": bool(true_b(choice) <= min(single.values()) + 1e-9)})  # fmt: skip
     rises = [max(0.0, b["true_epe_b"] - a["true_epe_b"]) for a, b in zip(rows, rows[1:])]
-    out = {"device": family.name, "camera": format_resolution(family.camera),
+    out = {"scene": args.scene, "score": args.value, "device": family.name, "camera": format_resolution(family.camera),
            "runs": [format_resolution(e.resolution) for e in family.entries], "rows": rows,
            "max_rise_with_budget": round(max(rises, default=0.0), 3),
            "answers_beating_or_equal_to_best_single": sum(r["beats_or_equals_best_single"] for r in rows)}  # fmt: skip
@@ -202,10 +244,27 @@ def _verify(args: argparse.Namespace) -> None:
 
 
 def _scoring(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="real-pair scores by arch id and run resolution")
+    p.add_argument(
+        "--cache", type=Path, default=None, help="scores by arch id and run resolution (default: by --scene)"
+    )
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--scene",
+        choices=("sceneflow-b", "real-pairs"),
+        default="sceneflow-b",
+        help="what scores a sub-network: the Scene Flow sample's part b (default), or the mean over the real pairs "
+        "with ground truth (--sample-dir: their folder; rows of easnet_search/data/accuracy_real_pairs.csv reused)",
+    )
+    p.add_argument("--objective", choices=("epe", "bad3", "d1"), default="epe", help="with --scene real-pairs")
     harness.add_sample_dir(p)
     harness.add_json(p)
+
+
+def _resolve_scoring(args: argparse.Namespace) -> None:
+    """``--cache`` and the score's field from ``--scene`` and ``--objective``."""
+    if args.cache is None:
+        args.cache = PAIRS_CACHE if args.scene == "real-pairs" else DEFAULT_CACHE
+    args.value = args.objective if args.scene == "real-pairs" else "b"
 
 
 def _add_regret(p: argparse.ArgumentParser) -> None:
@@ -222,6 +281,7 @@ def _add_camera(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--camera", type=parse_resolution, default=(540, 960))
     p.add_argument("--budgets", default="100,150,250,400,600")
+    p.add_argument("--predictor", default=None, help="accuracy predictor file (default: the shipped one)")
     _scoring(p)
 
 

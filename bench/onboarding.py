@@ -1,6 +1,6 @@
 """Whether a family's latencies hold on this machine, the way a user meets them: answers for budgets across the
 family, each exported as ``easnet-search --export-openvino`` writes it, compiled with OpenVINO's default
-options and timed (3 warm-ups, median of ``--runs``).
+options and timed (3 warm-ups, then ``--runs`` rounds alternating over the answers, median per answer).
 
     python bench/onboarding.py budgets --device cpu-xeon-2c-openvino-bf16 --json bench/results/onboarding/xeon_tables_on_epyc.json
     EASNET_TABLES_DIR=/tmp/ob python bench/onboarding.py budgets --json bench/results/onboarding/onboarded_on_epyc.json
@@ -27,7 +27,8 @@ import harness
 import numpy as np
 
 
-def _time_ir(xml: Path, resolution: tuple[int, int], runs: int) -> list[float]:
+def _compiled(xml: Path, resolution: tuple[int, int]) -> Any:
+    """A call of ``xml`` compiled with OpenVINO's default options, as a user runs the exported file."""
     import openvino as ov
 
     core = ov.Core()
@@ -35,18 +36,24 @@ def _time_ir(xml: Path, resolution: tuple[int, int], runs: int) -> list[float]:
     request = compiled.create_infer_request()
     gen = np.random.default_rng(0)
     feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
+    return lambda: request.infer(feeds)
+
+
+def _time_ir(xml: Path, resolution: tuple[int, int], runs: int) -> list[float]:
+    run = _compiled(xml, resolution)
     for _ in range(3):
-        request.infer(feeds)
+        run()
     times = []
     for _ in range(runs):
         t0 = time.perf_counter()
-        request.infer(feeds)
+        run()
         times.append((time.perf_counter() - t0) * 1e3)
     return times
 
 
 def budgets(args: argparse.Namespace) -> dict[str, Any]:
-    """The answers for ``--budgets`` budgets, measured as exported files."""
+    """The answers for ``--budgets`` budgets, measured as exported files: all compiled first, then timed in
+    ``--runs`` alternating rounds (3 warm-ups each), so a slow spell of the machine weighs on every answer alike."""
     from easnet_search import EASNet
     from easnet_search.artifacts import table_ir_variant, write_ir
     from easnet_search.latency import TableCatalog, machine
@@ -58,20 +65,25 @@ def budgets(args: argparse.Namespace) -> dict[str, Any]:
     lo = family.fastest_ms() * 1.05
     hi = min(lo * args.top, max(e.slowest_ms + family.resize_ms(e) for e in family.entries))
     net = EASNet.from_pretrained()
-    rows = []
-    for budget in np.geomspace(lo, hi, args.budgets):
-        choice, _ = choose_subnet(family, float(budget))
-        table = next(e.table for e in family.entries if e.name == choice.table_name)
-        sub = net.extract(choice.arch, recalibrate=None).eval()
-        sub = sub.running_at(choice.run if choice.run != choice.resolution else None)
-        with tempfile.TemporaryDirectory() as tmp:
-            xml = Path(tmp) / "sub.xml"
+    answers, runs = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, budget in enumerate(np.geomspace(lo, hi, args.budgets)):
+            choice, _ = choose_subnet(family, float(budget))
+            table = next(e.table for e in family.entries if e.name == choice.table_name)
+            sub = net.extract(choice.arch, recalibrate=None).eval()
+            sub = sub.running_at(choice.run if choice.run != choice.resolution else None)
+            xml = Path(tmp) / f"sub{i}.xml"
             write_ir(sub, choice.resolution, xml, table_ir_variant(table.meta) or "float32:deformconv")
-            times = _time_ir(xml, choice.resolution, args.runs)
+            runs[str(i)] = _compiled(xml, choice.resolution)
+            answers.append((float(budget), choice))
+        seconds = harness.alternate(runs, rounds=args.runs, warmup=3)
+    rows = []
+    for i, (budget, choice) in enumerate(answers):
+        times = [1e3 * t for t in seconds[str(i)]]
         measured = statistics.median(times)
         rows.append(
             {
-                "budget_ms": float(budget),
+                "budget_ms": budget,
                 "table": choice.table_name,
                 "run_resolution": format_resolution(choice.run),
                 "arch": choice.arch.to_json(),
@@ -95,6 +107,7 @@ def budgets(args: argparse.Namespace) -> dict[str, Any]:
         "ratio_range": [min(ratios), max(ratios)],
         "ratio_median": statistics.median(ratios),
         "runs": args.runs,
+        "timing": "every answer compiled first, then --runs alternating rounds after 3 warm-ups; median per answer",
         "rows": rows,
     }
 

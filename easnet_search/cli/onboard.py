@@ -43,8 +43,15 @@ def _onboard_arguments(parser: argparse.ArgumentParser) -> None:
         help="precisions to onboard (repeatable; default: bfloat16 where the CPU has bf16 hardware, else float32, "
         "and int8 where it has VNNI or AMX)",
     )
-    parser.add_argument("--repetitions", type=int, default=None, help="timed runs per sub-network (5; --quick: 3)")
-    parser.add_argument("--no-fronts", action="store_true", help="skip the Pareto fronts (searches then run per budget)")
+    parser.add_argument(
+        "--repetitions",
+        type=int,
+        default=None,
+        help="timed runs per sub-network, one per interleaved round (5; --quick: 3)",
+    )
+    parser.add_argument(
+        "--no-fronts", action="store_true", help="skip the Pareto fronts (searches then run per budget)"
+    )
     parser.add_argument("--upload", default=None, metavar="URL", help="send the tables to the easnet serve at URL")
     parser.add_argument("--token", default=None, help="the service's upload token (EASNET_API_TOKEN there)")
     add_supernet_option(parser)
@@ -79,7 +86,7 @@ def _onboard(args: argparse.Namespace) -> int:
     except OnboardingFailed as exc:
         failed = exc.result
         v = failed.validation
-        # a sub-network's own runs, or the reference network over the run, moving past the bar: the machine is off
+        # a sub-network's own runs, or the machine's level between rounds, moving past the bar: the machine is off
         noisy = failed.spread_pct > 10 or failed.drift_pct > 20
         why = (
             "this machine is too noisy now: run again when nothing else runs, after deleting "
@@ -91,8 +98,8 @@ def _onboard(args: argparse.Namespace) -> int:
         print(
             f"error: the transferred tables do not hold here: {100 * v['within_10pct']:.0f} % of {v['n']} held-out "
             f"sub-networks within +/-10 % (bar 90 %), MAPE {v['mape']:.1f} %, worst {v['max_abs_pct']:.0f} %; "
-            f"the runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest) and a reference "
-            f"network's time moved {failed.drift_pct:.0f} % during the run. Nothing was "
+            f"the runs of one sub-network spread {failed.spread_pct:.0f} % (slowest vs fastest) and the machine's "
+            f"level moved {failed.drift_pct:.0f} % between rounds. Nothing was "
             f"written as a table (see {failed.folder / 'rejected'}); {why}",
             file=sys.stderr,
         )

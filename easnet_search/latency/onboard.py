@@ -1,10 +1,10 @@
 """``easnet onboard``: this machine's latency tables in minutes, by few-shot transfer from the shipped ones.
 
 A designed sample of sub-networks is exported as a user gets them (``artifacts.write_ir``), compiled with
-OpenVINO's default options and timed end to end at every run resolution; ``transfer.fit_transfer`` adapts the
+OpenVINO's default options and timed end to end at every run resolution, in interleaved rounds; ``transfer.fit_transfer`` adapts the
 closest shipped tables' per-operation times to them; held-out sub-networks, measured the same way, validate
-the result. Every measurement is written to a state file at once (atomically), so an interrupted run resumes
-where it stopped. Only a validated family is written: tables (this machine's key in their meta, the transfer
+the result. Every round of measurements is written to a state file at once (atomically), so an interrupted run
+resumes where it stopped. Only a validated family is written: tables (this machine's key in their meta, the transfer
 and validation recorded), their resize costs and their Pareto fronts, into one folder that
 ``EASNET_TABLES_DIR`` makes this machine's default.
 """
@@ -55,8 +55,8 @@ __all__ = [
     "OnboardResult",
     "OnboardState",
     "OnboardingFailed",
+    "compile_exported",
     "design_archs",
-    "measure_exported",
     "onboard",
     "precisions_for",
     "sample_plan",
@@ -67,22 +67,21 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 STATE_FILE = ".onboard-state"  # no .json: the catalog reads every DIR/*.json as a table
-STATE_FORMAT = "easnet-onboard-state/1"
+STATE_FORMAT = "easnet-onboard-state/2"  # 2: rounds (a job's runs appended round by round)
 #: ``(progress phase, done, total)``
 Progress = Callable[[str, int, int], None]
 
 
-def measure_exported(
-    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int, runs: int
-) -> list[float]:
-    """Milliseconds of ``runs`` timed inferences of ``arch``'s exported IR (``variant``) at ``resolution``, as a
-    user runs it: written to a file, read back, compiled with OpenVINO's default options, ``warmup`` untimed
-    calls first."""
-
+def compile_exported(
+    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int
+) -> Callable[[], float]:
+    """``arch``'s exported IR (``variant``) at ``resolution`` as a user runs it: written to a file, read back,
+    compiled with OpenVINO's default options, ``warmup`` untimed calls made; returns a call that times one
+    inference (ms)."""
     run = _compiled_run(net, arch, resolution, variant)
     for _ in range(warmup):
         run()
-    return time_runs(run, runs)
+    return lambda: time_runs(run, 1)[0]
 
 
 def _compiled_run(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str) -> Callable[[], object]:
@@ -102,17 +101,8 @@ def _compiled_run(net: EASNet, arch: Arch, resolution: tuple[int, int], variant:
     return lambda: request.infer(feeds)
 
 
-def make_anchor(net: EASNet) -> Callable[[], float]:
-    """A reference network (EASNet-S at 270x480, compiled once and kept) and a call that times it now (median of
-    2 runs, ms): measured before every sub-network, it tells the machine's level at that moment."""
-    run = _compiled_run(net, Arch.preset("S"), (270, 480), _variant("float32"))
-    for _ in range(3):
-        run()
-    return lambda: statistics.median(time_runs(run, 2))
-
-
 class OnboardState:
-    """The measurements made so far, in ``DIR/.onboard-state`` (rewritten atomically after each one)."""
+    """The measurements made so far, in ``DIR/.onboard-state`` (rewritten atomically after each round)."""
 
     def __init__(self, folder: Path, key: machine.MachineKey, plan: OnboardPlan) -> None:
         self.path = folder / STATE_FILE
@@ -131,9 +121,13 @@ class OnboardState:
             else:  # another machine or another plan: what it measured says nothing of this run
                 log.warning("%s is of another machine or plan: starting over", self.path)
 
-    def add(self, job_id: str, record: dict[str, Any]) -> None:
-        """Keep one measurement, on disk at once."""
-        self.measured[job_id] = record
+    def times(self, job_id: str) -> list[float]:
+        """The timed runs of ``job_id`` so far (ms)."""
+        return list(self.measured.get(job_id, {}).get("times", []))
+
+    def add(self, records: dict[str, dict[str, Any]]) -> None:
+        """Keep measurements (job id -> record), on disk at once."""
+        self.measured.update(records)
         body = {**self.header, "measured": self.measured}
         atomic_write_bytes(self.path, (json.dumps(body, indent=1) + "\n").encode())
 
@@ -146,41 +140,45 @@ def _variant(dtype: str) -> str:
 
 
 def run_measurements(net: EASNet, plan: OnboardPlan, state: OnboardState, progress: Progress | None = None) -> None:
-    """Measure every job of ``plan`` that ``state`` does not hold yet, each after a look at the machine's level
-    (``make_anchor``)."""
-    jobs = sample_plan(plan)
-    anchor: Callable[[], float] | None = None
-    for i, (dtype, res, arch, role) in enumerate(jobs):
-        job = job_id(dtype, res, arch, role)
-        if job not in state.measured:
-            if anchor is None:
-                anchor = make_anchor(net)
-            level = anchor()
-            times = measure_exported(net, arch, res, _variant(dtype), plan.warmup, plan.runs(res))
-            median = statistics.median(times)
-            record = {"arch": arch.to_json(), "ms": median, "times": [round(t, 3) for t in times], "anchor_ms": level}
-            state.add(job, record)
-            log.info("%s at %s (%s, %s): %.1f ms", arch.summary(), format_resolution(res), dtype, role, median)
+    """Time every job of ``plan`` in ``plan.repetitions`` interleaved rounds, resuming what ``state`` holds.
+
+    Every unfinished job is compiled (and warmed up) first; each round then runs each once, in a shuffled order.
+    The EPYC VM's speed moves by up to 1.7x for tens of seconds at a time: runs of one sub-network in a row all
+    land in one such spell, rounds spread every sub-network's runs over the whole run, so a spell weighs on all
+    alike. The state is written after every round."""
+    jobs = [(job_id(d, res, arch, role), d, res, arch, role) for d, res, arch, role in sample_plan(plan)]
+    todo = [j for j in jobs if len(state.times(j[0])) < plan.repetitions]
+    if not todo:
+        return
+    runs: dict[str, Callable[[], float]] = {}
+    for i, (job, dtype, res, arch, _role) in enumerate(todo):
+        runs[job] = compile_exported(net, arch, res, _variant(dtype), plan.warmup)
         if progress:
-            progress("measuring", i + 1, len(jobs))
+            progress("compiling", i + 1, len(todo))
+    rng = np.random.default_rng(plan.seed + len(state.measured))
+    times = {job: state.times(job) for job, *_ in todo}
+    for r in range(min(len(t) for t in times.values()), plan.repetitions):
+        for k in rng.permutation(len(todo)):
+            job, _dtype, res, arch, role = todo[k]
+            if len(times[job]) <= r:
+                times[job].append(round(runs[job](), 3))
+        state.add({job: _record(arch, times[job]) for job, _d, _res, arch, _role in todo})
+        if progress:
+            progress("timing rounds", r + 1, plan.repetitions)
+    for job, _d, res, arch, role in todo:
+        log.info("%s at %s (%s): %.1f ms", arch.summary(), format_resolution(res), role, state.measured[job]["ms"])
 
 
-def _anchor_median(state: OnboardState) -> float | None:
-    anchors = [float(m["anchor_ms"]) for m in state.measured.values() if m.get("anchor_ms")]
-    return statistics.median(anchors) if anchors else None
+def _record(arch: Arch, times: list[float]) -> dict[str, Any]:
+    return {"arch": arch.to_json(), "ms": statistics.median(times), "times": list(times)}
 
 
-def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str, level: bool = True) -> list[Sample]:
-    """The measurements of ``dtype`` and ``role``; with ``level``, each brought to the run's median level: scaled by
-    the reference network's median time over the run / its time just before (what a uniform slow spell of the
-    machine would leave)."""
-    ref = _anchor_median(state) if level else None
+def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str) -> list[Sample]:
+    """The measurements of ``dtype`` and ``role``: each sub-network's median over the rounds."""
     out = []
     for d, res, arch, r in sample_plan(plan):
         if d == dtype and r == role:
-            m = state.measured[job_id(d, res, arch, r)]
-            scale = ref / float(m["anchor_ms"]) if ref and m.get("anchor_ms") else 1.0
-            out.append(Sample(arch, res, float(m["ms"]) * scale))
+            out.append(Sample(arch, res, float(state.measured[job_id(d, res, arch, r)]["ms"])))
     return out
 
 
@@ -192,11 +190,8 @@ def adapt_family(
     sources: dict[str, LatencyTable],
 ) -> tuple[dict[str, LatencyTable], TransferModel, dict[str, Any]]:
     """The adapted tables of ``dtype`` (by name), the transfer model, and the validation on held-out samples."""
-    # fitted and judged as timed: on the EPYC VM the reference network's own runs moved more than the samples did
-    # (it waits between uses, and the page reclaim takes its memory), so levelling by it made the fit worse
-    fit = _samples(plan, state, dtype, "fit", level=False)
-    held = _samples(plan, state, dtype, "validate", level=False)
-    levelled = {(s.arch.id, s.resolution): s.measured_ms for s in _samples(plan, state, dtype, "validate")}
+    fit = _samples(plan, state, dtype, "fit")
+    held = _samples(plan, state, dtype, "validate")
     model = fit_transfer(sources, fit)
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     tables: dict[str, LatencyTable] = {}
@@ -207,16 +202,16 @@ def adapt_family(
         mine = [s for s in held if s.resolution == res]
         predicted = [adapted.predict(s.arch) for s in mine]
         measured = [s.measured_ms for s in mine]
-        at_level = [levelled[(s.arch.id, s.resolution)] for s in mine]
         validation = {
             **validation_figures(predicted, measured),
-            "method": "held-out sub-networks, exported IR compiled with OpenVINO's default options",
-            # the same brought to the run's median level by the reference network timed before each: a diagnostic
-            "levelled": validation_figures(predicted, at_level),
+            "method": (
+                f"held-out sub-networks, exported IR compiled with OpenVINO's default options, median of "
+                f"{plan.repetitions} interleaved rounds"
+            ),
             "date": now,
             "samples": [
-                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms, "levelled_ms": q}
-                for s, p, q in zip(mine, predicted, at_level)
+                {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms}
+                for s, p in zip(mine, predicted)
             ],
         }
         name = table_name(key, dtype, res)
@@ -242,9 +237,14 @@ def adapt_family(
 
 
 def _drift(state: OnboardState) -> float:
-    """How far the reference network's time moved during the run: slowest / fastest - 1, in %."""
-    anchors = [float(m["anchor_ms"]) for m in state.measured.values() if m.get("anchor_ms")]
-    return 100 * (max(anchors) / min(anchors) - 1) if anchors else 0.0
+    """How far the machine's level moved between rounds, in %: each round's level is the median over sub-networks
+    of its run / that sub-network's median; slowest round / fastest round - 1."""
+    rows = [m["times"] for m in state.measured.values() if m.get("times")]
+    rounds = min((len(t) for t in rows), default=0)
+    if rounds < 2:
+        return 0.0
+    levels = [statistics.median(t[r] / statistics.median(t) for t in rows) for r in range(rounds)]
+    return 100 * (max(levels) / min(levels) - 1)
 
 
 def _spread(state: OnboardState) -> float:

@@ -42,15 +42,10 @@ class OnboardPlan:
     fit: dict[str, int] = field(default_factory=lambda: {"270x480": 8, "360x640": 3, "540x960": 3})
     #: per resolution "HxW": held-out sub-networks that validate it
     validate: dict[str, int] = field(default_factory=lambda: {"270x480": 4, "360x640": 3, "540x960": 3})
-    warmup: int = 3  # OpenVINO runs a new graph's first calls slow (25-60 %; ~40 % seen on the EPYC)
-    #: timed runs per sub-network at 270x480; fewer at larger resolutions (their runs vary less)
+    warmup: int = 2  # OpenVINO runs a new graph's first calls slow (25-60 %; ~40 % seen on the EPYC)
+    #: interleaved rounds: timed runs per sub-network, each in a round that runs every sub-network once
     repetitions: int = 5
     seed: int = 0
-
-    def runs(self, resolution: tuple[int, int]) -> int:
-        """Timed runs per sub-network at ``resolution``."""
-        scale = resolution[0] * resolution[1] / (270 * 480)
-        return max(3, round(self.repetitions / max(scale, 1.0) ** 0.5))
 
     def to_json(self) -> dict[str, Any]:
         """The plan as the state file and the tables record it."""
@@ -148,7 +143,7 @@ class OnboardResult:
     resumed: int
     written: bool
     spread_pct: float  #: median over sub-networks of (slowest - fastest run) / median run, in %
-    drift_pct: float = 0.0  #: how far the reference network's time moved during the run (slowest / fastest - 1, %)
+    drift_pct: float = 0.0  #: how far the machine's level moved between rounds (slowest / fastest round - 1, %)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready summary."""

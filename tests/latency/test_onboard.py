@@ -4,6 +4,7 @@ resumes an interrupted run, and writes nothing that does not hold."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -41,13 +42,12 @@ def fake_machine(monkeypatch):
     monkeypatch.setenv(machine.KEY_ENV, as_env(EPYC))
     calls = []
 
-    def measure(net, arch, resolution, variant, warmup, runs):
+    def compile_exported(net, arch, resolution, variant, warmup):
         calls.append((arch.id, resolution, variant))
-        return [truth(arch, resolution)] * runs
+        return lambda: truth(arch, resolution)
 
-    monkeypatch.setattr(ob, "measure_exported", measure)
+    monkeypatch.setattr(ob, "compile_exported", compile_exported)
     monkeypatch.setattr(ob, "_with_resize", lambda table, net, repetitions: table)
-    monkeypatch.setattr(ob, "make_anchor", lambda net: lambda: 100.0)  # a machine at one level all along
     return calls
 
 
@@ -63,7 +63,10 @@ def test_the_precisions_follow_the_hardware() -> None:
 def test_the_source_is_the_family_covering_the_resolutions_of_the_same_quantization() -> None:
     found = sources()
     assert set(found) == {"270x480", "540x960"}
-    assert {t.name for t in found.values()} == {"cpu-xeon-2c-openvino-bf16-270x480", "cpu-xeon-2c-openvino-bf16-540x960"}
+    assert {t.name for t in found.values()} == {
+        "cpu-xeon-2c-openvino-bf16-270x480",
+        "cpu-xeon-2c-openvino-bf16-540x960",
+    }
     int8 = ob.source_tables(TableCatalog().entries(), "openvino", "int8", RES)
     assert {t.meta["dtype"] for t in int8.values()} == {"int8"}
     with pytest.raises(ValueError, match="no torch table to transfer from"):
@@ -107,61 +110,71 @@ def test_onboarding_writes_validated_tables_of_this_machine(tmp_path, fake_machi
 
 
 def test_an_interrupted_onboarding_resumes_where_it_stopped(tmp_path, fake_machine, monkeypatch) -> None:
-    real = ob.measure_exported
+    """Killed in its third round: the two rounds on disk are kept, the rest is timed on the next run."""
+    real = ob.compile_exported
+    timed = {"n": 0}
+    jobs = sum(PLAN.fit.values()) + sum(PLAN.validate.values())
 
     class Interrupted(Exception):
         pass
 
-    def dies_after_four(*args, **kwargs):
-        if len(fake_machine) >= 4:
-            raise Interrupted
-        return real(*args, **kwargs)
+    def dies_in_round_three(*args, **kwargs):
+        run = real(*args, **kwargs)
 
-    monkeypatch.setattr(ob, "measure_exported", dies_after_four)
+        def timed_run() -> float:
+            timed["n"] += 1
+            if timed["n"] > 2 * jobs + 3:
+                raise Interrupted
+            return run()
+
+        return timed_run
+
+    monkeypatch.setattr(ob, "compile_exported", dies_in_round_three)
     with pytest.raises(Interrupted):
         ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
     state = json.loads((tmp_path / ob.STATE_FILE).read_text())
-    assert len(state["measured"]) == 4 and not list(tmp_path.glob("*.json"))
-    monkeypatch.setattr(ob, "measure_exported", real)
+    assert len(state["measured"]) == jobs and not list(tmp_path.glob("*.json"))
+    assert {len(m["times"]) for m in state["measured"].values()} == {2}  # whole rounds only
+    monkeypatch.setattr(ob, "compile_exported", real)
+    timed["n"] = 0
     result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
-    total = sum(PLAN.fit.values()) + sum(PLAN.validate.values())
-    assert result.written and result.resumed == 4 and len(fake_machine) == total  # none measured twice
+    assert result.written and result.resumed == jobs
+    state = json.loads((tmp_path / ob.STATE_FILE).read_text())
+    assert {len(m["times"]) for m in state["measured"].values()} == {PLAN.repetitions}  # none timed twice
     other = ob.OnboardPlan(dtypes=("float32",), resolutions=RES, fit={"270x480": 7, "540x960": 3}, seed=1)
     assert ob.OnboardState(tmp_path, machine.this_machine("openvino"), other).measured == {}  # another plan
 
 
 def test_a_machine_too_noisy_to_validate_writes_no_table(tmp_path, fake_machine, monkeypatch) -> None:
+    """One run each (nothing to take the median of) on a machine that moves 0.5-1.6x from run to run."""
     rng = np.random.default_rng(0)
     monkeypatch.setattr(
-        ob, "measure_exported", lambda net, arch, res, variant, warmup, runs: list(truth(arch, res) * rng.uniform(0.5, 1.6, runs))
+        ob, "compile_exported", lambda net, arch, res, variant, warmup: lambda: truth(arch, res) * rng.uniform(0.5, 1.6)
     )  # fmt: skip
     with pytest.raises(ob.OnboardingFailed, match="within") as info:
-        ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
-    assert info.value.result.spread_pct > 30 and not info.value.result.written
+        ob.onboard(tmp_path, net=object(), plan=replace(PLAN, repetitions=1), fronts=False)
+    assert not info.value.result.written
     assert not list(tmp_path.glob("*.json")) and len(list((tmp_path / "rejected").glob("*.json"))) == 2
 
 
-def test_a_slow_spell_during_the_run_is_reported_and_refused(tmp_path, fake_machine, monkeypatch) -> None:
-    """Every third sub-network runs during a slow spell (1.6x), and so does the reference network timed just before
-    it: the tables are judged as timed (refused), the reference's drift is reported, and the levelled figures
-    (the samples brought back to the run's level) say the spell, not the transfer, was off."""
-    state = {"n": 0}
+def test_a_slow_spell_is_spread_over_every_sub_network_by_the_rounds(tmp_path, fake_machine, monkeypatch) -> None:
+    """The machine runs 1.6x slower for a whole round (a spell of tens of seconds, as on the EPYC VM): timed
+    one after another, the sub-networks met in that spell would be 1.6x off; timed in rounds, each has one slow
+    run of five, the medians hold, the tables are written, and the drift between rounds is reported."""
+    jobs = sum(PLAN.fit.values()) + sum(PLAN.validate.values())
+    clock = {"n": 0}
 
-    def anchor() -> float:
-        state["n"] += 1
-        return 160.0 if state["n"] % 3 == 0 else 100.0
+    def compile_exported(net, arch, res, variant, warmup):
+        def run() -> float:
+            clock["n"] += 1
+            spell = 2 * jobs < clock["n"] <= 3 * jobs  # the third round
+            return truth(arch, res) * (1.6 if spell else 1.0)
 
-    def measure(net, arch, res, variant, warmup, runs):
-        return [truth(arch, res) * (1.6 if state["n"] % 3 == 0 else 1.0)] * runs
+        return run
 
-    monkeypatch.setattr(ob, "make_anchor", lambda net: anchor)
-    monkeypatch.setattr(ob, "measure_exported", measure)
-    with pytest.raises(ob.OnboardingFailed) as info:
-        ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
-    result = info.value.result
-    assert not result.written and result.drift_pct == pytest.approx(60.0)
-    rejected = [ob.LatencyTable.load(p) for p in sorted((tmp_path / "rejected").glob("*.json"))]
-    samples = [s for t in rejected for s in t.validation["samples"]]
-    assert all(s["levelled_ms"] == pytest.approx(truth(Arch.from_json(s["arch"]), t.resolution))
-               for t in rejected for s in t.validation["samples"])  # fmt: skip
-    assert any(s["measured_ms"] == pytest.approx(1.6 * s["levelled_ms"]) for s in samples)  # timed in the spell
+    monkeypatch.setattr(ob, "compile_exported", compile_exported)
+    result = ob.onboard(tmp_path, net=object(), plan=PLAN, fronts=False)
+    assert result.written and result.validation["within_10pct"] == 1.0
+    assert result.drift_pct == pytest.approx(60.0)
+    table = ob.LatencyTable.load(next(tmp_path.glob("*540x960.json")))
+    assert "interleaved rounds" in table.validation["method"]
