@@ -155,11 +155,58 @@ def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
         "default: the CSV's own",
     )
     fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    loso = actions.add_parser(
+        "loso",
+        help="leave-one-scene-out validation on the real-pairs dataset",
+        description="for each real pair: fit on the other pairs' mean error, rank the sub-networks on it (Kendall "
+        "tau per run resolution), beside FLOPs and the --predictor file",
+    )
+    add_verbose_option(loso, default=argparse.SUPPRESS)
+    loso.add_argument(
+        "--data",
+        default="easnet_search/data/accuracy_real_pairs.csv",
+        help="real-pairs accuracy CSV (default: shipped)",
+    )
+    loso.add_argument(
+        "--objective", choices=("epe", "bad3", "d1"), default="epe", help="the error ranked (default epe)"
+    )
+    loso.add_argument("--model", default="kernel_ridge", choices=CANDIDATE_NAMES, help="the model kind fitted")
+    loso.add_argument("--folds", type=int, default=5, help="folds over the sub-networks (default 5)")
+    loso.add_argument("--predictor", default=None, help="a predictor file to rank with too (default: the shipped one)")
+    loso.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def _loso(args: argparse.Namespace) -> int:
+    from easnet_search.search.predictor import AccuracyPredictor, read_accuracy_csv
+    from easnet_search.search.predictor.loso import leave_one_scene_out
+
+    predictor = AccuracyPredictor.open(args.predictor)
+
+    def fixed(archs, res):  # noqa: ANN001, ANN202 - the predictor at the run resolution
+        return predictor.at(res).predict(archs) if predictor.conditioned else predictor.predict(archs)
+
+    report = leave_one_scene_out(
+        read_accuracy_csv(args.data), args.objective, args.model, non_negative("--folds", args.folds), fixed=fixed
+    )
+    if args.json:
+        print(json.dumps({**report.to_json(), "data": args.data, "predictor": args.predictor or "shipped"}))
+        return EXIT_OK
+    print(f"leave-one-scene-out, {report.rows} sub-networks, {report.folds} folds, {args.objective}, {args.model}")
+    print("Kendall tau on the held-out pair (mean over run resolutions): model | FLOPs | predictor | others' mean")
+    for p in report.pairs:
+        row = [sum(d.values()) / len(d) for d in (p.tau, p.flops_tau, p.fixed_tau, p.others_tau)]
+        print(f"  {p.pair:40s} " + " | ".join(f"{v:+.2f}" for v in row))
+    means = [report.mean(k) for k in ("tau", "flops_tau", "fixed_tau", "others_tau")]
+    print(f"  {'mean':40s} " + " | ".join(f"{v:+.2f}" for v in means))
+    return EXIT_OK
 
 
 @register("accuracy-predictor", "fit the accuracy predictor the search uses", _accuracy_predictor_arguments)
 def _accuracy_predictor(args: argparse.Namespace) -> int:
     from easnet_search.search.predictor import fit
+
+    if args.predictor_action == "loso":
+        return _loso(args)
 
     models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
     predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models, target=args.target)

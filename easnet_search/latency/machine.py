@@ -274,7 +274,7 @@ def expected_error(profiled_on: MachineKey | None, here: MachineKey) -> str:
         dst = MachineKey.from_json({**o.get("timed_on", {}), "backend": here.backend, "backend_version": ""})
         if src is None or dst is None or not o.get("ratios"):
             continue
-        d = (0.0 if profiled_on is None else len(set(src.features) ^ set(profiled_on.features)))
+        d = 0.0 if profiled_on is None else len(set(src.features) ^ set(profiled_on.features))
         d += len(set(dst.features) ^ set(here.features)) + 0.5 * (dst.vendor != here.vendor)
         if best is None or d < best[0]:
             best = (d, o)

@@ -73,32 +73,83 @@ Progress = Callable[[str, int, int], None]
 
 
 def compile_exported(
-    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int
+    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int, xml: Path | None = None
 ) -> Callable[[], float]:
-    """``arch``'s exported IR (``variant``) at ``resolution`` as a user runs it: written to a file, read back,
-    compiled with OpenVINO's default options, ``warmup`` untimed calls made; returns a call that times one
-    inference (ms)."""
-    run = _compiled_run(net, arch, resolution, variant)
+    """``arch``'s exported IR (``variant``) at ``resolution`` as a user runs it: written to a file (or ``xml``,
+    written already by ``export_all``), read back, compiled with OpenVINO's default options, ``warmup`` untimed
+    calls made; returns a call that times one inference (ms)."""
+    run = _compiled_run(net, arch, resolution, variant, xml)
     for _ in range(warmup):
         run()
     return lambda: time_runs(run, 1)[0]
 
 
-def _compiled_run(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str) -> Callable[[], object]:
+def _compiled_run(
+    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, xml: Path | None = None
+) -> Callable[[], object]:
     import openvino as ov
 
-    from easnet_search.artifacts import write_ir
-
-    sub = net.extract(arch, recalibrate=None).eval()  # timing: the statistics do not matter
     with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
-        xml = Path(tmp) / "model.xml"
-        write_ir(sub, resolution, xml, variant)
+        if xml is None:
+            xml = Path(tmp) / "model.xml"
+            _write(net, arch, resolution, variant, xml)
         core = ov.Core()
         compiled = core.compile_model(core.read_model(str(xml)), "CPU")
     request = compiled.create_infer_request()
     gen = np.random.default_rng(0)
     feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
     return lambda: request.infer(feeds)
+
+
+def _write(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, xml: Path) -> None:
+    from easnet_search.artifacts import write_ir
+
+    sub = net.extract(arch, recalibrate=None).eval()  # timing: the statistics do not matter
+    write_ir(sub, resolution, xml, variant)
+
+
+# the supernet of an export worker process
+_EXPORTER: dict[str, Any] = {}
+
+
+def _init_exporter(state: dict[str, Any]) -> None:
+    import torch
+
+    from easnet_search.supernet import EASNet
+
+    torch.set_num_threads(1)
+    net = EASNet()
+    net.load_state_dict(state)
+    _EXPORTER["net"] = net.eval()
+
+
+def _export_one(item: tuple[int, dict, tuple[int, int], str, str]) -> tuple[int, str]:
+    index, arch_json, resolution, variant, folder = item
+    xml = Path(folder) / f"job{index}.xml"
+    _write(_EXPORTER["net"], Arch.from_json(arch_json), resolution, variant, xml)
+    return index, str(xml)
+
+
+def export_all(
+    net: EASNet,
+    jobs: list[tuple[Arch, tuple[int, int], str]],
+    folder: Path,
+    workers: int,
+    progress: Progress | None = None,
+) -> list[Path]:
+    """Each ``(arch, resolution, variant)`` of ``jobs`` exported as an IR file into ``folder`` by ``workers``
+    processes (tracing the export runs on one core; the cores are idle until the timing starts)."""
+    import multiprocessing as mp
+
+    items = [(i, a.to_json(), res, v, str(folder)) for i, (a, res, v) in enumerate(jobs)]
+    out: list[Path] = [folder] * len(jobs)
+    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch thread pools
+    with ctx.Pool(workers, initializer=_init_exporter, initargs=(net.state_dict(),)) as pool:
+        for done, (i, xml) in enumerate(pool.imap_unordered(_export_one, items)):
+            out[i] = Path(xml)
+            if progress:
+                progress("exporting", done + 1, len(items))
+    return out
 
 
 class OnboardState:
@@ -151,10 +202,15 @@ def run_measurements(net: EASNet, plan: OnboardPlan, state: OnboardState, progre
     if not todo:
         return
     runs: dict[str, Callable[[], float]] = {}
-    for i, (job, dtype, res, arch, _role) in enumerate(todo):
-        runs[job] = compile_exported(net, arch, res, _variant(dtype), plan.warmup)
-        if progress:
-            progress("compiling", i + 1, len(todo))
+    with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
+        files: list[Path | None] = [None] * len(todo)
+        if plan.export_workers > 1 and hasattr(net, "state_dict"):
+            jobs_ = [(arch, res, _variant(dtype)) for _job, dtype, res, arch, _role in todo]
+            files = list(export_all(net, jobs_, Path(tmp), plan.export_workers, progress))
+        for i, (job, dtype, res, arch, _role) in enumerate(todo):
+            runs[job] = compile_exported(net, arch, res, _variant(dtype), plan.warmup, files[i])
+            if progress:
+                progress("compiling", i + 1, len(todo))
     rng = np.random.default_rng(plan.seed + len(state.measured))
     times = {job: state.times(job) for job, *_ in todo}
     for r in range(min(len(t) for t in times.values()), plan.repetitions):
@@ -173,12 +229,26 @@ def _record(arch: Arch, times: list[float]) -> dict[str, Any]:
     return {"arch": arch.to_json(), "ms": statistics.median(times), "times": list(times)}
 
 
+def round_levels(state: OnboardState) -> list[float]:
+    """The machine's level in each round, 1 = its median: the median over sub-networks of a run / that
+    sub-network's median run (every round runs every sub-network, so the level is common to all of them)."""
+    rows = [m["times"] for m in state.measured.values() if m.get("times")]
+    rounds = min((len(t) for t in rows), default=0)
+    levels = [statistics.median(t[r] / statistics.median(t) for t in rows) for r in range(rounds)]
+    mid = statistics.median(levels) if levels else 1.0
+    return [lv / mid for lv in levels]
+
+
 def _samples(plan: OnboardPlan, state: OnboardState, dtype: str, role: str) -> list[Sample]:
-    """The measurements of ``dtype`` and ``role``: each sub-network's median over the rounds."""
+    """The measurements of ``dtype`` and ``role``: each sub-network's median over the rounds of its runs, each
+    divided by its round's level (``round_levels``): what the machine runs at its median level."""
+    levels = round_levels(state)
     out = []
     for d, res, arch, r in sample_plan(plan):
         if d == dtype and r == role:
-            out.append(Sample(arch, res, float(state.measured[job_id(d, res, arch, r)]["ms"])))
+            times = state.measured[job_id(d, res, arch, r)]["times"]
+            ms = statistics.median(t / lv for t, lv in zip(times, levels)) if levels else statistics.median(times)
+            out.append(Sample(arch, res, float(ms)))
     return out
 
 
@@ -206,8 +276,9 @@ def adapt_family(
             **validation_figures(predicted, measured),
             "method": (
                 f"held-out sub-networks, exported IR compiled with OpenVINO's default options, median of "
-                f"{plan.repetitions} interleaved rounds"
+                f"{plan.repetitions} interleaved rounds, each run divided by its round's level"
             ),
+            "round_levels": [round(lv, 4) for lv in round_levels(state)],
             "date": now,
             "samples": [
                 {"arch": s.arch.to_json(), "predicted_ms": p, "measured_ms": s.measured_ms}
@@ -237,14 +308,9 @@ def adapt_family(
 
 
 def _drift(state: OnboardState) -> float:
-    """How far the machine's level moved between rounds, in %: each round's level is the median over sub-networks
-    of its run / that sub-network's median; slowest round / fastest round - 1."""
-    rows = [m["times"] for m in state.measured.values() if m.get("times")]
-    rounds = min((len(t) for t in rows), default=0)
-    if rounds < 2:
-        return 0.0
-    levels = [statistics.median(t[r] / statistics.median(t) for t in rows) for r in range(rounds)]
-    return 100 * (max(levels) / min(levels) - 1)
+    """How far the machine's level moved between rounds (``round_levels``): slowest / fastest round - 1, in %."""
+    levels = round_levels(state)
+    return 100 * (max(levels) / min(levels) - 1) if len(levels) > 1 else 0.0
 
 
 def _spread(state: OnboardState) -> float:

@@ -42,7 +42,11 @@ class OnboardPlan:
     fit: dict[str, int] = field(default_factory=lambda: {"270x480": 8, "360x640": 3, "540x960": 3})
     #: per resolution "HxW": held-out sub-networks that validate it
     validate: dict[str, int] = field(default_factory=lambda: {"270x480": 4, "360x640": 3, "540x960": 3})
-    warmup: int = 2  # OpenVINO runs a new graph's first calls slow (25-60 %; ~40 % seen on the EPYC)
+    #: untimed calls after compiling: OpenVINO runs a new graph's first call slow (25-60 %; ~40 % on the EPYC); the
+    #: rounds' own runs come after every other sub-network's, so one is enough
+    warmup: int = 1
+    #: processes exporting the sample before it is compiled and timed (the export traces on one core)
+    export_workers: int = 2
     #: interleaved rounds: timed runs per sub-network, each in a round that runs every sub-network once
     repetitions: int = 5
     seed: int = 0

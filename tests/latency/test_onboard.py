@@ -42,7 +42,7 @@ def fake_machine(monkeypatch):
     monkeypatch.setenv(machine.KEY_ENV, as_env(EPYC))
     calls = []
 
-    def compile_exported(net, arch, resolution, variant, warmup):
+    def compile_exported(net, arch, resolution, variant, warmup, xml=None):
         calls.append((arch.id, resolution, variant))
         return lambda: truth(arch, resolution)
 
@@ -149,7 +149,7 @@ def test_a_machine_too_noisy_to_validate_writes_no_table(tmp_path, fake_machine,
     """One run each (nothing to take the median of) on a machine that moves 0.5-1.6x from run to run."""
     rng = np.random.default_rng(0)
     monkeypatch.setattr(
-        ob, "compile_exported", lambda net, arch, res, variant, warmup: lambda: truth(arch, res) * rng.uniform(0.5, 1.6)
+        ob, "compile_exported", lambda net, arch, res, variant, warmup, xml=None: lambda: truth(arch, res) * rng.uniform(0.5, 1.6)
     )  # fmt: skip
     with pytest.raises(ob.OnboardingFailed, match="within") as info:
         ob.onboard(tmp_path, net=object(), plan=replace(PLAN, repetitions=1), fronts=False)
@@ -164,7 +164,7 @@ def test_a_slow_spell_is_spread_over_every_sub_network_by_the_rounds(tmp_path, f
     jobs = sum(PLAN.fit.values()) + sum(PLAN.validate.values())
     clock = {"n": 0}
 
-    def compile_exported(net, arch, res, variant, warmup):
+    def compile_exported(net, arch, res, variant, warmup, xml=None):
         def run() -> float:
             clock["n"] += 1
             spell = 2 * jobs < clock["n"] <= 3 * jobs  # the third round
@@ -178,3 +178,23 @@ def test_a_slow_spell_is_spread_over_every_sub_network_by_the_rounds(tmp_path, f
     assert result.drift_pct == pytest.approx(60.0)
     table = ob.LatencyTable.load(next(tmp_path.glob("*540x960.json")))
     assert "interleaved rounds" in table.validation["method"]
+
+
+@pytest.mark.slow
+def test_the_sample_exported_by_worker_processes_compiles_and_runs(tmp_path) -> None:
+    from easnet_search.supernet import EASNet
+
+    net = EASNet.from_pretrained()
+    jobs = [(Arch.preset("S"), (96, 160), "float32:deformconv"), (Arch.preset("M"), (64, 128), "float32:deformconv")]
+    files = ob.export_all(net, jobs, tmp_path, workers=2)
+    assert [f.name for f in files] == ["job0.xml", "job1.xml"] and all(f.with_suffix(".bin").is_file() for f in files)
+    run = ob.compile_exported(net, *jobs[1], warmup=1, xml=files[1])
+    assert run() > 0
+
+
+def test_the_level_of_each_round_is_common_to_every_sub_network(tmp_path) -> None:
+    """A round 1.5x slow for all (a spell of the VM) reads as that round's level; each sample is divided by it."""
+    key = machine.MachineKey.from_json({**EPYC, "backend": "openvino", "backend_version": "x"})
+    state = ob.OnboardState(tmp_path, key, PLAN)
+    state.measured = {"a": {"times": [1.0, 1.5, 1.0]}, "b": {"times": [2.0, 3.0, 2.0]}, "c": {"times": [4.0, 6.1, 4.0]}}
+    assert ob.round_levels(state) == pytest.approx([1.0, 1.5, 1.0])

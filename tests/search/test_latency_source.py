@@ -43,7 +43,9 @@ def test_python_answers_carry_the_source_of_their_table(monkeypatch) -> None:
 def test_the_cli_exports_an_int8_tables_answer_as_int8(tmp_path, monkeypatch) -> None:
     """The promised latency is the INT8 model's: the file handed out must be it (not an fp32 IR)."""
     seen = []
-    monkeypatch.setattr("easnet_search.artifacts.write_ir", lambda sub, res, path, variant: seen.append(variant) or [path])
+    monkeypatch.setattr(
+        "easnet_search.artifacts.write_ir", lambda sub, res, path, variant: seen.append(variant) or [path]
+    )
     monkeypatch.setattr("easnet_search.cli.search.load_supernet", lambda path: _TinyNet())
     argv = ["--budget", "400ms", "--device", "cpu-epyc-2c-openvino-int8-270x480", "--export-openvino",
             str(tmp_path / "sub.xml"), "--json"]  # fmt: skip

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from easnet_search.arch import Arch
+from easnet_search.search.accuracy_target import PAIRS_RESOLUTIONS
 from easnet_search.search.accuracy_terms import pair_term
 from easnet_search.search.encoding import arch_flops
 from easnet_search.search.predictor.dataset import AccuracyData
@@ -14,7 +15,7 @@ from easnet_search.search.predictor.loso import leave_one_scene_out, pair_names
 RES = ((270, 480), (540, 960))
 
 
-def _data(contrary: str | None = None, n: int = 40) -> AccuracyData:
+def _data(contrary: str | None = None, n: int = 40, resolutions: tuple = RES) -> AccuracyData:
     """Rows whose error on every pair falls with FLOPs (plus a pair offset and a little noise); ``contrary``: one
     pair where it rises instead."""
     rng = np.random.default_rng(0)
@@ -26,7 +27,7 @@ def _data(contrary: str | None = None, n: int = 40) -> AccuracyData:
     terms = []
     for a in archs:
         t = {}
-        for r in RES:
+        for r in resolutions:
             g = arch_flops(a, r) / 1e10
             for k, pair in enumerate(("p0", "p1", "p2", "p3")):
                 slope = 1.0 if pair == contrary else -1.0
@@ -67,3 +68,33 @@ def test_it_names_what_it_needs() -> None:
         leave_one_scene_out(data, resolutions=RES)
     with pytest.raises(ValueError, match="unknown model"):
         leave_one_scene_out(_data(), model="nope", resolutions=RES)
+
+
+def test_the_cli_reports_tau_per_held_out_pair_from_a_csv(tmp_path, capsys) -> None:
+    import json
+
+    from easnet_search.cli import main
+    from easnet_search.search.accuracy_dataset import write_rows
+
+    data = _data(n=24, resolutions=PAIRS_RESOLUTIONS)  # the CLI ranks at every run resolution of the dataset
+    rows = [
+        {
+            "arch": json.dumps(a.to_json()),
+            "arch_id": a.id,
+            "source": "design",
+            "epe": f"{e + 20:.5f}",  # shifted to be an error >= 0: the ranks are the same
+            "target": "real-pairs",
+            "supernet": "0" * 64,
+            "terms": json.dumps({k: v + 20 for k, v in t.items()}),
+            "seconds": "1.0",
+        }
+        for a, e, t in zip(data.archs, data.epe, data.terms, strict=True)
+    ]
+    write_rows(tmp_path / "rp.csv", rows)
+    argv = ["accuracy-predictor", "loso", "--data", str(tmp_path / "rp.csv"), "--model", "ridge", "--folds", "3"]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [p["pair"] for p in report["pairs"]] == ["p0", "p1", "p2", "p3"]
+    assert report["mean"]["flops_tau"] > 0.8 and report["predictor"] == "shipped"
+    assert main(argv) == 0
+    assert "mean" in capsys.readouterr().out
