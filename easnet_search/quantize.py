@@ -11,8 +11,10 @@ is read or downloaded. ``KEEP`` names what stays in floating point, chosen by me
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -58,6 +60,8 @@ class QuantizeRecipe:
     #: symmetric "performance" EPE moved by +0.21 px on EASNet-S at 270x480) or "performance"
     preset: str = "mixed"
     fast_bias_correction: bool = True
+    #: False: no bias correction at all (the values only: the graph, and so its latency, is the same)
+    bias_correction: bool = True
     seed: int = 7  #: the calibration scenes' seed (the deployment recipe's)
 
     def __post_init__(self) -> None:
@@ -110,18 +114,29 @@ def quantize_model(model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: Q
         if keep
         else None
     )
-    preset = {"performance": nncf.QuantizationPreset.PERFORMANCE, "mixed": nncf.QuantizationPreset.MIXED}
-    quantized = nncf.quantize(
-        model,
-        nncf.Dataset(list(inputs)),
-        preset=preset[recipe.preset],
-        subset_size=len(inputs),
-        fast_bias_correction=recipe.fast_bias_correction,
-        ignored_scope=ignored,
-    )
+    # NNCF draws its progress bars on stdout, which is the JSON of ``--json`` commands: they go to stderr
+    with contextlib.redirect_stdout(sys.stderr):
+        quantized = _quantize(nncf, model, inputs, recipe, ignored)
     seconds = time.perf_counter() - t0
     types = [op.get_type_name() for op in quantized.get_ops()]
     kept = {t: types.count(t) for t in recipe.keep_types if t in types}
     report = QuantizeReport(quantized, seconds, recipe, types.count("FakeQuantize"), kept)
     log.info("quantized to INT8 in %.1f s: %d FakeQuantize nodes", seconds, report.fake_quantize_nodes)
     return report
+
+
+def _quantize(
+    nncf: Any, model: Any, inputs: Sequence[Sequence[np.ndarray]], recipe: QuantizeRecipe, ignored: Any
+) -> Any:
+    preset = {"performance": nncf.QuantizationPreset.PERFORMANCE, "mixed": nncf.QuantizationPreset.MIXED}
+    return nncf.quantize(
+        model,
+        nncf.Dataset(list(inputs)),
+        preset=preset[recipe.preset],
+        subset_size=len(inputs),
+        fast_bias_correction=recipe.fast_bias_correction,
+        ignored_scope=ignored,
+        advanced_parameters=None
+        if recipe.bias_correction
+        else nncf.AdvancedQuantizationParameters(disable_bias_correction=True),
+    )

@@ -27,6 +27,7 @@ from easnet_search.arch import Arch
 from easnet_search.io import atomic_write_bytes
 from easnet_search.latency import machine
 from easnet_search.latency.calibrate import validation_figures
+from easnet_search.latency.onboard_export import Progress, compile_exported, export_all
 from easnet_search.latency.onboard_plan import (
     BAR,
     RESOLUTIONS,
@@ -41,7 +42,6 @@ from easnet_search.latency.onboard_plan import (
     table_name,
 )
 from easnet_search.latency.table import LatencyTable
-from easnet_search.latency.timing import time_runs
 from easnet_search.latency.transfer import Sample, TransferModel, fit_transfer
 from easnet_search.stereo import format_resolution
 
@@ -68,88 +68,6 @@ log = logging.getLogger(__name__)
 
 STATE_FILE = ".onboard-state"  # no .json: the catalog reads every DIR/*.json as a table
 STATE_FORMAT = "easnet-onboard-state/2"  # 2: rounds (a job's runs appended round by round)
-#: ``(progress phase, done, total)``
-Progress = Callable[[str, int, int], None]
-
-
-def compile_exported(
-    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, warmup: int, xml: Path | None = None
-) -> Callable[[], float]:
-    """``arch``'s exported IR (``variant``) at ``resolution`` as a user runs it: written to a file (or ``xml``,
-    written already by ``export_all``), read back, compiled with OpenVINO's default options, ``warmup`` untimed
-    calls made; returns a call that times one inference (ms)."""
-    run = _compiled_run(net, arch, resolution, variant, xml)
-    for _ in range(warmup):
-        run()
-    return lambda: time_runs(run, 1)[0]
-
-
-def _compiled_run(
-    net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, xml: Path | None = None
-) -> Callable[[], object]:
-    import openvino as ov
-
-    with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
-        if xml is None:
-            xml = Path(tmp) / "model.xml"
-            _write(net, arch, resolution, variant, xml)
-        core = ov.Core()
-        compiled = core.compile_model(core.read_model(str(xml)), "CPU")
-    request = compiled.create_infer_request()
-    gen = np.random.default_rng(0)
-    feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
-    return lambda: request.infer(feeds)
-
-
-def _write(net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, xml: Path) -> None:
-    from easnet_search.artifacts import write_ir
-
-    sub = net.extract(arch, recalibrate=None).eval()  # timing: the statistics do not matter
-    write_ir(sub, resolution, xml, variant)
-
-
-# the supernet of an export worker process
-_EXPORTER: dict[str, Any] = {}
-
-
-def _init_exporter(state: dict[str, Any]) -> None:
-    import torch
-
-    from easnet_search.supernet import EASNet
-
-    torch.set_num_threads(1)
-    net = EASNet()
-    net.load_state_dict(state)
-    _EXPORTER["net"] = net.eval()
-
-
-def _export_one(item: tuple[int, dict, tuple[int, int], str, str]) -> tuple[int, str]:
-    index, arch_json, resolution, variant, folder = item
-    xml = Path(folder) / f"job{index}.xml"
-    _write(_EXPORTER["net"], Arch.from_json(arch_json), resolution, variant, xml)
-    return index, str(xml)
-
-
-def export_all(
-    net: EASNet,
-    jobs: list[tuple[Arch, tuple[int, int], str]],
-    folder: Path,
-    workers: int,
-    progress: Progress | None = None,
-) -> list[Path]:
-    """Each ``(arch, resolution, variant)`` of ``jobs`` exported as an IR file into ``folder`` by ``workers``
-    processes (tracing the export runs on one core; the cores are idle until the timing starts)."""
-    import multiprocessing as mp
-
-    items = [(i, a.to_json(), res, v, str(folder)) for i, (a, res, v) in enumerate(jobs)]
-    out: list[Path] = [folder] * len(jobs)
-    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch thread pools
-    with ctx.Pool(workers, initializer=_init_exporter, initargs=(net.state_dict(),)) as pool:
-        for done, (i, xml) in enumerate(pool.imap_unordered(_export_one, items)):
-            out[i] = Path(xml)
-            if progress:
-                progress("exporting", done + 1, len(items))
-    return out
 
 
 class OnboardState:

@@ -4,6 +4,7 @@ result."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,7 +132,40 @@ def source_tables(
         return (-len({e.resolution for e in group}), min(machine.key_distance(e.table.meta) for e in group), name)
 
     best = families[min(families, key=rank)]
-    return {format_resolution(e.resolution): e.table for e in best}  # type: ignore[misc]
+    have = {tuple(e.resolution): e.table for e in best}
+    out = {format_resolution(r): t for r, t in have.items()}
+    for res in sorted(wanted - set(have)):  # e.g. the EPYC INT8 family: 270x480 and 540x960, no 360x640
+        out[format_resolution(res)] = interpolated_table(list(have.values()), res)  # type: ignore[arg-type]
+    return out
+
+
+def interpolated_table(tables: Sequence[LatencyTable], resolution: tuple[int, int]) -> LatencyTable:
+    """A source table at ``resolution`` from a family's tables at others: each operation's time interpolated
+    (or extrapolated) log-linearly in the pixel count between the two nearest resolutions (the transfer then
+    fits its level at ``resolution`` from the samples there); from one table alone, scaled by the pixels."""
+
+    def pixels(t: LatencyTable) -> int:
+        return t.resolution[0] * t.resolution[1]
+
+    target = resolution[0] * resolution[1]
+    near = sorted(tables, key=lambda t: (abs(math.log(pixels(t) / target)), pixels(t)))[:2]
+    lo, hi = sorted(near, key=pixels)
+    span = math.log(pixels(hi) / pixels(lo)) if len(near) == 2 else 0.0
+    w = math.log(target / pixels(lo)) / span if span else 0.0
+
+    def value(name: str, a: float, b: float) -> float:
+        if not name.endswith("_ms"):
+            return a
+        if span == 0.0 or a <= 0 or b <= 0:
+            return a * target / pixels(lo)
+        return math.exp((1 - w) * math.log(a) + w * math.log(b))
+
+    entries = {
+        key: {name: value(name, v, hi.entries.get(key, entry).get(name, v)) for name, v in entry.items()}
+        for key, entry in lo.entries.items()
+    }
+    meta = {**lo.meta, "resolution": list(resolution), "interpolated_from": [t.name for t in near]}
+    return LatencyTable(meta, entries, name=f"{lo.name}@{format_resolution(resolution)}")
 
 
 @dataclass

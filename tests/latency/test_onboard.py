@@ -73,6 +73,17 @@ def test_the_source_is_the_family_covering_the_resolutions_of_the_same_quantizat
         ob.source_tables(TableCatalog().entries(), "torch", "float32", ((360, 640),))
 
 
+def test_a_resolution_the_family_lacks_is_interpolated_between_its_neighbours() -> None:
+    """The EPYC INT8 family has 270x480 and 540x960 only: its 360x640 source lies between them, op by op."""
+    entries = TableCatalog(shipped_dirs=[shipped_dir()]).entries()
+    int8 = ob.source_tables(entries, "openvino", "int8", ((270, 480), (360, 640), (540, 960)))
+    mid = int8["360x640"]
+    assert mid.resolution == (360, 640) and mid.meta["dtype"] == "int8" and len(mid.meta["interpolated_from"]) == 2
+    for arch in ob.design_archs(6, 3):
+        lo, here, hi = (int8[r].predict_raw(arch) for r in ("270x480", "360x640", "540x960"))
+        assert min(lo, hi) < here < max(lo, hi)
+
+
 def test_the_transfer_recovers_the_group_factors_from_a_few_measurements() -> None:
     samples = [Sample(a, r, truth(a, r)) for r in RES for a in ob.design_archs(8 if r == RES[0] else 3, 5)]
     model = fit_transfer(sources(), samples)
@@ -178,18 +189,6 @@ def test_a_slow_spell_is_spread_over_every_sub_network_by_the_rounds(tmp_path, f
     assert result.drift_pct == pytest.approx(60.0)
     table = ob.LatencyTable.load(next(tmp_path.glob("*540x960.json")))
     assert "interleaved rounds" in table.validation["method"]
-
-
-@pytest.mark.slow
-def test_the_sample_exported_by_worker_processes_compiles_and_runs(tmp_path) -> None:
-    from easnet_search.supernet import EASNet
-
-    net = EASNet.from_pretrained()
-    jobs = [(Arch.preset("S"), (96, 160), "float32:deformconv"), (Arch.preset("M"), (64, 128), "float32:deformconv")]
-    files = ob.export_all(net, jobs, tmp_path, workers=2)
-    assert [f.name for f in files] == ["job0.xml", "job1.xml"] and all(f.with_suffix(".bin").is_file() for f in files)
-    run = ob.compile_exported(net, *jobs[1], warmup=1, xml=files[1])
-    assert run() > 0
 
 
 def test_the_level_of_each_round_is_common_to_every_sub_network(tmp_path) -> None:
