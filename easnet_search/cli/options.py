@@ -184,14 +184,30 @@ def add_predictor_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def load_predictor(path: str | None, supernet: str | None) -> Any:
-    """The accuracy predictor in ``path`` (else the shipped one), checked to describe the supernet ``supernet``
-    (else the shipped one): ``PredictorMismatch`` (a ``ValueError`` saying how to make the right one) if not."""
+def add_objective_option(parser: argparse.ArgumentParser) -> None:
+    """``--objective epe|bad3|d1``: the error on real scenes the answer minimises (its shipped predictor)."""
+    from easnet_search.search.accuracy_target import OBJECTIVES
+
+    parser.add_argument(
+        "--objective",
+        default="epe",
+        choices=tuple(OBJECTIVES),
+        help="the error minimised: epe (default; end-point error, px), bad3 (%% of pixels off by > 3 px, "
+        "Middlebury's and ETH3D's reading) or d1 (KITTI's D1: > 3 px and > 5 %%); not with --predictor",
+    )
+
+
+def load_predictor(path: str | None, supernet: str | None, objective: str = "epe") -> Any:
+    """The accuracy predictor in ``path`` (else the shipped one of ``objective``), checked to describe the supernet
+    ``supernet`` (else the shipped one): ``PredictorMismatch`` (a ``ValueError`` saying how to make the right one)
+    if not."""
     from easnet_search.io import sha256_file
     from easnet_search.search.predictor import AccuracyPredictor
     from easnet_search.supernet import pretrained_path
 
-    predictor = AccuracyPredictor.open(path)
+    if path is not None and objective != "epe":
+        raise ValueError("--objective picks a shipped predictor: give --objective or --predictor, not both")
+    predictor = AccuracyPredictor.open(path) if path is not None else AccuracyPredictor.for_objective(objective)
     if path is None and supernet is None:
         return predictor  # the shipped pair (tests/search/test_predictor.py keeps them matched)
     try:

@@ -12,6 +12,7 @@ from easnet_search import __version__
 from easnet_search.cli.core import EXIT_OK, add_verbose_option, register, run_program
 from easnet_search.cli.options import (
     add_device_option,
+    add_objective_option,
     add_predictor_option,
     add_recalibrate_option,
     add_supernet_option,
@@ -155,6 +156,7 @@ def build_search_parser() -> argparse.ArgumentParser:
     parser.add_argument("--list-devices", action="store_true", help="list the latency tables and exit")
     add_supernet_option(parser)
     add_predictor_option(parser)
+    add_objective_option(parser)
     add_recalibrate_option(parser)
     parser.set_defaults(_run=_search)
     return parser
@@ -202,6 +204,10 @@ def _list_devices(as_json: bool) -> int:
     return EXIT_OK
 
 
+#: objective -> (its name, its unit) as the answer prints them
+_ERRORS = {"epe": ("EPE", "px"), "bad3": ("bad-3", "%"), "d1": ("D1", "%")}
+
+
 def _search(args: argparse.Namespace) -> int:
     """Run ``easnet-search``."""
     from easnet_search.latency.family import TableFamily
@@ -220,7 +226,8 @@ def _search(args: argparse.Namespace) -> int:
     check_suffix("--save-weights", args.save_weights, ".safetensors")
     check_suffix("--plot", args.plot, ".png")
     camera = parse_resolution_option(args.resolution) if args.resolution else None
-    predictor = load_predictor(args.predictor, args.supernet)  # before anything slow: a mismatch is an input error
+    # before anything slow: a mismatch is an input error
+    predictor = load_predictor(args.predictor, args.supernet, args.objective)
     writes = ((args.export, "onnx"), (args.export_openvino, "openvino"), (args.save_weights, "safetensors"))
     needs_net = args.adjust_to_machine or any(path for path, _ in writes)
     net = load_supernet(args.supernet) if needs_net else None  # fail before searching
@@ -237,7 +244,7 @@ def _search(args: argparse.Namespace) -> int:
 
     # the stored front answers in microseconds; a restriction, a plot or --refine needs the per-budget search
     choice, result, family = subnet_for(
-        args.device, args.budget, camera, adjust=adjust, predictor=predictor, seed=args.seed,
+        args.device, args.budget, camera, adjust=adjust, predictor=predictor, objective=args.objective, seed=args.seed,
         min_refinement=args.min_refinement, refine=args.refine or bool(args.plot),
     )  # fmt: skip
     table = next(e.table for e in family.entries if e.name == choice.table_name)
@@ -267,8 +274,11 @@ def _search(args: argparse.Namespace) -> int:
                 ("budget", f"{args.budget:g} ms"),
                 ("arch", choice.arch.summary()),
                 ("arch JSON", json.dumps(choice.arch.to_json())),
-                ("predicted EPE", f"{choice.predicted_epe:.3f} px"),
-                ("EPE scale", choice.epe_unit),
+                (
+                    f"predicted {_ERRORS[choice.objective][0]}",
+                    f"{choice.predicted_epe:.3f} {_ERRORS[choice.objective][1]}",
+                ),
+                ("error scale", choice.epe_unit),
                 ("predicted latency", f"{choice.predicted_latency_ms:.2f} ms"),
                 ("latency source", choice.latency_source),
                 ("params", f"{choice.params / 1e6:.3f} M"),

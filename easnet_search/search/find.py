@@ -47,6 +47,8 @@ class SubnetChoice:
     latency_source: str = "other-machine"
     #: the machine key the table was measured under (``meta.machine_key``), None when it records none
     profiled_on: dict[str, Any] | None = None
+    #: the error the answer minimises (``accuracy_target.OBJECTIVES``): ``predicted_epe`` is of it
+    objective: str = "epe"
 
     @property
     def run(self) -> tuple[int, int]:
@@ -66,7 +68,7 @@ class SubnetChoice:
     def to_json(self) -> dict[str, Any]:
         """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops" (at the run
         resolution), "device", "resolution": camera "HxW", "run_resolution": "HxW", "resize_ms", "latency_source",
-        "profiled_on"}``."""
+        "profiled_on", "objective"}``."""
         return {
             "arch": self.arch.to_json(),
             "predicted_epe": self.predicted_epe,
@@ -80,6 +82,7 @@ class SubnetChoice:
             "resize_ms": self.resize_ms,
             "latency_source": self.latency_source,
             "profiled_on": self.profiled_on,
+            "objective": self.objective,
         }
 
 
@@ -300,15 +303,22 @@ def subnet_for(
     catalog: TableCatalog | None = None,
     allow_paths: bool = True,
     adjust: Callable[[TableFamily], TableFamily] | None = None,
+    objective: str = "epe",
     **options: Any,
 ) -> tuple[SubnetChoice, SearchResult | None, TableFamily]:
     """The one answer of the CLI, the service and ``easnet_search.lookup_subnet``: ``device`` resolved by
     ``catalog`` (``TableCatalog.resolve_family``; default: every table folder), mapped by ``adjust`` (the CLI's
-    ``--adjust-to-machine``), then ``choose_subnet`` with ``options``; with the family searched."""
+    ``--adjust-to-machine``), then ``choose_subnet`` with ``options``; with the family searched. ``objective``
+    (epe, bad3 or d1) picks the shipped predictor of that error unless ``options`` give a predictor."""
+    from easnet_search.search.predictor import AccuracyPredictor
+
+    if options.get("predictor") is None and options.get("search") is None:
+        options["predictor"] = AccuracyPredictor.for_objective(objective)  # an unknown objective: before any lookup
     if catalog is None:
         from easnet_search.latency.catalog import TableCatalog
 
         catalog = TableCatalog()
     family = catalog.resolve_family(device, camera, allow_paths=allow_paths)
     family = adjust(family) if adjust is not None else family
-    return (*choose_subnet(family, budget_ms, **options), family)
+    choice, result = choose_subnet(family, budget_ms, **options)
+    return replace(choice, objective=objective), result, family

@@ -20,6 +20,7 @@ from easnet_search.search.evolution import EvolutionConfig
 from easnet_search.search.find import SubnetChoice, find_subnet
 
 CHOICE_KEYS = {
+    "objective",
     "latency_source",
     "profiled_on",
     "run_resolution",
@@ -396,3 +397,29 @@ def test_a_camera_above_a_table_runs_below_it_and_exports_the_camera_size_graph(
     fastest = min(resolve_table("fakecpu-96x192").fastest()[1] + 0.25, large.fastest()[1])
     assert search_main(["--budget", f"{fastest * 0.9}ms", "--device", "fakecpu", "--resolution", "144x288"]) == 2
     assert f"{fastest:.3f} ms" in capsys.readouterr().err
+
+
+def test_an_objective_picks_its_own_shipped_predictor(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--objective bad3 answers with accuracy_predictor_bad3.json beside the default one, and says so."""
+    from easnet_search import lookup_subnet
+
+    bad3 = linear_predictor(seed=1)
+    bad3.save(Path(P.DEFAULT_PATH).with_name("accuracy_predictor_bad3.json"))
+    out = _search_json(capsys, ["--budget", "4ms", "--device", "fakecpu-96x192", "--objective", "bad3"])
+    arch = Arch.from_json(out["arch"])
+    assert out["objective"] == "bad3"
+    assert out["predicted_epe"] == pytest.approx(float(bad3.predict([arch])[0]))
+    assert lookup_subnet("fakecpu-96x192", 4.0, objective="bad3").to_json() == out
+    assert _search_json(capsys, ["--budget", "4ms", "--device", "fakecpu-96x192"])["objective"] == "epe"
+
+
+def test_an_objective_without_its_predictor_or_beside_one_is_refused(
+    tables: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert search_main(["--budget", "4ms", "--device", "fakecpu-96x192", "--objective", "d1"]) == 2
+    assert "no d1 predictor shipped" in capsys.readouterr().err
+    argv = ["--budget", "4ms", "--device", "fakecpu-96x192", "--objective", "d1", "--predictor", str(P.DEFAULT_PATH)]
+    assert search_main(argv) == 2
+    assert "not both" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="accepted: epe, bad3, d1"):
+        P.AccuracyPredictor.for_objective("mse")

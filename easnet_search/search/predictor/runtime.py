@@ -241,6 +241,29 @@ class AccuracyPredictor:
         return cls.load(path) if path is not None else cls.default()
 
     @classmethod
+    def for_objective(cls, objective: str = "epe") -> AccuracyPredictor:
+        """The shipped predictor of ``objective`` (``accuracy_target.OBJECTIVES``): ``epe`` the default one, the
+        others ``accuracy_predictor_<objective>.json`` beside it."""
+        from easnet_search.search import predictor
+        from easnet_search.search.accuracy_target import OBJECTIVES
+
+        if objective not in OBJECTIVES:
+            raise ValueError(f"unknown objective {objective!r}; accepted: {', '.join(OBJECTIVES)}")
+        if objective == "epe":
+            return cls.default()
+        path = Path(predictor.DEFAULT_PATH).with_name(f"accuracy_predictor_{objective}.json")
+        if not path.is_file():
+            raise ValueError(
+                f"no {objective} predictor shipped at {path}; fit one with `easnet accuracy-predictor fit --data "
+                f"easnet_search/data/accuracy_real_pairs.csv --target {OBJECTIVES[objective]} -o {path}`"
+            )
+        st = path.stat()
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        if _OBJECTIVE.get(objective, (None,))[0] != key:
+            _OBJECTIVE[objective] = (key, cls.load(path))
+        return _OBJECTIVE[objective][1]  # type: ignore[no-any-return]
+
+    @classmethod
     def default(cls) -> AccuracyPredictor:
         """The predictor shipped in ``easnet_search/assets/accuracy_predictor.json``."""
         # looked up on the package at call time: ``easnet_search.search.predictor.DEFAULT_PATH`` is the public
@@ -271,3 +294,5 @@ _BOUND: weakref.WeakKeyDictionary[AccuracyPredictor, dict[tuple[int, int], Accur
 )
 #: (file key, predictor) of the last ``AccuracyPredictor.default()``
 _DEFAULT: list[Any] = [None, None]
+#: objective -> (file key, predictor) of ``AccuracyPredictor.for_objective``
+_OBJECTIVE: dict[str, tuple[Any, Any]] = {}
