@@ -63,7 +63,7 @@ def log_config(level: str) -> dict[str, Any]:
         "()": "logging.Formatter",
         "fmt": "%(asctime)s %(levelname)s %(name)s [%(request_id)s]: %(message)s",
     }
-    config.setdefault("filters", {})["request_id"] = {"()": "easnet_search.service.request_id.RequestIdFilter"}
+    config.setdefault("filters", {})["request_id"] = {"()": "easnet_search.service.middleware.RequestIdFilter"}
     config["handlers"]["easnet"] = {
         "formatter": "easnet",
         "filters": ["request_id"],

@@ -10,11 +10,10 @@ import math
 from typing import Any
 
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
-from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache, BuildFn
 from easnet_search.service.cache_entry import Entry
 from easnet_search.service.cache_records import record_bytes
-from easnet_search.service.offload import Offload
+from easnet_search.service.offload import BuildTracker, Offload
 
 log = logging.getLogger(__name__)
 

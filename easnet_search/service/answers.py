@@ -30,8 +30,9 @@ log = logging.getLogger(__name__)
 
 #: the fields of ``SubnetChoice.to_json`` an answer run at its camera's resolution leaves out of its id
 LOWERED_FIELDS = ("run_resolution", "resize_ms")
-#: the fields an id never depends on: they follow from the table (in the id as its variant) and this server's machine
-SOURCE_FIELDS = ("latency_source", "profiled_on")
+#: the fields an id never depends on: they follow from the table (in the id as its variant) and this server (its
+#: machine, its predictor)
+SOURCE_FIELDS = ("latency_source", "profiled_on", "objective")
 #: memos of tables are bounded: uploads replaced many times must not grow them for ever
 MEMO_TABLES = 256
 

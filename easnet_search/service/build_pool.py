@@ -1,9 +1,5 @@
-"""Sub-network builds in separate, spawned, low-priority processes.
-
-Extraction, BN recalibration and ONNX export run torch for seconds; in threads of the server process they
-held the GIL and the cores, and cached answers waited (p99 122 ms on 2 cores). In a process of their own, at a
-lower scheduling priority and with torch's threads capped, the server process keeps answering.
-"""
+"""Sub-network builds in spawned, low-priority processes: in threads of the server process, extraction, BN
+recalibration and export held the GIL and the cores for seconds, and cached answers waited (p99 122 ms on 2 cores)."""
 
 from __future__ import annotations
 
@@ -12,6 +8,7 @@ import logging
 import multiprocessing
 import os
 import resource
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -54,11 +51,8 @@ def limit_memory(megabytes: int) -> None:
 
 
 def start_orphan_watch(parent: int, interval: float = ORPHAN_CHECK_S) -> threading.Thread:
-    """In a worker process: exit at once when the process ``parent`` (its server) is gone.
-
-    A server killed with SIGKILL cannot stop its workers, and a worker in the middle of a build would otherwise
-    run on for minutes holding its memory; once orphaned, its parent pid is no longer ``parent``.
-    """
+    """In a worker process: exit at once when the process ``parent`` (its server) is gone."""
+    # a server killed with SIGKILL cannot stop its workers, and one mid-build would run on for minutes
 
     def watch() -> None:
         while True:
@@ -77,6 +71,9 @@ def _init_worker(
     """Exit with the server, cap the memory, load the supernet once per worker process, cap torch's threads, lower
     the priority."""
     global _builder, _memory_mb, _prerender
+    # a Ctrl-C reaches the whole process group: the server stops its workers itself (``close``), and a worker that
+    # died of it mid-build sent the KeyboardInterrupt back into the server's event loop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if parent is not None:
         start_orphan_watch(parent)
     # before anything is loaded: the ceiling bounds the whole worker, whose supernet is part of what a build costs
@@ -97,9 +94,8 @@ def _init_worker(
 
 
 def start_prerender(batches: int) -> threading.Thread:
-    """Render the deployment recipe's ``batches`` recalibration batches in a thread: they are memoised per process
-    (``deploy.recalibration_batches``), so the worker's first build does not wait for its scenes (seconds: a tenth
-    of that build on the 2-core VM). Rendering them earlier changes none of their values."""
+    """Render the ``batches`` recalibration batches (memoised per process) in a thread, before the first build."""
+    # the worker's first build does not wait for its scenes (seconds: a tenth of it on the 2-core VM)
 
     def render() -> None:
         from easnet_search.deploy import recalibration_batches
@@ -207,6 +203,7 @@ class ProcessSubnetBuilder:
         self.processes = processes
         self.memory_mb = memory_mb
         self._lock = threading.Lock()
+        self._closed = False
         self._pool = self._new_pool()
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -241,7 +238,7 @@ class ProcessSubnetBuilder:
                 self._replace_pool(pool)
                 raise
             except BrokenProcessPool as exc:
-                if attempt == 2:
+                if attempt == 2 or self._closed:  # stopped by ``close``: no new pool
                     if self.memory_mb:
                         raise BrokenProcessPool(
                             f"{exc}; the build worker died twice running {fn.__name__} (its memory ceiling is "
@@ -249,9 +246,7 @@ class ProcessSubnetBuilder:
                         ) from exc
                     raise
                 log.warning("a build worker process died; starting a new pool and running %s again", fn.__name__)
-                with self._lock:
-                    if self._pool is pool:
-                        self._pool = self._new_pool()
+                self._replace_pool(pool)
         raise AssertionError("unreachable")
 
     def __call__(
@@ -288,5 +283,13 @@ class ProcessSubnetBuilder:
         return measured
 
     def close(self) -> None:
-        """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start)."""
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        """Stop the workers (running builds are abandoned; their staging folders are cleaned at the next start),
+        then release the pool's queues: left to the interpreter's exit, their semaphores were reported leaked."""
+        self._closed = True
+        pool = self._pool
+        pool.shutdown(wait=False, cancel_futures=True)
+        # one pool per server process, and its workers are the only multiprocessing children the server has
+        for worker in multiprocessing.active_children():
+            worker.terminate()
+            worker.join(10)
+        pool.shutdown(wait=True)

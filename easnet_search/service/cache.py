@@ -49,7 +49,7 @@ from easnet_search.service.cache_entry import (
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
 from easnet_search.service.cache_evict import LOCKS_DIR, TRASH_PREFIX, Eviction
 from easnet_search.service.cache_records import PENDING_DIR, Records
-from easnet_search.service.single_flight import MemoLRU, SingleFlight
+from easnet_search.service.offload import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
 __all__ = ["ArtifactCache", "CacheUnavailable", "Entry", "MemoLRU", "SingleFlight"]

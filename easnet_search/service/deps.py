@@ -1,11 +1,12 @@
-"""FastAPI dependencies: everything a route needs comes from the app's ``AppState`` through these (tests override
-them); no route reads ``app.state`` itself."""
+"""The app's typed state (one ``AppState`` per app, made in the lifespan) and the FastAPI dependencies that hand
+it to the routes; no route reads ``app.state`` itself."""
 
 from __future__ import annotations
 
+import asyncio
 import hmac
-from concurrent.futures import Executor
-from dataclasses import dataclass
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass, field
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, Security, status
@@ -13,18 +14,48 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from easnet_search.latency.catalog import TableCatalog
 from easnet_search.service.answers import Planner
-from easnet_search.service.builds import BuildTracker
 from easnet_search.service.cache import ArtifactCache
-from easnet_search.service.machine_checks import MachineChecks
-from easnet_search.service.offload import Offload
+from easnet_search.service.device_tables import MachineChecks
+from easnet_search.service.offload import BuildTracker, Offload
+from easnet_search.service.server_limits import RefusalCounter
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings
-from easnet_search.service.state import AppState
 
 #: the attribute of ``app.state`` holding the ``AppState`` (set in the lifespan)
 STATE_KEY = "easnet"
 
 bearer_scheme = HTTPBearer(auto_error=False, description="the EASNET_API_TOKEN setting")
+
+
+@dataclass
+class AppState:
+    """Everything the routes share: settings, the loaded services (None until loaded), caches, pools and locks."""
+
+    settings: Settings
+    cache: ArtifactCache
+    planner: Planner
+    #: the bounded pool for search, extraction, export and calibration
+    executor: Executor
+    #: the threads that wait on builds (apart, so that searches never queue behind them)
+    build_executor: Executor
+    builds: BuildTracker = field(default_factory=BuildTracker)
+    offload: Offload = field(init=False)
+    machine_checks: MachineChecks = field(default_factory=MachineChecks)
+    #: uvicorn's refusals over ``EASNET_MAX_CONNECTIONS``, counted from its log while this app runs
+    refusals: RefusalCounter = field(default_factory=RefusalCounter)
+    #: one table upload at a time (the conflict check and the write are one step)
+    upload_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    #: one calibration at a time (it times the machine)
+    calibrate_lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    services: Services | None = None
+    #: why loading failed (``"<type>: <message>"``), None while loading or once loaded
+    load_error: str | None = None
+    loading: asyncio.Task[None] | None = None
+    calibrating: asyncio.Future[None] | Future[None] | None = None
+
+    def __post_init__(self) -> None:
+        self.offload = Offload(self.executor, self.build_executor)
+
 
 # The dependencies are ``async def`` although none awaits: FastAPI runs a plain ``def`` dependency in a worker
 # thread, and those hops were a tenth of a cached POST /subnet's time on the event loop (py-spy, session 7).
@@ -39,11 +70,6 @@ async def get_state(request: Request) -> AppState:
 StateDep = Annotated[AppState, Depends(get_state)]
 
 
-async def get_settings(state: StateDep) -> Settings:
-    """The app's settings."""
-    return state.settings
-
-
 async def get_services(state: StateDep) -> Services:
     """The loaded services; 503 while they load or if loading failed."""
     if state.services is None:
@@ -53,38 +79,11 @@ async def get_services(state: StateDep) -> Services:
     return state.services
 
 
-async def get_cache(state: StateDep) -> ArtifactCache:
-    """The sub-network cache."""
-    return state.cache
-
-
-async def get_executor(state: StateDep) -> Executor:
-    """The thread pool for CPU-heavy work."""
-    return state.executor
-
-
-async def get_offload(state: StateDep) -> Offload:
-    """A runner of blocking work in the app's thread pools (searches and builds apart)."""
-    return state.offload
-
-
-async def get_builds(state: StateDep) -> BuildTracker:
-    """The builds running behind the answers."""
-    return state.builds
-
-
-async def get_machine_checks(state: StateDep) -> MachineChecks:
-    """This machine's fingerprint checks of its tables."""
-    return state.machine_checks
-
-
-async def get_catalog(
-    services: Annotated[Services, Depends(get_services)], offload: Annotated[Offload, Depends(get_offload)]
-) -> TableCatalog:
+async def get_catalog(state: StateDep) -> TableCatalog:
     """The table catalog, reloaded first (off the event loop) if a tables folder changed, e.g. by another worker."""
-    catalog = services.catalog
+    catalog = (await get_services(state)).catalog
     if catalog.changed():
-        await offload.io(catalog.refresh)
+        await state.offload.io(catalog.refresh)
     return catalog
 
 
@@ -104,22 +103,18 @@ class SubnetContext:
 
 async def get_subnet_context(state: StateDep) -> SubnetContext:
     """The loaded services (503 while loading, as ``get_services``), the fresh catalog and the app's caches."""
-    services = await get_services(state)
-    catalog = await get_catalog(services, state.offload)
+    services, catalog = await get_services(state), await get_catalog(state)
     return SubnetContext(state.settings, services, catalog, state.cache, state.planner, state.offload, state.builds)
 
 
 async def require_upload_token(
-    settings: Annotated[Settings, Depends(get_settings)],
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Security(bearer_scheme)],
+    state: StateDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(bearer_scheme)]
 ) -> None:
     """Allow the request only with ``Authorization: Bearer <EASNET_API_TOKEN>`` (403 when uploads are disabled)."""
-    token = settings.token()
+    token = state.settings.token()
     if not token:
-        raise HTTPException(
-            status.HTTP_403_FORBIDDEN,
-            detail="table uploads are disabled: the server has no EASNET_API_TOKEN setting",
-        )
+        detail = "table uploads are disabled: the server has no EASNET_API_TOKEN setting"
+        raise HTTPException(status.HTTP_403_FORBIDDEN, detail=detail)
     if credentials is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
@@ -134,12 +129,6 @@ async def require_upload_token(
         )
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
 ServicesDep = Annotated[Services, Depends(get_services)]
-CacheDep = Annotated[ArtifactCache, Depends(get_cache)]
-BuildsDep = Annotated[BuildTracker, Depends(get_builds)]
-ExecutorDep = Annotated[Executor, Depends(get_executor)]
-OffloadDep = Annotated[Offload, Depends(get_offload)]
 CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]
-MachineChecksDep = Annotated[MachineChecks, Depends(get_machine_checks)]
 SubnetContextDep = Annotated[SubnetContext, Depends(get_subnet_context)]

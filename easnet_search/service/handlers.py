@@ -1,4 +1,4 @@
-"""The one map from typed exceptions to HTTP answers (``install_handlers``), and the app's JSON response class."""
+"""The service layer's typed errors and the one map from typed exceptions to HTTP answers (``install_handlers``)."""
 
 from __future__ import annotations
 
@@ -14,21 +14,41 @@ from fastapi.responses import JSONResponse
 
 from easnet_search.latency.entry import ResolutionNotProfiled, UnknownDevice
 from easnet_search.search.budget import NoFeasibleArch
-from easnet_search.service.cache import CacheUnavailable
-from easnet_search.service.errors import (
-    CalibrationUnavailable,
-    NotCalibratable,
-    ServiceError,
-    TableExists,
-    TableNotFound,
-    TableRejected,
-    UploadsUnavailable,
-)
-from easnet_search.service.request_id import HEADER, current_request_id
+from easnet_search.service.cache_entry import CacheUnavailable
+from easnet_search.service.middleware import HEADER, REQUEST_ID
 
 log = logging.getLogger(__name__)
 
-#: the status of each of the service layer's errors (the most specific class of an error wins)
+
+class ServiceError(Exception):
+    """A request the service layer refuses (it never raises an HTTP error itself); ``str(exc)`` is the message."""
+
+
+class TableRejected(ServiceError):
+    """An upload that is not an acceptable latency table (bad name, not JSON, invalid, too large)."""
+
+
+class UploadsUnavailable(ServiceError):
+    """This server has no folder to store uploaded tables in."""
+
+
+class TableExists(ServiceError):
+    """A table of the uploaded name exists and the upload did not ask to replace it."""
+
+
+class TableNotFound(ServiceError):
+    """No latency table of the name asked for."""
+
+
+class NotCalibratable(ServiceError):
+    """The table was not profiled on this machine's CPU model, so it cannot be timed here."""
+
+
+class CalibrationUnavailable(ServiceError):
+    """This server cannot calibrate tables (no calibrator, or no upload folder to write the refit into)."""
+
+
+#: the status of each of the service layer's errors
 SERVICE_ERROR_STATUS: dict[type[ServiceError], int] = {
     TableRejected: 422,
     UploadsUnavailable: 403,
@@ -66,9 +86,7 @@ async def validation_error(request: Request, exc: Exception) -> JSONResponse:
 
 
 async def typed_error(request: Request, exc: Exception) -> JSONResponse:
-    """The answer of each typed error: an unknown device 404 (with the known tables), a resolution the device does
-    not offer 422, a budget nothing meets 422 (with the fastest latency), a full or read-only cache disk 503
-    (``Retry-After``: the same request succeeds once there is room), the service layer's errors their status."""
+    """The answer of each typed error of the search, the catalog, the cache and the service layer."""
     if isinstance(exc, UnknownDevice):
         return SafeJSONResponse({"detail": str(exc), "known": exc.known}, 404)
     if isinstance(exc, ResolutionNotProfiled):
@@ -76,7 +94,7 @@ async def typed_error(request: Request, exc: Exception) -> JSONResponse:
     if isinstance(exc, NoFeasibleArch):
         fastest = exc.fastest_ms if math.isfinite(exc.fastest_ms) else None
         return SafeJSONResponse({"detail": str(exc), "fastest_ms": fastest, "device": exc.table_name}, 422)
-    if isinstance(exc, CacheUnavailable):
+    if isinstance(exc, CacheUnavailable):  # a full or read-only disk: the same request succeeds once there is room
         detail = f"{exc.strerror}; nothing was stored, retry later"
         return SafeJSONResponse({"detail": detail}, 503, headers={"Retry-After": "30"})
     code = next((c for cls, c in SERVICE_ERROR_STATUS.items() if isinstance(exc, cls)), None)
@@ -87,15 +105,15 @@ async def typed_error(request: Request, exc: Exception) -> JSONResponse:
 
 async def internal_error(request: Request, exc: Exception) -> JSONResponse:
     """500 naming the request id, with the traceback logged once under that id (the client can quote it)."""
-    rid = current_request_id() or "-"
+    rid = REQUEST_ID.get() or "-"
     log.error("unhandled %s serving %s %s", type(exc).__name__, request.method, request.url.path, exc_info=exc)
     body = {"detail": "internal server error; the server's log has the details", "request_id": rid}
     return SafeJSONResponse(body, 500, headers={HEADER: rid})
 
 
 def install_handlers(app: FastAPI) -> None:
-    """Answer each typed error of the search, the catalog, the cache and the service layer with its status."""
+    """Answer each typed error with its status, anything else with a 500."""
     app.add_exception_handler(RequestValidationError, validation_error)
-    for cls in (UnknownDevice, ResolutionNotProfiled, NoFeasibleArch, CacheUnavailable, *SERVICE_ERROR_STATUS):
+    for cls in (UnknownDevice, ResolutionNotProfiled, NoFeasibleArch, CacheUnavailable, ServiceError):
         app.add_exception_handler(cls, typed_error)
     app.add_exception_handler(Exception, internal_error)

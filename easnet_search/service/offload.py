@@ -1,4 +1,11 @@
-"""Where the service runs blocking work: CPU-heavy work in the app's bounded pool, small file I/O apart."""
+"""Where the service runs its work: blocking work off the event loop (``Offload``: CPU-heavy work in the app's
+bounded pool, small file I/O apart, so a pool busy building never delays cached answers), one computation per key
+at a time (``SingleFlight``, ``MemoLRU``), and the builds behind the answers (``BuildTracker``).
+
+A ``BuildTracker`` holds, per cache key, the build task in flight in this process (one at most) and the reason
+of the last failed one, so that ``GET /subnet/{id}`` and the downloads can say "building" or "failed: <why>" and
+the next ``POST`` retries. What is on disk (the cache entry) is the truth for "ready".
+"""
 
 from __future__ import annotations
 
@@ -6,20 +13,26 @@ import asyncio
 import contextvars
 import functools
 import logging
-from collections.abc import Callable
+import time
+import weakref
+from collections import OrderedDict
+from collections.abc import Awaitable, Callable, Hashable
 from concurrent.futures import Executor
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import Any, Generic, Literal, TypeVar
 
 T = TypeVar("T")
+K = TypeVar("K", bound=Hashable)
 
 log = logging.getLogger(__name__)
 
+FilesState = Literal["ready", "building", "failed", "not_built"]
+#: failures remembered (the oldest forgotten first); a failure only informs, a POST retries anyway
+MAX_FAILURES = 1024
+
 
 class Offload:
-    """Runs blocking work off the event loop: CPU-heavy work in the app's bounded pool, small file I/O apart.
-
-    Keeping the two apart means a pool busy extracting and exporting never delays cached answers.
-    """
+    """Runs blocking work off the event loop: CPU-heavy work in the app's bounded pool, small file I/O apart."""
 
     def __init__(self, executor: Executor, builds: Executor | None = None) -> None:
         self.executor = executor
@@ -67,3 +80,135 @@ class Offload:
         """Wait for ``soon``'s work in flight (at shutdown)."""
         while self._tasks:
             await asyncio.gather(*list(self._tasks), return_exceptions=True)
+
+
+class SingleFlight(Generic[K, T]):
+    """At most one computation per key at a time, awaited by every caller of that key (as a task of its own: a
+    cancelled request does not cancel it for the others)."""
+
+    def __init__(self) -> None:
+        self._inflight: dict[K, asyncio.Task[T]] = {}
+
+    async def run(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
+        """The result of ``compute()`` for ``key``, started only if no call for ``key`` is in flight."""
+        task = self._inflight.get(key)
+        if task is None:
+            task = asyncio.ensure_future(compute())
+            self._inflight[key] = task
+            task.add_done_callback(lambda t: self._done(key, t))
+        return await asyncio.shield(task)
+
+    def _done(self, key: K, task: asyncio.Task[T]) -> None:
+        if self._inflight.get(key) is task:
+            del self._inflight[key]
+        if not task.cancelled():
+            task.exception()  # retrieved: the awaiting callers re-raise it
+
+    def __len__(self) -> int:
+        """How many keys are in flight."""
+        return len(self._inflight)
+
+
+class MemoLRU(Generic[K, T]):
+    """An in-memory LRU memo of async computations, with single-flight per key."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[K, T] = OrderedDict()
+        self._flight: SingleFlight[K, T] = SingleFlight()
+
+    async def get(self, key: K, compute: Callable[[], Awaitable[T]]) -> T:
+        """The memoised value of ``key``, computing it (once) when absent."""
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+
+        async def compute_and_store() -> T:
+            value = await compute()
+            if self.size > 0:
+                self._items[key] = value
+                while len(self._items) > self.size:
+                    self._items.popitem(last=False)
+            return value
+
+        return await self._flight.run(key, compute_and_store)
+
+    def __len__(self) -> int:
+        """How many values are memoised."""
+        return len(self._items)
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Why the last build of a key failed, and when."""
+
+    reason: str
+    at: float
+
+
+class BuildTracker:
+    """Build tasks in flight per cache key, and the last failure of each key."""
+
+    def __init__(self) -> None:
+        self._tasks: dict[str, asyncio.Task[Any]] = {}
+        self._failures: dict[str, Failure] = {}
+        self._settled: weakref.WeakSet[asyncio.Task[Any]] = weakref.WeakSet()
+
+    def start(self, key: str, build: Callable[[], Awaitable[Any]]) -> asyncio.Task[Any]:
+        """The task building ``key``: the one in flight, or a new one running ``build()`` (a retry after a failure)."""
+        task = self._tasks.get(key)
+        if task is not None and not task.done():
+            return task
+        self._failures.pop(key, None)
+        task = asyncio.ensure_future(build())
+        self._tasks[key] = task
+        task.add_done_callback(lambda t: self._finished(key, t))
+        return task
+
+    def _finished(self, key: str, task: asyncio.Task[Any]) -> None:
+        if task in self._settled:  # settled early by ``failure``: its done callback has nothing left to do
+            return
+        self._settled.add(task)
+        if self._tasks.get(key) is task:
+            del self._tasks[key]
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is not None:
+            self._failures[key] = Failure(f"{type(exc).__name__}: {exc}", time.time())
+            while len(self._failures) > MAX_FAILURES:
+                self._failures.pop(next(iter(self._failures)))
+
+    def building(self, key: str) -> bool:
+        """Whether a build of ``key`` runs in this process now."""
+        task = self._tasks.get(key)
+        return task is not None and not task.done()
+
+    def failure(self, key: str) -> Failure | None:
+        """The last failure of ``key`` in this process, unless a build was started since."""
+        task = self._tasks.get(key)
+        if task is not None and task.done():
+            # ended, and its done callback not run yet (it runs on a later turn of the loop): settle it now, so a
+            # failure is never reported as "not_built" in between
+            self._finished(key, task)
+        return self._failures.get(key)
+
+    def state(self, key: str) -> tuple[FilesState, str | None]:
+        """``building``, ``failed`` (with its reason) or ``not_built``; "ready" is the cache's to say."""
+        if self.building(key):
+            return "building", None
+        failure = self.failure(key)
+        if failure is not None:
+            return "failed", failure.reason
+        return "not_built", None
+
+    def __len__(self) -> int:
+        """How many builds run now."""
+        return sum(not t.done() for t in self._tasks.values())
+
+    async def close(self) -> None:
+        """Cancel the builds in flight (their staging folders are cleaned at the next start)."""
+        tasks = [t for t in self._tasks.values() if not t.done()]
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)

@@ -88,6 +88,7 @@ class SubnetRecord(BaseModel):
     profiled_on: dict[str, Any] | None = Field(
         None, description="the machine key the table was measured under (vendor, model, features, cores, backend)"
     )
+    objective: str = Field("epe", description="the error the sub-network was chosen for (epe, bad3 or d1)")
     sha256: Sha256 | None = Field(None, description="of the files, once they are built (files: ready)")
     files: Literal["ready", "building", "failed", "not_built"] = Field(
         "ready",

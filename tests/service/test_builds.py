@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 
-from easnet_search.service.builds import BuildTracker
+from easnet_search.service.offload import BuildTracker
 
 
 async def _fail() -> None:

@@ -18,8 +18,7 @@ from hypothesis import strategies as st
 from service_fakes import FakeBuild, FakeSearch, make_app, wait_ready
 
 from easnet_search.cli.serve import log_config
-from easnet_search.service.app import BodyLimitMiddleware
-from easnet_search.service.request_id import RequestIdFilter
+from easnet_search.service.middleware import BodyLimitMiddleware, RequestIdFilter
 
 BODY = {"device": "cpu-fake", "latency_ms": 100}
 

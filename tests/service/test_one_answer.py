@@ -20,8 +20,7 @@ from easnet_search.cli import search_main
 from easnet_search.latency import TableCatalog
 from easnet_search.search.predictor import AccuracyPredictor
 from easnet_search.service import Settings, create_app
-from easnet_search.service.search import SearchAdapter
-from easnet_search.service.services import Services
+from easnet_search.service.services import SearchAdapter, Services
 
 #: (device, budget in ms, camera): a family with the default camera, a device with a lowered camera
 REQUESTS = [("cpu", 1000.0, None), ("cpu", 700.0, "360x640")]

@@ -18,8 +18,7 @@ from easnet_search.latency import LatencyTable, TableCatalog
 from easnet_search.search.find import SubnetChoice
 from easnet_search.service import Settings, create_app
 from easnet_search.service.builder import ARTIFACT_FORMAT, IR_XML_FILE, ONNX_FILE, SubnetBuilder, state_dict_sha256
-from easnet_search.service.search import SearchAdapter, SearchFn
-from easnet_search.service.services import Services
+from easnet_search.service.services import SearchAdapter, SearchFn, Services
 
 pytestmark = pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -17,7 +17,8 @@ from easnet_search.arch import Arch
 from easnet_search.latency.catalog import TableCatalog
 from easnet_search.search.find import choose_subnet
 from easnet_search.service.device_tables import Uploaded, calibrate_here, upload_table
-from easnet_search.service.errors import (
+from easnet_search.service.handlers import (
+    SERVICE_ERROR_STATUS,
     CalibrationUnavailable,
     NotCalibratable,
     ServiceError,
@@ -26,7 +27,6 @@ from easnet_search.service.errors import (
     TableRejected,
     UploadsUnavailable,
 )
-from easnet_search.service.handlers import SERVICE_ERROR_STATUS
 from easnet_search.service.offload import Offload
 from easnet_search.service.services import Services
 from easnet_search.service.settings import Settings

@@ -12,16 +12,7 @@ from easnet_search.latency import machine as latency_machine
 from easnet_search.latency.entry import TableEntry
 from easnet_search.latency.family import camera_offers
 from easnet_search.service import device_tables
-from easnet_search.service.deps import (
-    CatalogDep,
-    ExecutorDep,
-    MachineChecksDep,
-    OffloadDep,
-    ServicesDep,
-    SettingsDep,
-    StateDep,
-    require_upload_token,
-)
+from easnet_search.service.deps import CatalogDep, ServicesDep, StateDep, require_upload_token
 from easnet_search.service.schemas import DeviceInfo, DeviceList, ErrorBody, TableUploaded
 from easnet_search.stereo import format_resolution
 
@@ -67,14 +58,12 @@ def device_info(entry: TableEntry, machine: dict[str, Any] | None = None) -> Dev
 
 
 @router.get("", response_model=DeviceList, responses={503: {"model": ErrorBody, "description": "loading"}})
-async def list_devices(
-    catalog: CatalogDep, services: ServicesDep, checks: MachineChecksDep, executor: ExecutorDep
-) -> DeviceList:
+async def list_devices(catalog: CatalogDep, services: ServicesDep, state: StateDep) -> DeviceList:
     """Every latency table: device, backend, resolution, latency range and validation figures, and for tables of
     this server's CPU how far the machine is now from when they were measured (checked in the background)."""
-    entries = catalog.entries()
+    entries, checks = catalog.entries(), state.machine_checks
     # measured in the build worker when there is one (its torch work would hold the cores answers run on)
-    checks.refresh_in_background([e.table for e in entries], executor, services.fingerprint)
+    checks.refresh_in_background([e.table for e in entries], state.executor, services.fingerprint)
     devices = []
     for entry in entries:
         try:
@@ -110,14 +99,14 @@ async def upload_table(
     request: Request,
     response: Response,
     catalog: CatalogDep,
-    offload: OffloadDep,
-    settings: SettingsDep,
     state: StateDep,
     replace: Annotated[bool, Query(description="replace an existing table of that name")] = False,
 ) -> TableUploaded:
     """Add a latency table profiled elsewhere with ``easnet profile`` (needs the bearer token)."""
     raw = await request.body()
-    uploaded = await device_tables.upload_table(catalog, offload, settings, state.upload_lock, name, raw, replace)
+    uploaded = await device_tables.upload_table(
+        catalog, state.offload, state.settings, state.upload_lock, name, raw, replace
+    )
     if uploaded.replaced:
         response.status_code = status.HTTP_200_OK
     return TableUploaded(name=name, replaced=uploaded.replaced, device=device_info(uploaded.entry))
@@ -139,10 +128,9 @@ async def calibrate_table_here(
     name: str,
     catalog: CatalogDep,
     services: ServicesDep,
-    offload: OffloadDep,
     state: StateDep,
     repetitions: Annotated[int, Query(ge=1, le=20, description="timed runs per sub-network")] = 3,
 ) -> dict[str, Any]:
     """Refit table ``name``'s calibration on this server, now (``easnet onboard --quick``; about a minute, one at a
     time). The refitted table is written to the upload folder, where it shadows a shipped one of the same name."""
-    return await device_tables.calibrate_here(catalog, services, offload, state.calibrate_lock, name, repetitions)
+    return await device_tables.calibrate_here(catalog, services, state.offload, state.calibrate_lock, name, repetitions)

@@ -25,32 +25,17 @@ async def healthz() -> Health:
 async def readyz(state: StateDep) -> Readiness | JSONResponse:
     """Readiness: the supernet, the predictor and at least one latency table are loaded; with the connections this
     server process refused (over ``EASNET_MAX_CONNECTIONS``)."""
+    refused = state.refusals.refused.count
     services = state.services
     if services is None:
-        if state.load_error:
-            body = Readiness(
-                status="failed", detail=state.load_error, rejected_connections=state.refusals.refused.count
-            )
-        else:
-            body = Readiness(
-                status="loading",
-                detail="loading the supernet, predictor and latency tables",
-                rejected_connections=state.refusals.refused.count,
-            )
-        return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE, headers={"Retry-After": "5"})
-    tables = len(services.catalog.names())
-    if tables == 0:
+        detail = state.load_error or "loading the supernet, predictor and latency tables"
         body = Readiness(
-            status="no-tables",
-            detail="no latency tables: upload one with POST /devices/{name}/latency-table",
-            tables=0,
-            supernet_sha256=services.supernet_id,
-            rejected_connections=state.refusals.refused.count,
+            status="failed" if state.load_error else "loading", detail=detail, rejected_connections=refused
         )
+        return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE, headers={"Retry-After": "5"})
+    tables, sha = len(services.catalog.names()), services.supernet_id
+    if tables == 0:
+        detail = "no latency tables: upload one with POST /devices/{name}/latency-table"
+        body = Readiness(status="no-tables", detail=detail, tables=0, supernet_sha256=sha, rejected_connections=refused)
         return JSONResponse(body.model_dump(), status.HTTP_503_SERVICE_UNAVAILABLE)
-    return Readiness(
-        status="ready",
-        tables=tables,
-        supernet_sha256=services.supernet_id,
-        rejected_connections=state.refusals.refused.count,
-    )
+    return Readiness(status="ready", tables=tables, supernet_sha256=sha, rejected_connections=refused)

@@ -6,6 +6,7 @@ import logging
 import math
 import os
 import weakref
+from collections.abc import Awaitable, Callable
 from typing import Annotated, Any, NoReturn
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
@@ -16,16 +17,7 @@ from starlette.background import BackgroundTask
 from easnet_search.service.answer_files import artifact_states
 from easnet_search.service.answers import subnet_record
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
-from easnet_search.service.builds import BuildTracker
-from easnet_search.service.cache import ArtifactCache
-from easnet_search.service.deps import (
-    BuildsDep,
-    CacheDep,
-    OffloadDep,
-    SettingsDep,
-    SubnetContextDep,
-)
-from easnet_search.service.offload import Offload
+from easnet_search.service.deps import AppState, StateDep, SubnetContextDep
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
 from easnet_search.service.settings import Settings, pixel_limit_problem
 from easnet_search.stereo import format_resolution, parse_resolution
@@ -38,11 +30,20 @@ router = APIRouter(prefix="/subnet", tags=["subnets"])
 #: (``io.safetensors_bytes``); an ONNX export may differ byte for byte when rebuilt, so clients revalidate it
 IMMUTABLE = "public, max-age=31536000, immutable"
 REVALIDATE = "public, no-cache"
-DOWNLOADS: dict[str, tuple[str, str, str, str]] = {  # kind -> (cached file, media type, suffix, Cache-Control)
-    "weights": (WEIGHTS_FILE, "application/octet-stream", ".safetensors", IMMUTABLE),
-    "onnx": (ONNX_FILE, "application/octet-stream", ".onnx", REVALIDATE),
-    "openvino_xml": (IR_XML_FILE, "application/xml", ".xml", REVALIDATE),
-    "openvino_bin": (IR_BIN_FILE, "application/octet-stream", ".bin", REVALIDATE),
+OCTETS = "application/octet-stream"
+#: kind -> (path, cached file, media type, suffix, Cache-Control, description)
+DOWNLOADS: dict[str, tuple[str, str, str, str, str, str]] = {
+    "weights": (
+        "weights",
+        WEIGHTS_FILE,
+        OCTETS,
+        ".safetensors",
+        IMMUTABLE,
+        "safetensors, for easnet_search.load_subnet",
+    ),
+    "onnx": ("onnx", ONNX_FILE, OCTETS, ".onnx", REVALIDATE, "ONNX: BN folded; inputs left, right [1, 3, H, W]"),
+    "openvino_xml": ("openvino.xml", IR_XML_FILE, "application/xml", ".xml", REVALIDATE, "OpenVINO IR's graph"),
+    "openvino_bin": ("openvino.bin", IR_BIN_FILE, OCTETS, ".bin", REVALIDATE, "OpenVINO IR's weights (model.bin)"),
 }
 NOT_FOUND: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}
@@ -102,39 +103,25 @@ def _response(request: Request, settings: Settings, record: dict[str, Any]) -> S
     )
 
 
-def check_request_limit(budget_ms: float, settings: Settings) -> None:
-    """422 (as a validation error of ``latency_ms``) for a budget over the server's ``EASNET_MAX_LATENCY_MS``."""
-    if budget_ms > settings.max_latency_ms:
-        raise RequestValidationError(
-            [
-                {
-                    "type": "less_than_equal",
-                    "loc": ("body", "latency_ms"),
-                    "msg": f"Input should be less than or equal to {settings.max_latency_ms:g} "
-                    "(the server's EASNET_MAX_LATENCY_MS)",
-                    "input": budget_ms,
-                    "ctx": {"le": settings.max_latency_ms},
-                }
-            ]
-        )
+def _invalid(field: str, kind: str, msg: str, value: Any, **ctx: Any) -> RequestValidationError:
+    """A 422 naming the body's ``field``, as FastAPI's own validation errors do."""
+    error = {"type": kind, "loc": ("body", field), "msg": msg, "input": value, **({"ctx": ctx} if ctx else {})}
+    return RequestValidationError([error])
 
 
-def check_camera_limit(resolution: tuple[int, int] | None, settings: Settings) -> None:
-    """422 (as a validation error of ``resolution``) for a camera over the server's ``EASNET_MAX_PIXELS``."""
-    if resolution is None:
-        return
-    problem = pixel_limit_problem(resolution, settings, "the resolution")
+def _camera(text: str | None, settings: Settings) -> tuple[int, int] | None:
+    """``(H, W)`` of the request's ``resolution``; a 422 naming the field when it is not one or over the server's
+    ``EASNET_MAX_PIXELS``."""
+    if text is None:
+        return None
+    try:
+        camera = parse_resolution(text)
+    except ValueError as exc:
+        raise _invalid("resolution", "value_error", str(exc), text) from exc
+    problem = pixel_limit_problem(camera, settings, "the resolution")
     if problem is not None:
-        raise RequestValidationError(
-            [
-                {
-                    "type": "value_error",
-                    "loc": ("body", "resolution"),
-                    "msg": problem,
-                    "input": format_resolution(resolution),
-                }
-            ]
-        )
+        raise _invalid("resolution", "value_error", problem, format_resolution(camera))
+    return camera
 
 
 @router.post(
@@ -159,31 +146,20 @@ async def create_subnet(
     """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
     (the run resolution chosen with it); answer at once, its files built behind the answer (``files``)."""
     settings = ctx.settings
-    check_request_limit(body.latency_ms, settings)
-    camera = _resolution(body.resolution)
-    check_camera_limit(camera, settings)
+    if body.latency_ms > settings.max_latency_ms:
+        limit = f"{settings.max_latency_ms:g} (the server's EASNET_MAX_LATENCY_MS)"
+        msg = f"Input should be less than or equal to {limit}"
+        raise _invalid("latency_ms", "less_than_equal", msg, body.latency_ms, le=settings.max_latency_ms)
+    camera = _camera(body.resolution, settings)
     wait_s = math.inf if wait else settings.answer_wait_s
     record = await subnet_record(ctx, body.device, camera, body.latency_ms, wait_s)
     return _response(request, settings, record)
 
 
-def _resolution(text: str | None) -> tuple[int, int] | None:
-    """``(H, W)`` of the request's ``resolution``; a 422 naming the field when it is not one."""
-    if text is None:
-        return None
-    try:
-        return parse_resolution(text)
-    except ValueError as exc:
-        raise RequestValidationError(
-            [{"type": "value_error", "loc": ("body", "resolution"), "msg": str(exc), "input": text}]
-        ) from exc
-
-
 @router.get("/{subnet_id}", response_model=SubnetResponse, responses={**NOT_FOUND})
-async def get_subnet(
-    subnet_id: str, request: Request, settings: SettingsDep, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
-) -> SubnetResponse:
+async def get_subnet(subnet_id: str, request: Request, state: StateDep) -> SubnetResponse:
     """The JSON of a sub-network chosen earlier by ``POST /subnet``, with the state of its files."""
+    settings, cache, offload = state.settings, state.cache, state.offload
     record = await offload.io(cache.get_record, subnet_id)
     if record is not None:
         return _response(request, settings, {**record, "files": "ready"})
@@ -191,8 +167,8 @@ async def get_subnet(
     if pending is None:
         raise _unknown_id(subnet_id)
     key = subnet_id.split("-")[0]
-    state, reason = builds.state(key)
-    waiting = {**pending, "sha256": None, "files": state, "files_error": reason}
+    files, reason = state.builds.state(key)
+    waiting = {**pending, "sha256": None, "files": files, "files_error": reason}
     early = await offload.io(cache.early_sha256, key)
     return _response(request, settings, {**waiting, "artifacts": artifact_states(waiting, early)})
 
@@ -204,10 +180,9 @@ def _etag_matches(header: str, etag: str) -> bool:
     return "*" in tags or any(t.removeprefix("W/") == bare for t in tags)
 
 
-async def _download(
-    kind: str, subnet_id: str, request: Request, cache: ArtifactCache, offload: Offload, builds: BuildTracker
-) -> Response:
-    name, media_type, suffix, cache_control = DOWNLOADS[kind]
+async def _download(kind: str, subnet_id: str, request: Request, state: AppState) -> Response:
+    _, name, media_type, suffix, cache_control, _ = DOWNLOADS[kind]
+    cache, offload = state.cache, state.offload
     key = subnet_id.split("-")[0]
     record = await offload.io(cache.get_record, subnet_id)
     opened = await offload.io(cache.open_file, key, name) if record is not None else None
@@ -216,7 +191,7 @@ async def _download(
         # complete (before the answer's record is stored with it)
         opened = await offload.io(cache.open_early, key, name) or await offload.io(cache.open_file, key, name)
     if opened is None:
-        await _not_ready_or_unknown(subnet_id, cache, offload, builds)
+        await _not_ready_or_unknown(subnet_id, state)
     entry, handle = opened
     etag = f'"{entry.files[name]["sha256"]}"'
     if _etag_matches(request.headers.get("if-none-match", ""), etag):
@@ -234,13 +209,11 @@ async def _download(
     )
 
 
-async def _not_ready_or_unknown(
-    subnet_id: str, cache: ArtifactCache, offload: Offload, builds: BuildTracker
-) -> NoReturn:
+async def _not_ready_or_unknown(subnet_id: str, app_state: AppState) -> NoReturn:
     """Raise 503 with Retry-After for an answer whose files are not built yet (or whose build failed), else 404."""
-    if await offload.io(cache.get_pending, subnet_id) is None:
+    if await app_state.offload.io(app_state.cache.get_pending, subnet_id) is None:
         raise _unknown_id(subnet_id)
-    state, reason = builds.state(subnet_id.split("-")[0])
+    state, reason = app_state.builds.state(subnet_id.split("-")[0])
     detail = {
         "building": "the files are being built; retry after Retry-After seconds, or poll GET /subnet/{id}",
         "failed": f"building the files failed ({reason}); POST /subnet again to retry",
@@ -259,33 +232,20 @@ FILE_RESPONSES: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.get("/{subnet_id}/weights", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_weights(
-    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
-) -> Response:
-    """The sub-network's weights: a safetensors file loadable with ``easnet_search.load_subnet``."""
-    return await _download("weights", subnet_id, request, cache, offload, builds)
+def _download_route(kind: str) -> Callable[[str, Request, AppState], Awaitable[Response]]:
+    async def download(subnet_id: str, request: Request, state: StateDep) -> Response:
+        return await _download(kind, subnet_id, request, state)
+
+    return download
 
 
-@router.get("/{subnet_id}/onnx", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_onnx(
-    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
-) -> Response:
-    """The sub-network as ONNX (BN folded; inputs ``left``, ``right`` ``[1, 3, H, W]``, output ``disparity``)."""
-    return await _download("onnx", subnet_id, request, cache, offload, builds)
-
-
-@router.get("/{subnet_id}/openvino.xml", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_openvino_xml(
-    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
-) -> Response:
-    """An OpenVINO table's answer as OpenVINO IR: the graph (``openvino.Core().read_model`` with the ``.bin``)."""
-    return await _download("openvino_xml", subnet_id, request, cache, offload, builds)
-
-
-@router.get("/{subnet_id}/openvino.bin", response_class=Response, responses=FILE_RESPONSES)
-async def get_subnet_openvino_bin(
-    subnet_id: str, request: Request, cache: CacheDep, offload: OffloadDep, builds: BuildsDep
-) -> Response:
-    """The weights of the OpenVINO IR (save as ``model.bin`` beside the ``.xml``)."""
-    return await _download("openvino_bin", subnet_id, request, cache, offload, builds)
+for _kind, (_path, *_, _description) in DOWNLOADS.items():
+    router.add_api_route(
+        f"/{{subnet_id}}/{_path}",
+        _download_route(_kind),
+        methods=["GET"],
+        name=f"get_subnet_{_kind}",
+        description=f"The sub-network's {_description}.",
+        response_class=Response,
+        responses=FILE_RESPONSES,
+    )
