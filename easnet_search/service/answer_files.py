@@ -1,5 +1,5 @@
-"""The state of an answer's files: ready (stored with their SHA-256) when its cache entry is built, else its build
-started (or joined) behind the answer (``answer``), with what the build has published early (``artifact_states``)."""
+"""The state of an answer's files: ready (with their SHA-256) when its cache entry is built, else its build started
+or joined behind the answer (``answer``), with what the build has published early (``artifact_states``)."""
 
 from __future__ import annotations
 
@@ -103,20 +103,23 @@ async def _build_and_store(
 
 
 def stored_or_pending(cache: ArtifactCache, key: str, record: dict[str, Any]) -> FileWork:
-    """The stored answer (``_stored_answer``), or, when entry ``key`` is not built, ``record`` kept as pending and
-    the files a build in flight has published (``_pending_answer``)."""
-    stored = _stored_answer(cache, key, record)
-    if stored is not None:
-        return stored, {}
-    return None, _pending_answer(cache, key, record)
+    """The stored answer when entry ``key`` is built, else ``record`` kept as pending and the files a build in
+    flight has published."""
+    entry = cache.lookup(key)
+    if entry is not None:
+        try:
+            return _store(cache, entry, record), {}
+        except FileNotFoundError:  # evicted since the lookup: build it again, as if it had never been
+            log.warning("cache entry %s evicted before its record was written; rebuilding", key)
+    cache.put_pending(record["subnet_id"], record)
+    return None, cache.early_sha256(key)
 
 
 def _quick_file_work(cache: ArtifactCache, offload: Offload, key: str, record: dict[str, Any]) -> FileWork | None:
-    """``stored_or_pending``'s result where it needs only stats and at most one small write, on the event loop:
-    ``record`` stored with an entry this process has verified (nothing written when this process stored exactly it
-    and nothing changed since: ``known_entry``, ``record_known``), or kept as pending for an entry not built of
-    which nothing is published yet; None: anything to read or hash (the file threads do it). A new record is
-    written without ``fsync``, which follows in the file threads (``sync_records``) without holding the answer."""
+    """``stored_or_pending``'s result where stats and at most one small write do (on the event loop); None: there
+    is something to read or hash (the file threads do it)."""
+    # an entry this process verified, a record it stored (``known_entry``, ``record_known``), or an entry not built
+    # of which nothing is published; a new record is written without ``fsync``, which follows in the file threads
     entry = cache.known_entry(key)
     try:
         if entry is not None:
@@ -134,26 +137,6 @@ def _quick_file_work(cache: ArtifactCache, offload: Offload, key: str, record: d
         cache.put_pending(record["subnet_id"], record)
         return None, early
     except FileNotFoundError:  # evicted meanwhile: the file threads look again
-        return None
-
-
-def _pending_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, str]:
-    """Keep ``record`` as pending until entry ``key`` is built; the files of ``key`` a build has published early
-    (file name -> SHA-256)."""
-    cache.put_pending(record["subnet_id"], record)
-    return cache.early_sha256(key)
-
-
-def _stored_answer(cache: ArtifactCache, key: str, record: dict[str, Any]) -> dict[str, Any] | None:
-    """``record`` stored with the built entry ``key`` (``_store``), or None when the entry is not built (or was
-    evicted meanwhile): a cached answer's whole file work in one call."""
-    entry = cache.lookup(key)
-    if entry is None:
-        return None
-    try:
-        return _store(cache, entry, record)
-    except FileNotFoundError:  # evicted since the lookup: build it again, as if it had never been
-        log.warning("cache entry %s evicted before its record was written; rebuilding", key)
         return None
 
 

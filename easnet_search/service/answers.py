@@ -7,8 +7,8 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,11 +20,12 @@ from easnet_search.search.find import subnet_for
 from easnet_search.service.answer_files import FileWork, answer, stored_or_pending
 from easnet_search.service.builder import ARTIFACT_FORMAT, DEFAULT_IR
 from easnet_search.service.cache import ArtifactCache, MemoLRU
-from easnet_search.service.services import ArchBuildFn, Services
+from easnet_search.service.services import Services
 from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
-    from easnet_search.service.deps import SubnetContext
+    from easnet_search.latency.catalog import TableCatalog
+    from easnet_search.service.deps import AppState
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +47,9 @@ def artifact_key(
     openvino: str | None = None,
     threads: int | None = None,
 ) -> str:
-    """The cache key of a built sub-network: canonical arch id, supernet hash, export (camera) resolution,
-    recalibration, the run resolution when it is lowered (so a network run at its camera's keeps its key), the
-    OpenVINO IR variant the entry holds too, if any (only OpenVINO tables' answers pay for converting it), and the
-    builds' torch thread count when known (the weights' last bits depend on it)."""
+    """The cache key of a built sub-network: everything its files' bytes depend on."""
+    # the run resolution only when lowered, so a network run at its camera's keeps its key; the IR variant only
+    # for OpenVINO tables' answers; the builds' torch thread count when known (the weights' last bits depend on it)
     payload = f"{ARTIFACT_FORMAT}|{arch.id}|{supernet_id}|{format_resolution(resolution)}|recalibrate={recalibrate}"
     if threads is not None:
         payload += f"|threads={threads}"
@@ -152,14 +152,18 @@ def plan_answer(services: Services, planner: Planner, device: str, family: Table
 
 
 async def subnet_record(
-    ctx: SubnetContext, device: str, camera: tuple[int, int] | None, budget_ms: float, wait_s: float = 0.0
+    state: AppState,
+    services: Services,
+    catalog: TableCatalog,
+    device: str,
+    camera: tuple[int, int] | None,
+    budget_ms: float,
+    wait_s: float = 0.0,
 ) -> dict[str, Any]:
-    """The answer for the best sub-network for ``device`` and ``camera`` within ``budget_ms``, with the state of
-    its files: ``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) with its id. Raises the catalog's
-    ``UnknownDevice`` / ``ResolutionNotProfiled`` and ``NoFeasibleArch``; the plan is memoised per (tables,
-    contents, camera, budget)."""
-    services, planner, offload = ctx.services, ctx.planner, ctx.offload
-    family = ctx.catalog.resolve_family(device, camera, allow_paths=False)
+    """``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) of the best sub-network for ``device`` and
+    ``camera`` within ``budget_ms``, with its id and the state of its files; memoised per (tables, camera, budget)."""
+    planner, offload = state.planner, state.offload
+    family = catalog.resolve_family(device, camera, allow_paths=False)
     tables = tuple((e.name, e.fingerprint) for e in family.entries)
     files: list[FileWork] = []
 
@@ -169,15 +173,18 @@ async def subnet_record(
             # would send the request behind a round of the other requests' work, once out and once back
             return plan_answer(services, planner, device, family, budget_ms)
         # a new budget's file work rides along with its search: one trip to the threads instead of two
-        plan, work = await offload.cpu(_plan_with_files, services, planner, device, family, budget_ms, ctx.cache)
+        plan, work = await offload.cpu(_plan_with_files, services, planner, device, family, budget_ms, state.cache)
         files.append(work)
         planner.remember_planned((tables, family.camera))
         return plan
 
     plan = await planner.memo.get((tables, family.camera, budget_ms), compute)
-    build = partial(_build_publishing_weights, services.build, plan.arch, plan.camera, plan.options)
+
+    def build(folder: Path, publish: Callable[[], None]) -> None:  # the weights are published once written
+        services.build(plan.arch, plan.camera, folder, on_weights=publish, **plan.options)
+
     done = files[0] if files else None  # only for the request that searched (others sharing it look themselves)
-    return await answer(ctx.cache, ctx.builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s, done)
+    return await answer(state.cache, state.builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s, done)
 
 
 def _looks_up(services: Services, family: TableFamily) -> bool:
@@ -193,15 +200,3 @@ def _plan_with_files(
     """``plan_answer`` and the file work of its answer (``stored_or_pending``), in one call."""
     plan = plan_answer(services, planner, device, family, budget_ms)
     return plan, stored_or_pending(cache, plan.key, dict(plan.record))
-
-
-def _build_publishing_weights(
-    build: ArchBuildFn,
-    arch: Arch,
-    camera: tuple[int, int],
-    options: dict[str, Any],
-    folder: Path,
-    publish: Any,
-) -> None:
-    """The cache's ``build(folder, publish)`` as the builder's call: the weights are published once written."""
-    build(arch, camera, folder, on_weights=publish, **options)

@@ -176,17 +176,6 @@ def _build_exports(resolution: tuple[int, int], folder: str, openvino: str | Non
         )
 
 
-def _build(
-    arch: dict[str, Any],
-    resolution: tuple[int, int],
-    folder: str,
-    run: tuple[int, int] | None = None,
-    openvino: str | None = None,
-) -> None:
-    _build_weights(arch, folder, run)
-    _build_exports(resolution, folder, openvino)
-
-
 class ProcessSubnetBuilder:
     """``builder(arch, resolution, folder)`` like ``SubnetBuilder``, run in a pool of ``processes`` workers."""
 
@@ -258,15 +247,11 @@ class ProcessSubnetBuilder:
         openvino: str | None = None,
         on_weights: Callable[[], None] | None = None,
     ) -> None:
-        """Build ``arch`` into ``folder`` in a worker; a dead worker (killed, out of memory) is replaced once.
-        With ``on_weights``, the weights are written by one call and ``on_weights()`` is called before the exports
-        are made by another."""
+        """Build ``arch`` into ``folder`` in a worker, calling ``on_weights()`` between the weights and the exports."""
         run = None if run_resolution is None else tuple(run_resolution)
-        if on_weights is None:
-            self._run(_build, arch.to_json(), tuple(resolution), str(folder), run, openvino)
-            return
         self._run(_build_weights, arch.to_json(), str(folder), run)
-        on_weights()
+        if on_weights is not None:
+            on_weights()
         self._run(_build_exports, tuple(resolution), str(folder), openvino)
 
     def calibrate(self, table: LatencyTable, repetitions: int = 3) -> tuple[LatencyTable, dict[str, Any]]:

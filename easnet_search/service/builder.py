@@ -1,8 +1,5 @@
-"""The service's builder: extract a sub-network, write its safetensors, its ONNX export and (for OpenVINO tables)
-its OpenVINO IR into a cache folder, in this process (``SubnetBuilder``); and the in-process calibrator beside it.
-
-``build_pool.ProcessSubnetBuilder`` runs the same builder in worker processes (the default).
-"""
+"""The service's builder: extract a sub-network and write its safetensors, its ONNX export and (for OpenVINO
+tables) its IR into a cache folder (``SubnetBuilder``; ``build_pool`` runs it in worker processes, the default)."""
 
 from __future__ import annotations
 

@@ -1,17 +1,12 @@
 """Content-addressed, size-bounded disk cache of built sub-networks.
 
-An entry is a folder ``<root>/<key>/`` holding the built files, ``entry.json`` (their sizes and SHA-256) and
-``records/`` (the JSON answers that point at it); answers whose files are not built yet wait in ``.pending/``.
-An entry is built in a staging folder and renamed into place, so a crash mid-build leaves at most a
-``.staging-*`` folder, removed at the next start. The mtime of ``entry.json`` is the entry's last use: past its
-bound the cache removes the least recently used entries. Builds of one key run once per process (single-flight)
-and across worker processes (an ``flock`` per key bucket).
-
-Nothing on disk is trusted blindly: a file is served only while its size matches ``entry.json``, and its SHA-256
-is re-checked the first time a process reads the entry, whenever the file's size, mtime, ctime or inode changes
-(ctime catches an edit whose mtime was put back: no user call sets it) and whenever ``entry.json`` claims another
-SHA-256 than the one checked. A damaged entry is moved aside and built again; a damaged record is removed (the
-next POST writes it again) and a lost ``records/`` folder is made again.
+An entry is a folder ``<root>/<key>/``: the built files, ``entry.json`` (their sizes and SHA-256) and ``records/``
+(the answers that point at it); answers whose files are not built yet wait in ``.pending/``. An entry is built in
+a staging folder and renamed into place (a crash leaves a ``.staging-*`` folder, removed at the next start); the
+mtime of ``entry.json`` is its last use, for eviction. Builds of a key run once per process (single-flight) and
+across processes (an ``flock`` per key bucket). A file is served only while its size matches ``entry.json``, and
+its SHA-256 is checked again whenever its size, mtime, ctime or inode changes (ctime: no user call sets it back);
+a damaged entry is moved aside and built again.
 """
 
 from __future__ import annotations
@@ -37,17 +32,19 @@ from easnet_search.service.cache_early import EarlyFiles
 from easnet_search.service.cache_entry import (
     ENTRY_FILE,
     KEY_RE,
+    LOCKS_DIR,
     RECORDS_DIR,
     STORAGE_ERRNOS,
+    TRASH_PREFIX,
     CacheUnavailable,
     Entry,
+    Eviction,
     current_umask,
     file_signature,
     parse_entry,
     repair_records,
 )
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
-from easnet_search.service.cache_evict import LOCKS_DIR, TRASH_PREFIX, Eviction
 from easnet_search.service.cache_records import PENDING_DIR, Records
 from easnet_search.service.offload import MemoLRU, SingleFlight
 
@@ -262,26 +259,14 @@ class ArtifactCache(EarlyFiles, Records, Eviction):
                 self.drop_early(key)
                 # hashed just now, from these very files (renaming their folder changes none of their signatures)
                 self._verified[key] = {n: (file_signature(st), str(files[n]["sha256"])) for n, st in stats.items()}
-            except OSError as exc:
-                self.drop_early(key)
-                shutil.rmtree(staging, ignore_errors=True)
-                if exc.errno in STORAGE_ERRNOS:
-                    log.error("cannot store cache entry %s: %s", key, exc)
-                    raise CacheUnavailable(
-                        exc.errno, f"the sub-network cache cannot be written: {exc.strerror}"
-                    ) from exc
-                log.error("build of %s failed after %.1f s: %s", key, time.perf_counter() - started, exc)
-                raise
             except BaseException as exc:
                 self.drop_early(key)
                 shutil.rmtree(staging, ignore_errors=True)
-                log.error(
-                    "build of %s failed after %.1f s: %s: %s",
-                    key,
-                    time.perf_counter() - started,
-                    type(exc).__name__,
-                    exc,
-                )
+                if isinstance(exc, OSError) and exc.errno in STORAGE_ERRNOS:
+                    log.error("cannot store cache entry %s: %s", key, exc)
+                    _raise_storage_error(exc)
+                why = exc if isinstance(exc, OSError) else f"{type(exc).__name__}: {exc}"
+                log.error("build of %s failed after %.1f s: %s", key, time.perf_counter() - started, why)
                 raise
             self.builds += 1
             log.info(

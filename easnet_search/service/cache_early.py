@@ -1,12 +1,9 @@
-"""Files of a cache entry served before the entry is complete: a build publishes its safetensors weights as soon
-as they are written, while its ONNX export and OpenVINO IR are still being made (most of a build is the BN
-recalibration before the weights, 90 %; the exports after them are most of the rest, an INT8 IR minutes).
+"""Files of a cache entry served before the entry is complete: a build publishes its weights as soon as they are
+written, while its ONNX export and IR are still being made (the recalibration before the weights is 90 % of it).
 
-A published file stays in the build's staging folder, which nothing else writes once it is published; a marker
-``<root>/.early/<key>.json`` (``entry.json``'s form, naming the staging folder) tells every server process where
-it is and what its size and SHA-256 are. The marker goes when the entry is complete (renamed into place) or the
-build failed (its staging folder removed); start-up removes any left. A published file is checked like an entry's
-(size on every read, SHA-256 whenever its signature changes) and opened, then checked again, as ``open_file`` does.
+A published file stays in the build's staging folder; a marker ``<root>/.early/<key>.json`` (``entry.json``'s
+form, naming that folder) tells every server process where it is. It goes when the entry is complete or the build
+failed (start-up removes any left). A published file is checked and opened like an entry's (``open_file``).
 """
 
 from __future__ import annotations

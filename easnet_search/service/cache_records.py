@@ -1,11 +1,9 @@
-"""The answers a cache entry stores: one JSON record per answer id inside the entry (``records/<id>.json``), and
-the answers whose files are not built yet (``<root>/.pending/<id>.json``), which every server process can give.
+"""The answers a cache entry stores (``records/<id>.json`` in the entry), and those whose files are not built yet
+(``<root>/.pending/<id>.json``), which every server process can give.
 
-A repeated cached answer writes nothing: the record is compared with what is on disk, and what this process last
-found there (the file's signature and bytes) is remembered, so while the file is unchanged the comparison costs
-one ``stat`` instead of a read (a tenth of a cached answer's file work). A pending record is written without
-``fsync``: it lives until its build ends, a damaged one reads as absent (``read_record``) and the next POST writes
-it again, and an fsync behind a build's writes made new answers wait tens of milliseconds.
+A repeated answer writes nothing: what this process last found in a record file (its signature and bytes) is
+remembered, so the comparison costs one ``stat``. A pending record is written without ``fsync``: a damaged one
+reads as absent and the next POST writes it again (an fsync behind a build's writes held answers tens of ms).
 """
 
 from __future__ import annotations

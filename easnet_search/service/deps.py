@@ -87,26 +87,6 @@ async def get_catalog(state: StateDep) -> TableCatalog:
     return catalog
 
 
-@dataclass(frozen=True)
-class SubnetContext:
-    """Everything ``POST /subnet`` needs, resolved as one dependency: FastAPI pays per dependency and request
-    (py-spy put a fifth of a cached answer's event-loop samples in solving the eight it had)."""
-
-    settings: Settings
-    services: Services
-    catalog: TableCatalog
-    cache: ArtifactCache
-    planner: Planner
-    offload: Offload
-    builds: BuildTracker
-
-
-async def get_subnet_context(state: StateDep) -> SubnetContext:
-    """The loaded services (503 while loading, as ``get_services``), the fresh catalog and the app's caches."""
-    services, catalog = await get_services(state), await get_catalog(state)
-    return SubnetContext(state.settings, services, catalog, state.cache, state.planner, state.offload, state.builds)
-
-
 async def require_upload_token(
     state: StateDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(bearer_scheme)]
 ) -> None:
@@ -131,4 +111,3 @@ async def require_upload_token(
 
 ServicesDep = Annotated[Services, Depends(get_services)]
 CatalogDep = Annotated[TableCatalog, Depends(get_catalog)]
-SubnetContextDep = Annotated[SubnetContext, Depends(get_subnet_context)]

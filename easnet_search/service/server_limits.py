@@ -1,10 +1,6 @@
 """What ``easnet serve`` asks of uvicorn, through its public settings only (``uvicorn_options``), and the count of
-the requests uvicorn refused over the connection limit (``RefusalCounter``, reported by ``/readyz``).
-
-uvicorn bounds idle keep-alive connections (``timeout_keep_alive``), the connections and requests in flight
-(``limit_concurrency``: 503 above) and, with its h11 parser, the size of an unfinished request head
-(``h11_max_incomplete_event_size``). It has no deadline on a request head still arriving: where the port is
-reachable by untrusted clients, the reverse proxy in front provides it (service/README.md, "Behind a proxy").
+the requests uvicorn refused over the connection limit (``RefusalCounter``, reported by ``/readyz``). uvicorn has
+no deadline on a request head still arriving: the reverse proxy provides it (service/README.md, "Behind a proxy").
 """
 
 from __future__ import annotations

@@ -40,11 +40,7 @@ def derived_trusted_hosts(bind: str) -> list[str]:
 
 
 class Settings(BaseSettings):
-    """Service settings; every field can be set as ``EASNET_<FIELD>`` (e.g. ``EASNET_API_TOKEN``).
-
-    Besides the shipped tables and the folders named here, the tables of ``EASNET_TABLES_DIR`` (read by
-    ``easnet_search.latency.list_tables``) are served too.
-    """
+    """Service settings, each set as ``EASNET_<FIELD>``; the tables of ``EASNET_TABLES_DIR`` are served too."""
 
     model_config = SettingsConfigDict(env_prefix="EASNET_", extra="ignore", frozen=True)
 

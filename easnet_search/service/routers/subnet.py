@@ -17,7 +17,7 @@ from starlette.background import BackgroundTask
 from easnet_search.service.answer_files import artifact_states
 from easnet_search.service.answers import subnet_record
 from easnet_search.service.builder import IR_BIN_FILE, IR_XML_FILE, ONNX_FILE, WEIGHTS_FILE
-from easnet_search.service.deps import AppState, StateDep, SubnetContextDep
+from easnet_search.service.deps import AppState, StateDep, get_catalog, get_services
 from easnet_search.service.schemas import BudgetError, ErrorBody, SubnetRequest, SubnetResponse
 from easnet_search.service.settings import Settings, pixel_limit_problem
 from easnet_search.stereo import format_resolution, parse_resolution
@@ -138,21 +138,22 @@ def _camera(text: str | None, settings: Settings) -> tuple[int, int] | None:
 async def create_subnet(
     body: SubnetRequest,
     request: Request,
-    ctx: SubnetContextDep,
+    state: StateDep,
     wait: Annotated[
         bool, Query(description="answer only once the files are built (files: ready or failed), however long")
     ] = False,
 ) -> SubnetResponse:
     """Choose the most accurate sub-network within ``latency_ms`` on ``device`` for a camera of ``resolution``
     (the run resolution chosen with it); answer at once, its files built behind the answer (``files``)."""
-    settings = ctx.settings
+    services = await get_services(state)  # one dependency: FastAPI pays per dependency and request
+    catalog, settings = await get_catalog(state), state.settings
     if body.latency_ms > settings.max_latency_ms:
         limit = f"{settings.max_latency_ms:g} (the server's EASNET_MAX_LATENCY_MS)"
         msg = f"Input should be less than or equal to {limit}"
         raise _invalid("latency_ms", "less_than_equal", msg, body.latency_ms, le=settings.max_latency_ms)
     camera = _camera(body.resolution, settings)
     wait_s = math.inf if wait else settings.answer_wait_s
-    record = await subnet_record(ctx, body.device, camera, body.latency_ms, wait_s)
+    record = await subnet_record(state, services, catalog, body.device, camera, body.latency_ms, wait_s)
     return _response(request, settings, record)
 
 
