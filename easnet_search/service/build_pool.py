@@ -227,7 +227,9 @@ class ProcessSubnetBuilder:
                 self._replace_pool(pool)
                 raise
             except BrokenProcessPool as exc:
-                if attempt == 2 or self._closed:  # stopped by ``close``: no new pool
+                if self._closed:  # stopped by ``close``: no new pool
+                    raise BrokenProcessPool(f"the server is stopping: {fn.__name__} was abandoned") from exc
+                if attempt == 2:
                     if self.memory_mb:
                         raise BrokenProcessPool(
                             f"{exc}; the build worker died twice running {fn.__name__} (its memory ceiling is "

@@ -138,9 +138,7 @@ def parse_upload_body(name: str, raw: bytes) -> dict[str, Any]:
     except (UnicodeDecodeError, ValueError) as exc:
         raise TableRejected(f"the body is not JSON ({exc}); send the table file written by easnet profile") from exc
     except RecursionError as exc:
-        raise TableRejected(
-            "the body nests too deeply to be a latency table; send the file easnet profile wrote"
-        ) from exc
+        raise TableRejected("the body nests too deeply to be a latency table; send what easnet profile wrote") from exc
     if not isinstance(doc, dict):
         raise TableRejected(f"the body must be a JSON object (a latency table), got {type(doc).__name__}")
     return doc
@@ -155,11 +153,8 @@ async def upload_table(
     raw: bytes,
     replace: bool = False,
 ) -> Uploaded:
-    """Check the body ``raw`` as latency table ``name`` and write it into the upload folder (shadowing a shipped
-    table of that name); an existing table is replaced only with ``replace``.
-
-    Raises ``TableRejected`` (name, JSON, table or resolution not accepted), ``UploadsUnavailable`` (no upload
-    folder) or ``TableExists`` (the name is taken and ``replace`` is false)."""
+    """Check ``raw`` as latency table ``name`` and write it into the upload folder (an existing table is replaced
+    only with ``replace``); raises ``TableRejected``, ``UploadsUnavailable`` or ``TableExists``."""
     doc = parse_upload_body(name, raw)
     try:
         table = await offload.io(catalog.parse, doc, f"upload {name!r}", name)
@@ -202,9 +197,7 @@ async def calibrate_here(
     name: str,
     repetitions: int = 3,
 ) -> dict[str, Any]:
-    """Refit table ``name`` on this machine now, one calibration at a time (``calibrate_and_store``'s figures).
-
-    Raises ``TableNotFound``, ``NotCalibratable`` (profiled on another machine) or ``CalibrationUnavailable``."""
+    """Refit table ``name`` on this machine now, one at a time; raises ``TableNotFound``, ``NotCalibratable``."""
     entry = catalog.get(name)
     if entry is None:
         raise TableNotFound(f"no latency table {name!r}; GET /devices lists them")
@@ -220,8 +213,7 @@ async def calibrate_here(
 def calibrate_and_store(
     services: Services, catalog: TableCatalog, table: Table, repetitions: int = 3
 ) -> dict[str, Any]:
-    """Recalibrate ``table`` on this machine, write it into the upload folder (where it shadows a shipped table of
-    the same name, atomically) and reload the catalog; the figures of the refit."""
+    """Recalibrate ``table`` here, write it into the upload folder and reload the catalog; the refit's figures."""
     if services.calibrate is None or catalog.upload_dir is None:
         raise CalibrationUnavailable("this server cannot calibrate tables")
     new, figures = services.calibrate(table, repetitions)
@@ -241,8 +233,7 @@ def calibrate_and_store(
 
 
 def calibrate_on_start(services: Services, catalog: TableCatalog) -> None:
-    """``EASNET_CALIBRATE_ON_START``: refit every table of this machine, one after the other, in the background;
-    requests are answered with the old calibration meanwhile."""
+    """``EASNET_CALIBRATE_ON_START``: refit every table of this machine, one after the other, in the background."""
     for table in catalog.tables():
         if calibratable(table) is None:
             try:

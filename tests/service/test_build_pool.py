@@ -129,3 +129,34 @@ def test_a_busy_worker_exits_when_its_server_is_killed() -> None:
         assert not _alive(worker), "the build worker outlived its server"
     finally:
         server.kill()
+
+
+def test_ctrl_c_reaches_the_server_alone_and_close_stops_a_call_in_flight(tmp_path: Path) -> None:
+    """A Ctrl-C reaches the whole process group: the worker ignores it, and the server's ``close`` ends the call in
+    flight (said as the server stopping) and the worker with it, leaving no child whose queues leak at exit."""
+    import multiprocessing
+    import threading
+    import time
+    from concurrent.futures.process import BrokenProcessPool
+
+    with _started_pool(tmp_path) as (_, pool):
+        worker = pool._pool.submit(_ping).result()
+        failed: list[BaseException] = []
+
+        def call() -> None:
+            try:
+                pool._run(time.sleep, 60)
+            except BaseException as exc:  # noqa: BLE001 - what the call in flight ends with is the point
+                failed.append(exc)
+
+        thread = threading.Thread(target=call)
+        thread.start()
+        time.sleep(0.5)  # the sleep has started in the worker
+        os.kill(worker, signal.SIGINT)
+        time.sleep(0.5)
+        assert _alive(worker), "the worker died of the Ctrl-C meant for its server"
+        pool.close()
+        thread.join(30)
+    assert not thread.is_alive() and len(failed) == 1 and isinstance(failed[0], BrokenProcessPool), failed
+    assert "the server is stopping" in str(failed[0])
+    assert not _alive(worker) and not multiprocessing.active_children()

@@ -30,20 +30,12 @@ router = APIRouter(prefix="/subnet", tags=["subnets"])
 #: (``io.safetensors_bytes``); an ONNX export may differ byte for byte when rebuilt, so clients revalidate it
 IMMUTABLE = "public, max-age=31536000, immutable"
 REVALIDATE = "public, no-cache"
-OCTETS = "application/octet-stream"
-#: kind -> (path, cached file, media type, suffix, Cache-Control, description)
-DOWNLOADS: dict[str, tuple[str, str, str, str, str, str]] = {
-    "weights": (
-        "weights",
-        WEIGHTS_FILE,
-        OCTETS,
-        ".safetensors",
-        IMMUTABLE,
-        "safetensors, for easnet_search.load_subnet",
-    ),
-    "onnx": ("onnx", ONNX_FILE, OCTETS, ".onnx", REVALIDATE, "ONNX: BN folded; inputs left, right [1, 3, H, W]"),
-    "openvino_xml": ("openvino.xml", IR_XML_FILE, "application/xml", ".xml", REVALIDATE, "OpenVINO IR's graph"),
-    "openvino_bin": ("openvino.bin", IR_BIN_FILE, OCTETS, ".bin", REVALIDATE, "OpenVINO IR's weights (model.bin)"),
+#: kind -> (the cached file, what it is); each is served at ``/subnet/{id}/<kind, "_" as ".">``
+DOWNLOADS = {
+    "weights": (WEIGHTS_FILE, "weights: a safetensors file loadable with easnet_search.load_subnet"),
+    "onnx": (ONNX_FILE, "ONNX export (BN folded; inputs left, right [1, 3, H, W], output disparity)"),
+    "openvino_xml": (IR_XML_FILE, "OpenVINO IR for an OpenVINO table (read_model with the .bin)"),
+    "openvino_bin": (IR_BIN_FILE, "OpenVINO IR's weights (save as model.bin beside the .xml)"),
 }
 NOT_FOUND: dict[int | str, dict[str, Any]] = {
     404: {"model": ErrorBody, "description": "no such sub-network (ids expire when the cache is full)"}
@@ -182,7 +174,8 @@ def _etag_matches(header: str, etag: str) -> bool:
 
 
 async def _download(kind: str, subnet_id: str, request: Request, state: AppState) -> Response:
-    _, name, media_type, suffix, cache_control, _ = DOWNLOADS[kind]
+    name = DOWNLOADS[kind][0]
+    suffix = os.path.splitext(name)[1]
     cache, offload = state.cache, state.offload
     key = subnet_id.split("-")[0]
     record = await offload.io(cache.get_record, subnet_id)
@@ -203,9 +196,9 @@ async def _download(kind: str, subnet_id: str, request: Request, state: AppState
     return FileResponse(
         f"/dev/fd/{handle.fileno()}",
         stat_result=os.fstat(handle.fileno()),
-        media_type=media_type,
+        media_type="application/xml" if suffix == ".xml" else "application/octet-stream",
         filename=f"easnet-{subnet_id}{suffix}",
-        headers={"ETag": etag, "Cache-Control": cache_control},
+        headers={"ETag": etag, "Cache-Control": IMMUTABLE if kind == "weights" else REVALIDATE},
         background=BackgroundTask(handle.close),
     )
 
@@ -240,9 +233,9 @@ def _download_route(kind: str) -> Callable[[str, Request, AppState], Awaitable[R
     return download
 
 
-for _kind, (_path, *_, _description) in DOWNLOADS.items():
+for _kind, (_, _description) in DOWNLOADS.items():
     router.add_api_route(
-        f"/{{subnet_id}}/{_path}",
+        f"/{{subnet_id}}/{_kind.replace('_', '.')}",
         _download_route(_kind),
         methods=["GET"],
         name=f"get_subnet_{_kind}",
