@@ -68,6 +68,13 @@ class SubnetBuilder:
             on_weights()
         self.exports(sub, resolution, folder, openvino)
 
+    def calibrate(self, table: LatencyTable, repetitions: int = 3) -> tuple[LatencyTable, dict[str, Any]]:
+        """``table`` recalibrated in this process (``easnet onboard --quick``), and the report's figures."""
+        from easnet_search.latency.calibrate import calibrate_table
+
+        report = calibrate_table(table, self.net, repetitions=repetitions)
+        return report.table, report.figures()
+
     def weights(self, arch: Arch, folder: Path, run_resolution: tuple[int, int] | None = None) -> EASNetSubnet:
         """Extract ``arch`` (BN-recalibrated) and write ``folder/weights.safetensors``; the sub-network."""
         sub: EASNetSubnet = self.net.extract(arch, self.recalibrate).eval().running_at(run_resolution)
@@ -93,17 +100,3 @@ class SubnetBuilder:
         with self._export_lock, warnings.catch_warnings():
             warnings.simplefilter("ignore")
             artifacts.write_ir(sub, resolution, folder / IR_XML_FILE, openvino)
-
-
-class InProcessCalibrator:
-    """``easnet onboard --quick`` for the service when builds run in its own threads (``EASNET_BUILD_PROCESSES=0``)."""
-
-    def __init__(self, net: EASNet) -> None:
-        self.net = net
-
-    def calibrate(self, table: LatencyTable, repetitions: int = 3) -> tuple[LatencyTable, dict[str, Any]]:
-        """``table`` recalibrated here, and the report's figures."""
-        from easnet_search.latency.calibrate import calibrate_table
-
-        report = calibrate_table(table, self.net, repetitions=repetitions)
-        return report.table, report.figures()

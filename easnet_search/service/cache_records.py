@@ -20,6 +20,7 @@ from typing import Any
 from easnet_search.io import atomic_write_bytes, fsync_file
 from easnet_search.service.cache_entry import RECORDS_DIR, Entry, file_signature, read_record
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
+from easnet_search.service.offload import remember
 
 log = logging.getLogger("easnet_search.service.cache")
 
@@ -117,11 +118,11 @@ class Records:
                 return False
             with contextlib.suppress(FileNotFoundError):
                 if path.read_bytes() == data:
-                    self._remember(path, (sig, data))
+                    remember(self._records_seen, path, (sig, data), RECORDS_REMEMBERED)
                     return False
         try:
             atomic_write_bytes(path, data, durable=durable)
-            self._remember(path, (file_signature(os.stat(path)), data))
+            remember(self._records_seen, path, (file_signature(os.stat(path)), data), RECORDS_REMEMBERED)
             return True
         except FileNotFoundError:
             self._records_seen.pop(path, None)  # removed meanwhile (evicted): the caller decides
@@ -129,12 +130,6 @@ class Records:
         except OSError as exc:
             _raise_storage_error(exc)
             raise
-
-    def _remember(self, path: Path, seen: tuple[tuple[int, ...], bytes]) -> None:
-        self._records_seen.pop(path, None)
-        self._records_seen[path] = seen  # newest last: the oldest go first beyond the bound
-        while len(self._records_seen) > RECORDS_REMEMBERED:
-            self._records_seen.pop(next(iter(self._records_seen)))
 
     def get_record(self, record_id: str) -> dict[str, Any] | None:
         """The record stored under ``record_id`` (its entry marked used), or None."""
@@ -169,9 +164,7 @@ class Records:
             path = self.root / PENDING_DIR / f"{record_id}.json"
             self._records_seen.pop(path, None)
             path.unlink(missing_ok=True)
-            self._pending_gone[record_id] = None
-            while len(self._pending_gone) > RECORDS_REMEMBERED:
-                self._pending_gone.pop(next(iter(self._pending_gone)))
+            remember(self._pending_gone, record_id, None, RECORDS_REMEMBERED)
 
     @staticmethod
     def _record_key(record_id: str) -> str | None:

@@ -23,12 +23,21 @@ from typing import Any, Generic, Literal, TypeVar
 
 T = TypeVar("T")
 K = TypeVar("K", bound=Hashable)
+V = TypeVar("V")
 
 log = logging.getLogger(__name__)
 
 FilesState = Literal["ready", "building", "failed", "not_built"]
 #: failures remembered (the oldest forgotten first); a failure only informs, a POST retries anyway
 MAX_FAILURES = 1024
+
+
+def remember(memo: dict[K, V], key: K, value: V, bound: int) -> None:
+    """``memo[key] = value`` as its newest item, the oldest forgotten beyond ``bound`` items."""
+    memo.pop(key, None)
+    memo[key] = value
+    while len(memo) > bound:
+        memo.pop(next(iter(memo)))
 
 
 class Offload:
@@ -175,9 +184,7 @@ class BuildTracker:
             return
         exc = task.exception()
         if exc is not None:
-            self._failures[key] = Failure(f"{type(exc).__name__}: {exc}", time.time())
-            while len(self._failures) > MAX_FAILURES:
-                self._failures.pop(next(iter(self._failures)))
+            remember(self._failures, key, Failure(f"{type(exc).__name__}: {exc}", time.time()), MAX_FAILURES)
 
     def building(self, key: str) -> bool:
         """Whether a build of ``key`` runs in this process now."""

@@ -139,11 +139,11 @@ def load_services(settings: Settings) -> Services:
         build, close, calibrate, fingerprint = pool, pool.close, pool.calibrate, pool.fingerprint
         threads = settings.build_threads
     else:
-        from easnet_search.service.builder import InProcessCalibrator, SubnetBuilder
+        from easnet_search.service.builder import SubnetBuilder
 
         net = EASNet.load(weights) if settings.supernet_weights is not None else EASNet.from_pretrained()
-        build, close = SubnetBuilder(net, settings.recalibrate), None
-        calibrate, fingerprint = InProcessCalibrator(net).calibrate, None
+        builder = SubnetBuilder(net, settings.recalibrate)
+        build, close, calibrate, fingerprint = builder, None, builder.calibrate, None
         import torch
 
         threads = torch.get_num_threads()
