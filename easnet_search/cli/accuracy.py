@@ -154,6 +154,13 @@ def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
         help="recompute each row's target from its terms (easnet_search.search.accuracy_target.TARGETS); "
         "default: the CSV's own",
     )
+    fit.add_argument(
+        "--correct",
+        default=None,
+        metavar="PREDICTOR",
+        help="instead of fitting a model: correct PREDICTOR (a file, or 'shipped') to the CSV's target by its "
+        "run-resolution and refinement levels (search.predictor.corrected; for the few real-pairs rows)",
+    )
     fit.add_argument("--json", action="store_true", help="print the report as one JSON object")
     loso = actions.add_parser(
         "loso",
@@ -170,7 +177,12 @@ def _accuracy_predictor_arguments(parser: argparse.ArgumentParser) -> None:
     loso.add_argument(
         "--objective", choices=("epe", "bad3", "d1"), default="epe", help="the error ranked (default epe)"
     )
-    loso.add_argument("--model", default="kernel_ridge", choices=CANDIDATE_NAMES, help="the model kind fitted")
+    loso.add_argument(
+        "--model",
+        default="kernel_ridge",
+        choices=(*CANDIDATE_NAMES, "corrected"),
+        help="the model kind fitted (corrected: the --predictor with its run-resolution and refinement terms refitted)",
+    )
     loso.add_argument("--folds", type=int, default=5, help="folds over the sub-networks (default 5)")
     loso.add_argument("--predictor", default=None, help="a predictor file to rank with too (default: the shipped one)")
     loso.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -186,7 +198,12 @@ def _loso(args: argparse.Namespace) -> int:
         return predictor.at(res).predict(archs) if predictor.conditioned else predictor.predict(archs)
 
     report = leave_one_scene_out(
-        read_accuracy_csv(args.data), args.objective, args.model, non_negative("--folds", args.folds), fixed=fixed
+        read_accuracy_csv(args.data),
+        args.objective,
+        args.model,
+        non_negative("--folds", args.folds),
+        fixed=fixed,
+        base=predictor,
     )
     if args.json:
         print(json.dumps({**report.to_json(), "data": args.data, "predictor": args.predictor or "shipped"}))
@@ -208,6 +225,8 @@ def _accuracy_predictor(args: argparse.Namespace) -> int:
     if args.predictor_action == "loso":
         return _loso(args)
 
+    if args.correct is not None:
+        return _correct(args)
     models = [m.strip() for m in args.models.split(",") if m.strip()] if args.models is not None else None
     predictor, report = fit(args.data, seed=non_negative("--seed", args.seed), models=models, target=args.target)
     predictor.save(args.output)
@@ -216,4 +235,21 @@ def _accuracy_predictor(args: argparse.Namespace) -> int:
     else:
         print(report.summary())
         print(f"wrote {args.output}")
+    return EXIT_OK
+
+
+def _correct(args: argparse.Namespace) -> int:
+    from easnet_search.search.predictor import AccuracyPredictor, fit_correction, read_accuracy_csv
+    from easnet_search.search.predictor.fitting import retarget
+
+    data = read_accuracy_csv(args.data)
+    if args.target is not None and args.target != data.target:
+        data = retarget(data, args.target)
+    base = AccuracyPredictor.open(None if args.correct == "shipped" else args.correct)
+    predictor = fit_correction(base, data)
+    predictor.save(args.output)
+    out = {"output": args.output, "base": args.correct, "target": data.target, "rows": len(data.archs),
+           "coef": predictor.model.to_json()["coef"]}  # fmt: skip
+    print(json.dumps(out) if args.json else f"wrote {args.output}: {args.correct} corrected to {data.target} "
+          f"on {len(data.archs)} rows")  # fmt: skip
     return EXIT_OK

@@ -12,6 +12,7 @@ lazily, so importing this package does not).
 """
 
 from easnet_search.search.predictor.candidates import CANDIDATE_NAMES, Candidate, candidates
+from easnet_search.search.predictor.corrected import CorrectedModel, fit_correction
 from easnet_search.search.predictor.dataset import DEFAULT_DATA, MIN_ROWS, PACKAGE_DIR, AccuracyData, read_accuracy_csv
 from easnet_search.search.predictor.fitting import TEST_FRACTION, fit, rank_metrics
 from easnet_search.search.predictor.kinds import (
@@ -38,6 +39,8 @@ from easnet_search.search.predictor.runtime import DEFAULT_PATH, PREDICTOR_FORMA
 MODEL_KINDS: tuple[str, ...] = known_kinds()
 
 __all__ = [
+    "CorrectedModel",
+    "fit_correction",
     "ACTIVATIONS",
     "CANDIDATE_NAMES",
     "DEFAULT_DATA",

@@ -64,7 +64,7 @@ def fit(
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
     data = read_accuracy_csv(csv_path)
     if target is not None and target != data.target:
-        data = _retarget(data, target)
+        data = retarget(data, target)
     from threadpoolctl import threadpool_limits  # a scikit-learn dependency
 
     # one BLAS thread: these matrices are small, and threads make lbfgs many times slower on a busy machine
@@ -75,7 +75,7 @@ def fit(
         return _fit(data, int(seed), names, test_fraction)
 
 
-def _retarget(data: AccuracyData, name: str) -> AccuracyData:
+def retarget(data: AccuracyData, name: str) -> AccuracyData:
     """``data`` with each row's target recomputed from its terms as target ``name``."""
     from easnet_search.search.accuracy_target import get_target
 

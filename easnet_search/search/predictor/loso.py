@@ -21,7 +21,12 @@ from easnet_search.arch import Arch
 from easnet_search.search.accuracy_target import PAIRS_RESOLUTIONS
 from easnet_search.search.accuracy_terms import pair_values, parse_pair_term
 from easnet_search.search.encoding import arch_flops, features
+from easnet_search.search.predictor.corrected import solve_correction
 from easnet_search.search.predictor.dataset import AccuracyData
+from easnet_search.search.predictor.runtime import AccuracyPredictor
+
+#: the model name of ``predictor.corrected`` (a base predictor's terms refitted)
+CORRECTED = "corrected"
 
 #: a fixed model to compare: ``(archs, resolution) -> predicted error``
 FixedModel = Callable[[Sequence[Arch], tuple[int, int]], np.ndarray]
@@ -83,24 +88,28 @@ def leave_one_scene_out(
     seed: int = 0,
     resolutions: Sequence[tuple[int, int]] = PAIRS_RESOLUTIONS,
     fixed: FixedModel | None = None,
+    base: AccuracyPredictor | None = None,
 ) -> LosoReport:
-    """Score ``model`` (a name of ``candidates.CANDIDATE_NAMES``) leave-one-scene-out on ``data`` (module doc)."""
+    """Score ``model`` (a name of ``candidates.CANDIDATE_NAMES``, or ``corrected``: ``base`` with the terms of
+    ``predictor.corrected`` fitted) leave-one-scene-out on ``data`` (module doc)."""
     from sklearn.model_selection import KFold
     from threadpoolctl import threadpool_limits
 
     from easnet_search.search.predictor.candidates import CANDIDATE_NAMES, candidates
 
-    if model not in CANDIDATE_NAMES:
-        raise ValueError(f"unknown model {model!r}; choose from {list(CANDIDATE_NAMES)}")
+    if model not in (*CANDIDATE_NAMES, CORRECTED):
+        raise ValueError(f"unknown model {model!r}; choose from {[*CANDIDATE_NAMES, CORRECTED]}")
+    if model == CORRECTED and base is None:
+        raise ValueError("the corrected model needs the base predictor it corrects")
     pairs = pair_names(data)
     if len(pairs) < 2:
         raise ValueError(f"{data.path}: leave-one-scene-out needs rows measured on 2 pairs or more, got {pairs}")
     n = len(data.archs)
     if n < 2 * folds:
         raise ValueError(f"{data.path}: {n} rows are too few for {folds} folds")
-    base = features(data.archs)
+    feats = features(data.archs)
     res_list = [(int(r[0]), int(r[1])) for r in resolutions]
-    x = np.vstack([np.column_stack([base, np.full(n, float(r[0]))]) for r in res_list])
+    x = np.vstack([np.column_stack([feats, np.full(n, float(r[0]))]) for r in res_list])
     row = np.tile(np.arange(n), len(res_list))
     res_of = np.repeat(np.arange(len(res_list)), n)
     flops = {r: np.array([arch_flops(a, r) for a in data.archs], float) for r in res_list}
@@ -116,7 +125,11 @@ def leave_one_scene_out(
                 tr, te = np.isin(row, train_rows), np.isin(row, test_rows)
                 mu, sd = x[tr].mean(0), np.where(x[tr].std(0) > 1e-12, x[tr].std(0), 1.0)
                 y_mu, y_sd = others[tr].mean(), others[tr].std() or 1.0
-                est = candidates(seed, x.shape[1])[model].make().fit((x[tr] - mu) / sd, (others[tr] - y_mu) / y_sd)
+                if base is not None and model == CORRECTED:  # the base's own scaler: its model reads those features
+                    mu, sd = base.x_mean, base.x_scale
+                    est: Any = solve_correction(base.model, (x[tr] - mu) / sd, (others[tr] - y_mu) / y_sd)
+                else:
+                    est = candidates(seed, x.shape[1])[model].make().fit((x[tr] - mu) / sd, (others[tr] - y_mu) / y_sd)
                 pred[te] = est.predict((x[te] - mu) / sd) * y_sd + y_mu
             score = PairScore(held, {}, {}, {})
             for k, r in enumerate(res_list):
