@@ -69,7 +69,7 @@ async def _load(state: AppState, loader: ServicesLoader) -> None:
     if state.settings.calibrate_on_start and services.calibrate is not None:
         from easnet_search.service.device_tables import calibrate_on_start
 
-        state.calibrating = loop.run_in_executor(state.executor, calibrate_on_start, services, services.catalog)
+        state.executor.submit(calibrate_on_start, services, services.catalog)
 
 
 def create_app(settings: Settings | None = None, loader: ServicesLoader | None = None) -> FastAPI:
@@ -97,7 +97,6 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         setattr(app.state, STATE_KEY, state)
         state.refusals.install()
         loading = asyncio.create_task(_load(state, loader))
-        state.loading = loading
         if not settings.background_load:
             await loading
         try:

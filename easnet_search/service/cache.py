@@ -70,7 +70,6 @@ class ArtifactCache(EarlyFiles, Records, Eviction):
         self._flight: SingleFlight[str, Entry] = SingleFlight()
         self._evict_lock = threading.Lock()
         self.builds = 0  # entries this process built (not found ready)
-        self.quarantined = 0  # damaged entries this process moved aside
         # key -> file name -> (file signature, SHA-256) this process hashed and found equal
         self._verified: dict[str, dict[str, tuple[tuple[int, ...], str]]] = {}
         # key -> (entry.json's signature, the entry parsed from it): a lookup reads entry.json only after it changed
@@ -184,7 +183,6 @@ class ArtifactCache(EarlyFiles, Records, Eviction):
             os.rename(self.root / key, trash)
         except FileNotFoundError:  # another request or worker moved it first
             return
-        self.quarantined += 1
         log.warning("damaged cache entry %s moved aside and will be rebuilt: %s", key, reason)
         shutil.rmtree(trash, ignore_errors=True)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -50,8 +50,6 @@ class AppState:
     services: Services | None = None
     #: why loading failed (``"<type>: <message>"``), None while loading or once loaded
     load_error: str | None = None
-    loading: asyncio.Task[None] | None = None
-    calibrating: asyncio.Future[None] | Future[None] | None = None
 
     def __post_init__(self) -> None:
         self.offload = Offload(self.executor, self.build_executor)

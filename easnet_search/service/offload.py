@@ -13,12 +13,10 @@ import asyncio
 import contextvars
 import functools
 import logging
-import time
 import weakref
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, Hashable
 from concurrent.futures import Executor
-from dataclasses import dataclass
 from typing import Any, Generic, Literal, TypeVar
 
 T = TypeVar("T")
@@ -147,20 +145,12 @@ class MemoLRU(Generic[K, T]):
         return len(self._items)
 
 
-@dataclass(frozen=True)
-class Failure:
-    """Why the last build of a key failed, and when."""
-
-    reason: str
-    at: float
-
-
 class BuildTracker:
-    """Build tasks in flight per cache key, and the last failure of each key."""
+    """Build tasks in flight per cache key, and why the last build of each key failed."""
 
     def __init__(self) -> None:
         self._tasks: dict[str, asyncio.Task[Any]] = {}
-        self._failures: dict[str, Failure] = {}
+        self._failures: dict[str, str] = {}
         self._settled: weakref.WeakSet[asyncio.Task[Any]] = weakref.WeakSet()
 
     def start(self, key: str, build: Callable[[], Awaitable[Any]]) -> asyncio.Task[Any]:
@@ -175,43 +165,25 @@ class BuildTracker:
         return task
 
     def _finished(self, key: str, task: asyncio.Task[Any]) -> None:
-        if task in self._settled:  # settled early by ``failure``: its done callback has nothing left to do
+        if task in self._settled:  # settled early by ``state``: its done callback has nothing left to do
             return
         self._settled.add(task)
         if self._tasks.get(key) is task:
             del self._tasks[key]
-        if task.cancelled():
-            return
-        exc = task.exception()
-        if exc is not None:
-            remember(self._failures, key, Failure(f"{type(exc).__name__}: {exc}", time.time()), MAX_FAILURES)
-
-    def building(self, key: str) -> bool:
-        """Whether a build of ``key`` runs in this process now."""
-        task = self._tasks.get(key)
-        return task is not None and not task.done()
-
-    def failure(self, key: str) -> Failure | None:
-        """The last failure of ``key`` in this process, unless a build was started since."""
-        task = self._tasks.get(key)
-        if task is not None and task.done():
-            # ended, and its done callback not run yet (it runs on a later turn of the loop): settle it now, so a
-            # failure is never reported as "not_built" in between
-            self._finished(key, task)
-        return self._failures.get(key)
+        if not task.cancelled() and (exc := task.exception()) is not None:
+            remember(self._failures, key, f"{type(exc).__name__}: {exc}", MAX_FAILURES)
 
     def state(self, key: str) -> tuple[FilesState, str | None]:
         """``building``, ``failed`` (with its reason) or ``not_built``; "ready" is the cache's to say."""
-        if self.building(key):
-            return "building", None
-        failure = self.failure(key)
-        if failure is not None:
-            return "failed", failure.reason
-        return "not_built", None
-
-    def __len__(self) -> int:
-        """How many builds run now."""
-        return sum(not t.done() for t in self._tasks.values())
+        task = self._tasks.get(key)
+        if task is not None:
+            if not task.done():
+                return "building", None
+            # ended, and its done callback not run yet (it runs on a later turn of the loop): settle it now, so a
+            # failure is never reported as "not_built" in between
+            self._finished(key, task)
+        reason = self._failures.get(key)
+        return ("not_built", None) if reason is None else ("failed", reason)
 
     async def close(self) -> None:
         """Cancel the builds in flight (their staging folders are cleaned at the next start)."""

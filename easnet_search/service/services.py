@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,7 +39,6 @@ class Services:
     build: ArchBuildFn
     supernet_id: str
     recalibrate: int
-    info: dict[str, Any] = field(default_factory=dict)
     #: called once at shutdown (e.g. stopping the build processes)
     close: Callable[[], None] | None = None
     #: ``calibrate(table, repetitions) -> (table, figures)``: refits a table on this machine (None: not offered)
@@ -154,7 +153,6 @@ def load_services(settings: Settings) -> Services:
         build=build,
         supernet_id=supernet_id,
         recalibrate=settings.recalibrate,
-        info={"supernet": str(weights), "supernet_sha256": supernet_id},
         close=close,
         calibrate=calibrate,
         fingerprint=fingerprint,

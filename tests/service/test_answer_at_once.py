@@ -189,3 +189,35 @@ def test_an_openvino_table_answers_with_its_ir_and_other_tables_do_not_pay_for_i
         assert plain["sha256"]["openvino_xml"] is None and plain["sha256"]["weights"] == out["sha256"]["weights"]
         assert client.get(f"/subnet/{plain['subnet_id']}/openvino.xml").status_code == 404
     assert len(fakes.build.openvino) == 1 and len(fakes.build.counter) == 2  # only the OpenVINO answer had the IR
+
+
+def test_a_build_ending_between_the_reads_of_a_get_is_ready_not_unknown(tmp_path: Path, monkeypatch) -> None:
+    """The end of a build stores the answer's record, then drops its pending copy: a GET or download that missed
+    the record and then the pending copy looks once more (it was a 404, or "not_built", under load)."""
+    from easnet_search.service.cache import ArtifactCache
+
+    gate = threading.Event()
+    app, _ = make_app(tmp_path, build=FakeBuild(gate=gate), answer_wait_s=0)
+    with TestClient(app) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        assert out["files"] == "building"
+        real = ArtifactCache.get_pending
+
+        def pending_after_the_build(cache: ArtifactCache, record_id: str) -> dict | None:
+            gate.set()  # the build ends between this request's read of the record and of the pending copy
+            deadline = time.monotonic() + 10
+            while real(cache, record_id) is not None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            return real(cache, record_id)
+
+        monkeypatch.setattr(ArtifactCache, "get_pending", pending_after_the_build)
+        assert client.get(f"/subnet/{out['subnet_id']}").json()["files"] == "ready"
+    gate.clear()
+    app, _ = make_app(tmp_path / "again", build=FakeBuild(gate=gate), answer_wait_s=0)
+    monkeypatch.setattr(ArtifactCache, "get_pending", real)
+    with TestClient(app) as client:
+        wait_ready(client)
+        out = client.post("/subnet", json=BODY).json()
+        monkeypatch.setattr(ArtifactCache, "get_pending", pending_after_the_build)
+        assert client.get(out["weights_url"]).status_code == 200

@@ -153,14 +153,17 @@ async def create_subnet(
 async def get_subnet(subnet_id: str, request: Request, state: StateDep) -> SubnetResponse:
     """The JSON of a sub-network chosen earlier by ``POST /subnet``, with the state of its files."""
     settings, cache, offload = state.settings, state.cache, state.offload
+    key = subnet_id.split("-")[0]
     record = await offload.io(cache.get_record, subnet_id)
+    pending = None if record is not None else await offload.io(cache.get_pending, subnet_id)
+    files, reason = state.builds.state(key)
+    if record is None and (pending is None or files != "building"):
+        # a build that ended between the two reads stored the record, then dropped the pending answer: look again
+        record = await offload.io(cache.get_record, subnet_id)
     if record is not None:
         return _response(request, settings, {**record, "files": "ready"})
-    pending = await offload.io(cache.get_pending, subnet_id)
     if pending is None:
         raise _unknown_id(subnet_id)
-    key = subnet_id.split("-")[0]
-    files, reason = state.builds.state(key)
     waiting = {**pending, "sha256": None, "files": files, "files_error": reason}
     early = await offload.io(cache.early_sha256, key)
     return _response(request, settings, {**waiting, "artifacts": artifact_states(waiting, early)})
@@ -179,11 +182,14 @@ async def _download(kind: str, subnet_id: str, request: Request, state: AppState
     cache, offload = state.cache, state.offload
     key = subnet_id.split("-")[0]
     record = await offload.io(cache.get_record, subnet_id)
-    opened = await offload.io(cache.open_file, key, name) if record is not None else None
-    if opened is None and record is None and await offload.io(cache.get_pending, subnet_id) is not None:
+    if record is None and await offload.io(cache.get_pending, subnet_id) is not None:
         # an answer whose build is in flight: a file it has published already (the weights), or its entry once
         # complete (before the answer's record is stored with it)
         opened = await offload.io(cache.open_early, key, name) or await offload.io(cache.open_file, key, name)
+    else:
+        if record is None:  # a build that ended between the two reads stored the record, then dropped the pending
+            record = await offload.io(cache.get_record, subnet_id)
+        opened = await offload.io(cache.open_file, key, name) if record is not None else None
     if opened is None:
         await _not_ready_or_unknown(subnet_id, state)
     entry, handle = opened
