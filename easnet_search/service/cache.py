@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.io import atomic_write_bytes, sha256_file
-from easnet_search.service.cache_early import EarlyFiles
 from easnet_search.service.cache_entry import (
     ENTRY_FILE,
     KEY_RE,
@@ -45,7 +44,7 @@ from easnet_search.service.cache_entry import (
     repair_records,
 )
 from easnet_search.service.cache_entry import raise_storage_error as _raise_storage_error
-from easnet_search.service.cache_records import PENDING_DIR, Records
+from easnet_search.service.cache_records import PENDING_DIR, EarlyFiles, Records
 from easnet_search.service.offload import MemoLRU, SingleFlight
 
 log = logging.getLogger(__name__)
@@ -57,7 +56,7 @@ STAGING_PREFIX = ".staging-"
 TOUCH_EVERY_S = 1.0
 
 #: ``build(folder, publish)`` writes an entry's files into ``folder``; ``publish()`` serves those written so far
-#: before the build ends (``cache_early``)
+#: before the build ends (``cache_records.EarlyFiles``)
 BuildFn = Callable[[Path, Callable[[], None]], None]
 
 
