@@ -121,9 +121,6 @@ def create_app(settings: Settings | None = None, loader: ServicesLoader | None =
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
-        openapi_url="/openapi.json",
-        docs_url="/docs",
-        redoc_url="/redoc",
         default_response_class=SafeJSONResponse,
     )
     install_handlers(app)
