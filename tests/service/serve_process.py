@@ -74,10 +74,11 @@ class ServeProcess:
         self.proc.wait(30)
 
     def stop(self) -> int:
-        """Ctrl-C, as an operator would; the exit code."""
+        """Ctrl-C, as an operator's terminal sends it (to the whole process group, build workers too); the exit
+        code."""
         if self.proc.poll() is not None:
             return self.proc.returncode
-        self.proc.send_signal(signal.SIGINT)
+        os.killpg(self.proc.pid, signal.SIGINT)
         try:
             return self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:

@@ -155,7 +155,8 @@ def test_the_head_deadline_left_to_the_proxy_is_documented() -> None:
 @pytest.mark.slow
 def test_easnet_serve_applies_its_limits_and_reports_its_refusals(tmp_path: Path) -> None:
     """``easnet serve`` passes its settings to uvicorn: over ``EASNET_MAX_CONNECTIONS`` the 503s are counted in
-    ``/readyz`` and the log; an idle connection closes after ``EASNET_KEEP_ALIVE_S``."""
+    ``/readyz`` and the log; an idle connection closes after ``EASNET_KEEP_ALIVE_S``; a Ctrl-C with a build in flight
+    stops it cleanly (no traceback, no leaked semaphore)."""
     from service_fakes import real_table_json
 
     from easnet_search.latency import LatencyTable
@@ -180,9 +181,11 @@ def test_easnet_serve_applies_its_limits_and_reports_its_refusals(tmp_path: Path
             assert httpx.get(f"{server.base}/healthz", timeout=WAIT_S).status_code == 503
         ready = httpx.get(f"{server.base}/readyz", timeout=WAIT_S).json()
         assert ready["rejected_connections"] == 1, ready
+        body = {"device": "tiny-cpu-96x192", "latency_ms": 10_000}
+        assert httpx.post(f"{server.base}/subnet", json=body, timeout=WAIT_S).json()["files"] == "building"
     finally:
         code = server.stop()
     log = server.log()
     assert code == 0, log
     assert "EASNET_MAX_CONNECTIONS" in log and "1 in this server process so far" in log, log
-    assert "leaked semaphore" not in log, log
+    assert "leaked semaphore" not in log and "Traceback" not in log and "KeyboardInterrupt" not in log, log
