@@ -159,4 +159,5 @@ def test_ctrl_c_reaches_the_server_alone_and_close_stops_a_call_in_flight(tmp_pa
         thread.join(30)
     assert not thread.is_alive() and len(failed) == 1 and isinstance(failed[0], BrokenProcessPool), failed
     assert "the server is stopping" in str(failed[0])
-    assert not _alive(worker) and not multiprocessing.active_children()
+    # alive, not listed: a child the pool's own thread reaped first stays listed by multiprocessing as "started"
+    assert not _alive(worker) and not [p for p in multiprocessing.active_children() if p.pid and _alive(p.pid)]
