@@ -10,7 +10,7 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from easnet_search.arch import Arch
 from easnet_search.artifacts import table_ir_variant
@@ -20,12 +20,12 @@ from easnet_search.search.find import subnet_for
 from easnet_search.service.answer_files import FileWork, answer, stored_or_pending
 from easnet_search.service.builder import ARTIFACT_FORMAT, DEFAULT_IR
 from easnet_search.service.cache import ArtifactCache, MemoLRU
+from easnet_search.service.offload import BuildTracker, Offload
 from easnet_search.service.services import Services
 from easnet_search.stereo import format_resolution
 
 if TYPE_CHECKING:
     from easnet_search.latency.catalog import TableCatalog
-    from easnet_search.service.deps import AppState
 
 log = logging.getLogger(__name__)
 
@@ -151,8 +151,18 @@ def plan_answer(services: Services, planner: Planner, device: str, family: Table
     return Plan(choice.arch, camera, key, record, meta, options)
 
 
+class AnswerState(Protocol):
+    """What ``subnet_record`` reads of the app's state (``deps.AppState``; named here, not imported: deps
+    imports this module)."""
+
+    planner: Planner
+    cache: ArtifactCache
+    builds: BuildTracker
+    offload: Offload
+
+
 async def subnet_record(
-    state: AppState,
+    state: AnswerState,
     services: Services,
     catalog: TableCatalog,
     device: str,

@@ -123,17 +123,20 @@ def test_default_missing_says_how_to_fit(tmp_path: Path, monkeypatch: pytest.Mon
 
 
 def test_the_shipped_predictor_describes_the_shipped_supernet_and_dataset() -> None:
-    """The predictor, the supernet and the dataset are shipped together: the predictor records the supernet file
-    its rows were measured on, and the target and bytes of the shipped dataset."""
+    """The predictor, the supernet and the datasets are shipped together: the predictor (the Scene Flow pair's,
+    corrected on the real pairs: ``accuracy-predictor fit --correct``) records the supernet file its rows were
+    measured on, and the target and bytes of the shipped real-pairs dataset; so does each objective's."""
     from easnet_search.io import sha256_file
-    from easnet_search.search.accuracy_dataset import DEFAULT_TARGET
-    from easnet_search.search.predictor import DEFAULT_DATA
+    from easnet_search.search.accuracy_target import OBJECTIVES
+    from easnet_search.search.predictor import PACKAGE_DIR
     from easnet_search.supernet import pretrained_path
 
+    for objective, target in OBJECTIVES.items():
+        predictor = P.AccuracyPredictor.for_objective(objective)
+        assert predictor.supernet_sha256 == sha256_file(pretrained_path())
+        assert predictor.target == target and predictor.model.kind == "corrected"
+        assert predictor.data_sha256 == sha256_file(PACKAGE_DIR / "data" / "accuracy_real_pairs.csv")
     predictor = P.AccuracyPredictor.default()
-    assert predictor.supernet_sha256 == sha256_file(pretrained_path())
-    assert predictor.target == DEFAULT_TARGET
-    assert predictor.data_sha256 == sha256_file(DEFAULT_DATA)
     predictor.check_supernet(sha256_file(pretrained_path()))
     with pytest.raises(P.PredictorMismatch, match="easnet accuracy-dataset --supernet"):
         predictor.check_supernet("f" * 64, "--supernet other.safetensors")

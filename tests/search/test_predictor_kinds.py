@@ -51,6 +51,9 @@ EXAMPLES: dict[str, Callable[[np.random.Generator], P.PredictorModel]] = {
     "mlp": _mlp,
     "tree_ensemble": _trees,
     "mean": lambda rng: P.MeanModel((_linear(rng), _trees(rng))),
+    "corrected": lambda rng: P.CorrectedModel(
+        _trees(rng), ((-1,), (-1, F - 1), (F - 1, 3)), rng.standard_normal(3), 0.1
+    ),
 }
 
 

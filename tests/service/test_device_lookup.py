@@ -75,7 +75,14 @@ def test_easnet_search(device: str, resolution: str | None, expected: object, ca
     code = search_main(argv)
     out, err = capsys.readouterr()
     if isinstance(expected, str):
-        assert code == 0 and json.loads(out)["device"] == expected, err
+        # the device names the family and the camera; the run resolution (the answer's table) is the search's
+        # choice among that family's tables at or below the camera's
+        got = json.loads(out)["device"]
+        family, res = got.rsplit("-", 1)
+        want_family, want_res = expected.rsplit("-", 1)
+        h, w = map(int, res.split("x"))
+        wh, ww = map(int, want_res.split("x"))
+        assert code == 0 and family == want_family and h * w <= wh * ww, (got, err)
     else:
         assert code == 2 and out == "" and err.count("\n") == 1 and device in err, err
         assert expected is UnknownDevice or "available" in err or "profiled at" in err

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from easnet_search.search.encoding import FEATURE_NAMES
+from easnet_search.search.predictor import kinds as _kinds  # noqa: F401 - the other kinds register first, in order
 from easnet_search.search.predictor.fields import array, number
 from easnet_search.search.predictor.registry import PredictorModel, model_from_json, register_model
 
