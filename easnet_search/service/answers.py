@@ -116,12 +116,19 @@ class Planner:
         self.planned[family_key] = None
 
 
-def plan_answer(services: Services, planner: Planner, device: str, family: TableFamily, budget_ms: float) -> Plan:
-    """``subnet_for`` ``device`` and ``family``'s camera within ``budget_ms`` and everything its answer derives
-    from the choice (in the CPU pool unless a lookup in memory: the search is the expensive part)."""
+def plan_answer(
+    services: Services, planner: Planner, device: str, family: TableFamily, budget_ms: float, objective: str = "epe"
+) -> Plan:
+    """``subnet_for`` ``device`` and ``family``'s camera within ``budget_ms`` (least in ``objective``) and
+    everything its answer derives from the choice (in the CPU pool unless a lookup in memory: the search is the
+    expensive part)."""
+    search = services.search_for(objective)
+    if search is None:
+        raise ValueError("this service answers objective 'epe' only (its predictor is EASNET_ACCURACY_PREDICTOR)")
     choice, _, searched = subnet_for(
-        device, budget_ms, family.camera, catalog=services.catalog, allow_paths=False, search=services.search
-    )
+        device, budget_ms, family.camera, catalog=services.catalog, allow_paths=False, search=search,
+        objective=objective,
+    )  # fmt: skip
     entry = next(e for e in searched.entries if e.name == choice.table_name)
     camera, run = searched.camera, entry.resolution
     lowered = run != camera
@@ -134,6 +141,8 @@ def plan_answer(services: Services, planner: Planner, device: str, family: Table
     variant_fields = {
         k: v for k, v in record.items() if (lowered or k not in LOWERED_FIELDS) and k not in SOURCE_FIELDS
     } | {"table": planner.variant(entry, lowered)}
+    if objective != "epe":  # another predictor's record of maybe the same files: its own id (epe keeps its ids)
+        variant_fields["objective"] = objective
     record["subnet_id"] = ArtifactCache.record_id(key, variant_fields)
     if openvino:
         record["openvino_ir"] = True  # the answer links the IR (its key already tells which the entry holds)
@@ -169,6 +178,7 @@ async def subnet_record(
     camera: tuple[int, int] | None,
     budget_ms: float,
     wait_s: float = 0.0,
+    objective: str = "epe",
 ) -> dict[str, Any]:
     """``SubnetChoice.to_json`` (what ``easnet-search --json`` prints) of the best sub-network for ``device`` and
     ``camera`` within ``budget_ms``, with its id and the state of its files; memoised per (tables, camera, budget)."""
@@ -178,17 +188,19 @@ async def subnet_record(
     files: list[FileWork] = []
 
     async def compute() -> Plan:
-        if (tables, family.camera) in planner.planned and _looks_up(services, family):
+        if (tables, family.camera, objective) in planner.planned and _looks_up(services, family, objective):
             # a lookup on fronts in memory (a few tenths of a millisecond) is answered here: a trip to the pool
             # would send the request behind a round of the other requests' work, once out and once back
-            return plan_answer(services, planner, device, family, budget_ms)
+            return plan_answer(services, planner, device, family, budget_ms, objective)
         # a new budget's file work rides along with its search: one trip to the threads instead of two
-        plan, work = await offload.cpu(_plan_with_files, services, planner, device, family, budget_ms, state.cache)
+        plan, work = await offload.cpu(
+            _plan_with_files, services, planner, device, family, budget_ms, state.cache, objective
+        )
         files.append(work)
-        planner.remember_planned((tables, family.camera))
+        planner.remember_planned((tables, family.camera, objective))
         return plan
 
-    plan = await planner.memo.get((tables, family.camera, budget_ms), compute)
+    plan = await planner.memo.get((tables, family.camera, budget_ms, objective), compute)
 
     def build(folder: Path, publish: Callable[[], None]) -> None:  # the weights are published once written
         services.build(plan.arch, plan.camera, folder, on_weights=publish, **plan.options)
@@ -197,16 +209,22 @@ async def subnet_record(
     return await answer(state.cache, state.builds, offload, plan.key, build, plan.meta, dict(plan.record), wait_s, done)
 
 
-def _looks_up(services: Services, family: TableFamily) -> bool:
+def _looks_up(services: Services, family: TableFamily, objective: str = "epe") -> bool:
     """Whether every answer of ``family`` is a lookup on a front in memory (``SearchAdapter.looks_up``; a search
     without that method, e.g. a test's, is never run on the loop)."""
-    looks_up = getattr(services.search, "looks_up", None)
+    looks_up = getattr(services.search_for(objective), "looks_up", None)
     return callable(looks_up) and bool(looks_up([e.table for e in family.entries]))
 
 
 def _plan_with_files(
-    services: Services, planner: Planner, device: str, family: TableFamily, budget_ms: float, cache: ArtifactCache
+    services: Services,
+    planner: Planner,
+    device: str,
+    family: TableFamily,
+    budget_ms: float,
+    cache: ArtifactCache,
+    objective: str = "epe",
 ) -> tuple[Plan, FileWork]:
     """``plan_answer`` and the file work of its answer (``stored_or_pending``), in one call."""
-    plan = plan_answer(services, planner, device, family, budget_ms)
+    plan = plan_answer(services, planner, device, family, budget_ms, objective)
     return plan, stored_or_pending(cache, plan.key, dict(plan.record))

@@ -30,6 +30,11 @@ class SubnetRequest(BaseModel):
         "the run resolution is chosen among the device's tables at or below it (default: 540x960, or a named "
         "table's own resolution)",
     )
+    objective: Literal["epe", "bad3", "d1"] = Field(
+        "epe",
+        description="the error on real scenes the answer minimises: epe (end-point error, px), bad3 (% of pixels off "
+        "by more than 3 px) or d1 (KITTI's D1: more than 3 px and 5 %); each has its shipped predictor",
+    )
 
 
 class ArchModel(BaseModel):

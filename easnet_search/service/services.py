@@ -4,6 +4,7 @@ predictor, seed and fronts, the missing fronts built in the background), the sub
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 from collections.abc import Callable
@@ -48,6 +49,14 @@ class Services:
     #: torch threads the builds run with: BN recalibration sums in that many parts, so a build's weights differ in
     #: their last bits from another thread count's, and the cache key names it (None: left out of the key)
     build_threads: int | None = None
+    #: the search of another objective than epe (bad3, d1: their shipped predictors); None: epe only
+    objective_search: Callable[[str], SearchFn] | None = None
+
+    def search_for(self, objective: str) -> SearchFn | None:
+        """The search of ``objective`` (None when this service answers epe only)."""
+        if objective == "epe":
+            return self.search
+        return self.objective_search(objective) if self.objective_search is not None else None
 
 
 class SearchAdapter:
@@ -120,6 +129,15 @@ def load_services(settings: Settings) -> Services:
     what = f"EASNET_SUPERNET_WEIGHTS {weights}" if settings.supernet_weights is not None else "the shipped supernet"
     predictor.check_supernet(supernet_id, what)  # the ranking must describe the supernet the service extracts from
     search = SearchAdapter(predictor, settings.search_seed, settings.data_dir / "fronts")
+    objective_search = None
+    if settings.accuracy_predictor is None:  # the shipped predictors: each objective's, made at its first request
+
+        @functools.cache
+        def objective_search(objective: str) -> SearchFn:
+            other = AccuracyPredictor.for_objective(objective)
+            other.check_supernet(supernet_id, what)
+            return SearchAdapter(other, settings.search_seed, settings.data_dir / "fronts")
+
     if settings.build_fronts and settings.search_seed == 0:
         # budgets are answered by search until a table's front is ready, then by lookup
         threading.Thread(target=_build_fronts, args=(search, catalog), name="easnet-fronts", daemon=True).start()
@@ -157,4 +175,5 @@ def load_services(settings: Settings) -> Services:
         calibrate=calibrate,
         fingerprint=fingerprint,
         build_threads=threads,
+        objective_search=objective_search,
     )

@@ -36,7 +36,13 @@ def shipped(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
         catalog = TableCatalog(local_dirs=s.extra_tables_dirs, upload_dir=s.resolved_upload_dir)
         catalog.load()
         search = SearchAdapter(AccuracyPredictor.default(), s.search_seed, s.data_dir / "fronts")
-        return Services(catalog, search, FakeBuild(), "f" * 64, s.recalibrate)
+
+        def objective_search(objective: str) -> SearchAdapter:
+            return SearchAdapter(AccuracyPredictor.for_objective(objective), s.search_seed, s.data_dir / "fronts")
+
+        return Services(
+            catalog, search, FakeBuild(), "f" * 64, s.recalibrate, objective_search=objective_search
+        )  # fmt: skip
 
     with TestClient(create_app(settings, loader=loader)) as client:
         wait_ready(client, timeout=120)
@@ -69,6 +75,24 @@ def test_cli_python_and_http_give_the_same_answer(shipped: TestClient, capsys: p
         assert Arch.from_json(served["arch"]) == Arch.from_json(python["arch"])
         same = {k: served[k] for k in python if k != "arch"}
         assert same == json.loads(json.dumps({k: v for k, v in python.items() if k != "arch"})), (device, budget)
+
+
+def test_an_objective_is_answered_alike_by_the_three_and_has_its_own_id(
+    shipped: TestClient, capsys: pytest.CaptureFixture[str]
+) -> None:
+    epe = shipped.post("/subnet", json={"device": "cpu", "latency_ms": 1000.0}).json()
+    r = shipped.post("/subnet", json={"device": "cpu", "latency_ms": 1000.0, "objective": "bad3"})
+    assert r.status_code == 200, r.text
+    served = r.json()
+    python = easnet_search.lookup_subnet("cpu", 1000.0, objective="bad3").to_json()
+    assert search_main(["--device", "cpu", "--budget", "1000ms", "--objective", "bad3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == python
+    assert served["objective"] == python["objective"] == "bad3" and served["predicted_epe_unit"].startswith("%")
+    assert served["predicted_epe"] == pytest.approx(python["predicted_epe"])
+    assert Arch.from_json(served["arch"]) == Arch.from_json(python["arch"])
+    assert served["subnet_id"] != epe["subnet_id"] and epe["objective"] == "epe"
+    bad = shipped.post("/subnet", json={"device": "cpu", "latency_ms": 1000.0, "objective": "mse"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "objective"]
 
 
 README = Path(__file__).resolve().parents[2] / "service" / "README.md"

@@ -351,3 +351,10 @@ def test_a_sub_network_without_full_refinement_is_answered_and_built(tmp_path: P
         again = client.get(f"/subnet/{out['subnet_id']}").json()
         assert again["arch"] == out["arch"]
     assert fakes.build.counter.calls == [Arch.from_json(out["arch"]).id]  # built once, for the r-arch
+
+
+def test_a_service_with_its_own_predictor_answers_epe_only(served: Served) -> None:
+    client, _, _ = served
+    r = client.post("/subnet", json={"device": "cpu-fake", "latency_ms": 100, "objective": "d1"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "objective"], r.text
+    assert "epe" in r.json()["detail"][0]["msg"]

@@ -145,7 +145,10 @@ async def create_subnet(
         raise _invalid("latency_ms", "less_than_equal", msg, body.latency_ms, le=settings.max_latency_ms)
     camera = _camera(body.resolution, settings)
     wait_s = math.inf if wait else settings.answer_wait_s
-    record = await subnet_record(state, services, catalog, body.device, camera, body.latency_ms, wait_s)
+    if body.objective != "epe" and services.search_for(body.objective) is None:
+        msg = "this service answers objective 'epe' only: its accuracy predictor is EASNET_ACCURACY_PREDICTOR's"
+        raise _invalid("objective", "literal_error", msg, body.objective)
+    record = await subnet_record(state, services, catalog, body.device, camera, body.latency_ms, wait_s, body.objective)
     return _response(request, settings, record)
 
 
