@@ -138,6 +138,14 @@ def build_search_parser() -> argparse.ArgumentParser:
         help="run at least this many refinement stages (2: always the full-resolution refinement; default 0)",
     )
     parser.add_argument(
+        "--max-disparity",
+        type=float,
+        default=None,
+        metavar="PX",
+        help="the camera's largest disparity (px at --resolution): warn when the answer cannot resolve it (192 px "
+        "at its run resolution, scaled to the camera's width)",
+    )
+    parser.add_argument(
         "--refine",
         action="store_true",
         help="search this budget (an evolutionary search, ~0.5 s) instead of looking it up on the stored Pareto front",
@@ -217,6 +225,8 @@ def _search(args: argparse.Namespace) -> int:
 
     if args.list_devices:
         return _list_devices(args.json)
+    if args.max_disparity is not None and not args.max_disparity > 0:
+        raise ValueError(f"--max-disparity takes the camera's largest disparity in px (> 0), got {args.max_disparity}")
     if args.budget is None:
         raise ValueError("--budget is required (e.g. --budget 100ms), unless --list-devices is given")
     non_negative("--seed", args.seed)
@@ -258,6 +268,14 @@ def _search(args: argparse.Namespace) -> int:
     elsewhere = mismatch_warning(table.name, table.meta)  # whose latency it is, said before anything else
     if elsewhere is not None:
         print(elsewhere, file=sys.stderr)
+    if args.max_disparity is not None and args.max_disparity > choice.max_disparity_px:
+        print(
+            f"warning: the camera's disparities up to {args.max_disparity:g} px are beyond what this answer resolves "
+            f"({choice.max_disparity_px:g} px at {format_resolution(choice.resolution)}: 192 px at its run resolution "
+            f"{format_resolution(choice.run)}); nearer objects come back wrong. A camera resolution whose width is "
+            "closer to the run resolution's, or a smaller run resolution (a smaller --budget), resolves more",
+            file=sys.stderr,
+        )
     machine = level if level is not None else None if args.no_machine_check else _machine_check(table)
     if level is None and machine is not None and machine.off:
         print(f"warning: {machine.message()}", file=sys.stderr)

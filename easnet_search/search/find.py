@@ -15,7 +15,7 @@ from easnet_search.search.budget import NoFeasibleArch
 from easnet_search.search.encoding import arch_flops, arch_params
 from easnet_search.search.evolution import EvolutionConfig, evolutionary_search
 from easnet_search.search.scoring import AccuracyModel, SearchResult, accuracy_at
-from easnet_search.stereo import format_resolution
+from easnet_search.stereo import MAX_DISP, format_resolution
 
 if TYPE_CHECKING:
     from easnet_search.latency.catalog import TableCatalog
@@ -68,7 +68,8 @@ class SubnetChoice:
     def to_json(self) -> dict[str, Any]:
         """``{"arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops" (at the run
         resolution), "device", "resolution": camera "HxW", "run_resolution": "HxW", "resize_ms", "latency_source",
-        "profiled_on", "objective"}``."""
+        "profiled_on", "objective", "max_disparity_px": the widest disparity of the camera the network resolves,
+        192 px at the run resolution}``."""
         return {
             "arch": self.arch.to_json(),
             "predicted_epe": self.predicted_epe,
@@ -83,7 +84,14 @@ class SubnetChoice:
             "latency_source": self.latency_source,
             "profiled_on": self.profiled_on,
             "objective": self.objective,
+            "max_disparity_px": self.max_disparity_px,
         }
+
+    @property
+    def max_disparity_px(self) -> float:
+        """The widest disparity of the camera's pair the network resolves: its 192 px at the run resolution,
+        scaled by the camera's width over the run's (a pair stretched up to the run size resolves less)."""
+        return round(MAX_DISP * self.resolution[1] / self.run[1], 1)
 
 
 #: the latency given to a sub-network the caller ruled out (fewer refinement stages than asked): no budget meets it

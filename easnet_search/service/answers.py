@@ -31,9 +31,9 @@ log = logging.getLogger(__name__)
 
 #: the fields of ``SubnetChoice.to_json`` an answer run at its camera's resolution leaves out of its id
 LOWERED_FIELDS = ("run_resolution", "resize_ms")
-#: the fields an id never depends on: they follow from the table (in the id as its variant) and this server (its
-#: machine, its predictor)
-SOURCE_FIELDS = ("latency_source", "profiled_on", "objective")
+#: the fields an id never depends on: they follow from the table (in the id as its variant), this server (its
+#: machine, its predictor; a bad3 or d1 objective is added back) and the camera and run resolutions (in the id)
+NOT_IN_ID = ("latency_source", "profiled_on", "objective", "max_disparity_px")
 #: memos of tables are bounded: uploads replaced many times must not grow them for ever
 MEMO_TABLES = 256
 
@@ -139,7 +139,7 @@ def plan_answer(
     record: dict[str, Any] = choice.to_json()
     # an answer run at its camera's resolution keeps the id it had before run resolutions were searched
     variant_fields = {
-        k: v for k, v in record.items() if (lowered or k not in LOWERED_FIELDS) and k not in SOURCE_FIELDS
+        k: v for k, v in record.items() if (lowered or k not in LOWERED_FIELDS) and k not in NOT_IN_ID
     } | {"table": planner.variant(entry, lowered)}
     if objective != "epe":  # another predictor's record of maybe the same files: its own id (epe keeps its ids)
         variant_fields["objective"] = objective

@@ -94,6 +94,9 @@ class SubnetRecord(BaseModel):
         None, description="the machine key the table was measured under (vendor, model, features, cores, backend)"
     )
     objective: str = Field("epe", description="the error the sub-network was chosen for (epe, bad3 or d1)")
+    max_disparity_px: float | None = Field(
+        None, description="the widest disparity of the camera's pair it resolves (192 px at the run resolution)"
+    )
     sha256: Sha256 | None = Field(None, description="of the files, once they are built (files: ready)")
     files: Literal["ready", "building", "failed", "not_built"] = Field(
         "ready",

@@ -21,6 +21,7 @@ from easnet_search.search.find import SubnetChoice, find_subnet
 
 CHOICE_KEYS = {
     "objective",
+    "max_disparity_px",
     "latency_source",
     "profiled_on",
     "run_resolution",
@@ -423,3 +424,20 @@ def test_an_objective_without_its_predictor_or_beside_one_is_refused(
     assert "not both" in capsys.readouterr().err
     with pytest.raises(ValueError, match="accepted: epe, bad3, d1"):
         P.AccuracyPredictor.for_objective("mse")
+
+
+def test_a_camera_disparity_beyond_the_answer_is_warned_of(tables: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """192 px at the run resolution: the camera's disparities up to 192 x its width / the run's width."""
+    argv = ["--budget", "4ms", "--device", "fakecpu-96x192", "--json"]
+    assert search_main([*argv, "--max-disparity", "150"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["max_disparity_px"] == 192.0 and "resolves" not in err
+    assert search_main([*argv, "--max-disparity", "250"]) == 0
+    assert "beyond what this answer resolves (192 px at 96x192" in capsys.readouterr().err
+    assert search_main([*argv, "--max-disparity", "-3"]) == 2
+    assert "--max-disparity takes" in capsys.readouterr().err
+
+
+def test_the_resolved_disparity_follows_the_camera_over_the_run_width() -> None:
+    choice = SubnetChoice(Arch.preset("S"), 5.0, 10.0, 1, 1, "t", (540, 960), run_resolution=(270, 480))
+    assert choice.max_disparity_px == 384.0 and choice.to_json()["max_disparity_px"] == 384.0

@@ -32,7 +32,7 @@ def test_post_subnet_answers_the_issue_fields(served: Served) -> None:
         "subnet_id", "arch", "predicted_epe", "predicted_epe_unit", "predicted_latency_ms", "params", "flops",
         "device", "resolution", "run_resolution", "resize_ms", "weights_url", "onnx_url", "sha256", "files",
         "files_error", "artifacts", "openvino_xml_url", "openvino_bin_url", "latency_source", "profiled_on",
-        "objective",
+        "objective", "max_disparity_px",
     }  # fmt: skip
     assert out["latency_source"] == "other-machine" and out["profiled_on"] is None  # a fake table records no key
     assert out["openvino_xml_url"] is None  # an onnxruntime table: no OpenVINO IR
