@@ -29,14 +29,9 @@ import numpy as np
 
 def _compiled(xml: Path, resolution: tuple[int, int]) -> Any:
     """A call of ``xml`` compiled with OpenVINO's default options, as a user runs the exported file."""
-    import openvino as ov
+    from easnet_search.latency.onboard_export import compiled_call
 
-    core = ov.Core()
-    compiled = core.compile_model(core.read_model(str(xml)), "CPU")
-    request = compiled.create_infer_request()
-    gen = np.random.default_rng(0)
-    feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
-    return lambda: request.infer(feeds)
+    return compiled_call(xml, resolution)
 
 
 def _time_ir(xml: Path, resolution: tuple[int, int], runs: int) -> list[float]:

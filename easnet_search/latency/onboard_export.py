@@ -37,14 +37,21 @@ def compile_exported(
 def _compiled_run(
     net: EASNet, arch: Arch, resolution: tuple[int, int], variant: str, xml: Path | None = None
 ) -> Callable[[], object]:
+    if xml is not None:
+        return compiled_call(xml, resolution)
+    with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
+        xml = Path(tmp) / "model.xml"
+        _write(net, arch, resolution, variant, xml)
+        return compiled_call(xml, resolution)  # compiled before the folder goes: the call needs no file
+
+
+def compiled_call(xml: Path, resolution: tuple[int, int]) -> Callable[[], object]:
+    """One inference of the IR ``xml`` compiled with OpenVINO's default options, as a user runs the exported
+    file, on a fixed random pair at ``resolution``."""
     import openvino as ov
 
-    with tempfile.TemporaryDirectory(prefix="easnet-onboard-") as tmp:
-        if xml is None:
-            xml = Path(tmp) / "model.xml"
-            _write(net, arch, resolution, variant, xml)
-        core = ov.Core()
-        compiled = core.compile_model(core.read_model(str(xml)), "CPU")
+    core = ov.Core()
+    compiled = core.compile_model(core.read_model(str(xml)), "CPU")
     request = compiled.create_infer_request()
     gen = np.random.default_rng(0)
     feeds = [gen.standard_normal((1, 3, *resolution), dtype=np.float32) for _ in range(2)]
