@@ -71,6 +71,12 @@ def main() -> None:
     ap.add_argument("-o", "--output", type=Path, required=True, help="output path without suffix")
     args = ap.parse_args()
     table = rows(args.run / "metrics.jsonl")
+    earlier = args.output.with_suffix(".json")
+    if earlier.exists() and table:
+        # a run resumed on another machine holds only its own evaluations: keep the history before its first
+        first = min(int(r["step"]) for r in table)  # type: ignore[call-overload]
+        kept = [r for r in json.loads(earlier.read_text()).get("evaluations", []) if int(r["step"]) < first]
+        table = kept + table
     args.output.parent.mkdir(parents=True, exist_ok=True)
     payload = {"run": str(args.run), "sgbm": SGBM, "evaluations": table}
     args.output.with_suffix(".json").write_text(json.dumps(payload, indent=2) + "\n")
