@@ -248,22 +248,32 @@ def add_run_resolution(
     return rows
 
 
+def dataset_row(
+    arch: Arch, source: str, epe: float, target: str, supernet: str, terms: dict[str, float], seconds: float
+) -> dict[str, str]:
+    """One CSV row (``COLUMNS``) of ``arch`` measured as ``terms``, its target's value ``epe``."""
+    return {
+        "arch": json.dumps(arch.canonical().to_json()),
+        "arch_id": arch.id,
+        "source": source,
+        "epe": f"{epe:.5f}",
+        "target": target,
+        "supernet": supernet,
+        "terms": json.dumps(terms, separators=(",", ":")),
+        "seconds": f"{seconds:.3f}",
+    }
+
+
 def _measure(item: tuple[str, dict, str]) -> dict[str, str]:
     source, arch_json, supernet = item
     arch = Arch.from_json(arch_json)
     config: AccuracyConfig = _WORKER["config"]  # type: ignore[assignment]
     t0 = time.perf_counter()
     terms = measure_terms(_WORKER["net"], arch, _WORKER["val"], config, _WORKER["real"])  # type: ignore[arg-type]
-    return {
-        "arch": json.dumps(arch.canonical().to_json()),
-        "arch_id": arch.id,
-        "source": source,
-        "epe": f"{target_value(config, terms):.5f}",
-        "target": config.target,
-        "supernet": supernet,
-        "terms": json.dumps({k: round(v, 5) for k, v in terms.items()}, separators=(",", ":")),
-        "seconds": f"{time.perf_counter() - t0:.3f}",
-    }
+    rounded = {k: round(v, 5) for k, v in terms.items()}
+    return dataset_row(
+        arch, source, target_value(config, terms), config.target, supernet, rounded, time.perf_counter() - t0
+    )
 
 
 def build_accuracy_dataset(

@@ -15,7 +15,6 @@ The pairs measure and fit the predictor; they never train weights (their README 
 
 from __future__ import annotations
 
-import json
 import logging
 import multiprocessing as mp
 import os
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from easnet_search.arch import Arch
-from easnet_search.search.accuracy_dataset import dataset_archs, read_rows, supernet_sha256, write_rows
+from easnet_search.search.accuracy_dataset import dataset_archs, dataset_row, read_rows, supernet_sha256, write_rows
 from easnet_search.search.accuracy_terms import pair_term
 
 log = logging.getLogger(__name__)
@@ -117,16 +116,9 @@ def _measure(item: tuple[str, dict, str]) -> dict[str, str]:
     t0 = time.perf_counter()
     sub = _WORKER["net"].extract(arch, config.recalibrate).eval().fuse()
     terms = pair_terms(sub, _WORKER["pairs"], config)
-    return {
-        "arch": json.dumps(arch.canonical().to_json()),
-        "arch_id": arch.id,
-        "source": source,
-        "epe": f"{target_of(terms, config.resolutions):.5f}",
-        "target": TARGET,
-        "supernet": supernet,
-        "terms": json.dumps(terms, separators=(",", ":")),
-        "seconds": f"{time.perf_counter() - t0:.3f}",
-    }
+    return dataset_row(
+        arch, source, target_of(terms, config.resolutions), TARGET, supernet, terms, time.perf_counter() - t0
+    )
 
 
 def build_real_pairs_dataset(

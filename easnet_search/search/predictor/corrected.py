@@ -42,14 +42,7 @@ class CorrectedModel(PredictorModel):
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """``[N]`` standardized targets of standardized features ``x`` ``[N, F]``."""
-        b = self.base.predict(x)
-        out = np.full(len(x), self.intercept, dtype=float)
-        for c, term in zip(self.coef, self.terms, strict=True):
-            v = np.ones(len(x))
-            for j in term:
-                v = v * (b if j == BASE else x[:, j])
-            out += c * v
-        return out
+        return _term_matrix(self.base, self.terms, x) @ self.coef + self.intercept
 
     def check(self, n_features: int) -> None:
         """``ValueError`` unless the base model fits ``n_features`` and every term names a feature or the base."""
@@ -139,10 +132,12 @@ def solve_correction(base: PredictorModel, xs: np.ndarray, ys: np.ndarray, ridge
 
 
 def _term_matrix(base: PredictorModel, terms: Sequence[tuple[int, ...]], xs: np.ndarray) -> np.ndarray:
-    unit = CorrectedModel(base, tuple(terms), np.zeros(len(terms)), 0.0)
+    """``[N, len(terms)]``: each term's product over ``xs``, the base model predicting once."""
+    b = base.predict(xs)
     cols = []
-    for k in range(len(terms)):
-        coef = np.zeros(len(terms))
-        coef[k] = 1.0
-        cols.append(CorrectedModel(unit.base, unit.terms, coef, 0.0).predict(xs))
-    return np.column_stack(cols)
+    for term in terms:
+        v = np.ones(len(xs))
+        for j in term:
+            v = v * (b if j == BASE else xs[:, j])
+        cols.append(v)
+    return np.column_stack(cols) if cols else np.zeros((len(xs), 0))
